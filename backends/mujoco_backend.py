@@ -1,0 +1,363 @@
+"""MuJoCo reference backend: metaworld's Sawyer, a mocap-welded hand, the spec's pucks and camera.
+
+Scene
+    The arm, hand, fingers, meshes and mocap body come unchanged from the installed
+    ``metaworld`` package (``objects/assets/xyz_base.xml`` and its dependencies file). The
+    table, pucks, landmark, lights and camera are generated here from ``tasks.spec``; no
+    metaworld texture is used, so the picture can be matched on other engines.
+
+Physics
+    dt = 2 ms, 50 substeps per env step (0.1 s), Newton solver, 50 iterations, elliptic cones,
+    ``multiccd`` enabled: without it MuJoCo 3.3 gives a flat cylinder one contact on the table
+    box and the puck sinks ~1.2 cm, and the hand slides over it (ENGINE_NOTES).
+
+    Friction: MuJoCo combines a geom pair by the maximum of the two coefficients. To realise
+    the spec's effective pairs we set table = PUCK_TABLE_FRICTION, every hand collision geom
+    = HAND_PUCK_FRICTION and pucks = min of the two, so max(puck, table) and max(puck, hand)
+    are exactly the spec's values.
+
+Control
+    The hand body is welded to the mocap body (metaworld's weld, with the relpose and torque
+    scale metaworld writes at start); the arm is gravity-compensated so the weld holds the
+    hand at its command instead of letting it sag. A step moves the mocap to the commanded xy at the hand
+    height and runs the substeps; the fingers are held closed by metaworld's two position
+    actuators. The hand height is found once at build: the mocap z that puts the lowest point
+    of the closed gripper's collision geoms HAND_CLEARANCE above the table.
+
+Rendering
+    One ``mujoco.Renderer`` per image size, created once. Shadow map and MSAA are disabled in
+    the model (``shadowsize=0``, ``offsamples=0``, before the renderer exists) and shadows and
+    reflections are off in the scene: 4-6 ms per 48x48 frame on llvmpipe instead of 70-85 ms.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # headless by default; a user's choice wins
+
+try:
+    import mujoco
+except ImportError as exc:  # pragma: no cover - mujoco is a dependency
+    from backends.base import BackendUnavailable
+
+    raise BackendUnavailable(f"the MuJoCo backend needs the 'mujoco' package ({exc})") from exc
+
+from backends.base import BackendUnavailable, PhysicalState, require_render_size
+from tasks import spec
+from tasks.layout import Layout
+
+TIMESTEP = 0.002
+SUBSTEPS = int(round(spec.STEP_SECONDS / TIMESTEP))
+SOLVER = "Newton"
+ITERATIONS = 50
+#: metaworld's "gripper pointing down" orientation (w, x, y, z), normalised.
+HAND_QUAT = np.array([1.0, 0.0, 1.0, 0.0]) / np.sqrt(2.0)
+#: Simulated seconds given to the weld to bring the arm to a new layout's hand position.
+SETTLE_SECONDS = 0.6
+#: Arm joint damping (N m s / rad). metaworld's 10 makes the arm lag its weld by up to 2.5 cm
+#: during a 2 cm step; the spec asks for 5 mm by the end of the step. The weld (critically
+#: damped, solref 0.02) supplies the damping that matters.
+ARM_JOINT_DAMPING = 0.5
+ARM_JOINTS = tuple(f"right_j{i}" for i in range(7))
+#: metaworld's finger actuator commands that close the gripper.
+FINGERS_CLOSED = np.array([1.0, -1.0])
+
+
+def metaworld_assets() -> Path:
+    try:
+        import metaworld
+    except ImportError as exc:
+        raise BackendUnavailable(f"the MuJoCo backend takes the Sawyer from the 'metaworld' package ({exc})") from exc
+    return Path(metaworld.__file__).parent / "assets"
+
+
+def _rgba(rgb) -> str:
+    return " ".join(f"{c:g}" for c in (*rgb, 1.0))
+
+
+def _camera_xml() -> str:
+    right, up, _ = spec.camera_axes()
+    c = spec.CAMERA
+    xy_axes = " ".join(f"{v:.9g}" for v in (*right, *up))
+    return f'<camera name="spec_camera" pos="{" ".join(map(str, c.eye))}" xyaxes="{xy_axes}" fovy="{c.fovy_degrees}"/>'
+
+
+def _puck_xml(name: str, friction: float) -> str:
+    r, h, m = spec.PUCK_RADIUS, spec.PUCK_HEIGHT, spec.PUCK_MASS
+    i_axis = m * r * r / 2.0
+    i_side = m * (3 * r * r + h * h) / 12.0
+    return f"""
+    <body name="{name}" pos="0 0.6 {spec.puck_rest_height()}">
+      <freejoint name="{name}_joint"/>
+      <inertial pos="0 0 0" mass="{m}" diaginertia="{i_side} {i_side} {i_axis}"/>
+      <geom name="{name}_geom" type="cylinder" size="{r} {h / 2}" rgba="{_rgba(spec.COLORS[name])}"
+            friction="{friction} 0.005 0.0001" condim="3" contype="1" conaffinity="1"/>
+    </body>"""
+
+
+def scene_xml(task: str) -> str:
+    """The MJCF of one task's scene; metaworld's Sawyer is included by absolute path."""
+    assets = metaworld_assets()
+    definition = spec.get_task(task)
+    puck_friction = min(spec.PUCK_TABLE_FRICTION, spec.HAND_PUCK_FRICTION)
+    tx, ty = spec.TABLE_CENTER_XY
+    hx, hy = spec.TABLE_HALF_SIZE_XY
+    objects = []
+    for obj in definition.objects:
+        if obj in spec.PUCKS:
+            objects.append(_puck_xml(obj, puck_friction))
+        else:  # the landmark: a flat visual square on a mocap body, so a layout can move it
+            s = spec.LANDMARK_HALF_SIZE
+            objects.append(
+                f"""
+    <body name="{obj}" mocap="true" pos="0 0.6 {spec.TABLE_TOP_Z + spec.LANDMARK_THICKNESS / 2}">
+      <geom name="{obj}_geom" type="box" size="{s} {s} {spec.LANDMARK_THICKNESS / 2}"
+            rgba="{_rgba(spec.COLORS[obj])}" contype="0" conaffinity="0"/>
+    </body>"""
+            )
+    return f"""
+<mujoco model="ifig_puck_arrangement_{task}">
+  <compiler angle="radian" meshdir="{assets / 'sawyer_xyz'}" texturedir="{assets / 'sawyer_xyz'}"/>
+  <include file="{assets / 'objects/assets/xyz_base_dependencies.xml'}"/>
+  <option timestep="{TIMESTEP}" iterations="{ITERATIONS}" tolerance="1e-10" solver="{SOLVER}"
+          jacobian="dense" cone="elliptic">
+    <flag multiccd="enable"/>
+  </option>
+  <visual>
+    <quality shadowsize="0" offsamples="0"/>
+    <headlight ambient="0.5 0.5 0.5" diffuse="0.4 0.4 0.4" specular="0 0 0"/>
+    <rgba haze="0.6 0.6 0.6 1"/>
+  </visual>
+  <worldbody>
+    <light directional="true" castshadow="false" diffuse="0.3 0.3 0.3" specular="0 0 0" pos="0 0.6 2" dir="0 0 -1"/>
+    <geom name="table" type="box" pos="{tx} {ty} {spec.TABLE_TOP_Z - 0.02}" size="{hx} {hy} 0.02"
+          rgba="{_rgba(spec.TABLE_RGB)}" friction="{spec.PUCK_TABLE_FRICTION} 0.005 0.0001" condim="3"
+          contype="1" conaffinity="1"/>
+    {_camera_xml()}
+    <include file="{assets / 'objects/assets/xyz_base.xml'}"/>
+    {''.join(objects)}
+  </worldbody>
+  <actuator>
+    <position ctrllimited="true" ctrlrange="-1 1" joint="r_close" kp="400"/>
+    <position ctrllimited="true" ctrlrange="-1 1" joint="l_close" kp="400"/>
+  </actuator>
+  <equality>
+    <weld body1="mocap" body2="hand" solref="0.02 1" relpose="0 0 0 -1 0 0 0" torquescale="5"/>
+  </equality>
+</mujoco>
+"""
+
+
+def compile_scene(task: str) -> "mujoco.MjModel":
+    """Compile the scene with gravity compensation on the arm.
+
+    Without it the soft weld lets the arm sag under gravity: the hand sits 3 mm from its
+    command at rest and drops 7 mm at the workspace corners, which would put the fingers on
+    the table. metaworld's XML cannot carry the attribute (it is included unchanged), so it is
+    set through MjSpec before compiling.
+    """
+    scene = mujoco.MjSpec.from_string(scene_xml(task))
+    pending = [scene.body("right_arm_base_link")]
+    while pending:
+        body = pending.pop()
+        body.gravcomp = 1.0
+        pending.extend(body.bodies)
+    for joint in ARM_JOINTS:
+        scene.joint(joint).damping = ARM_JOINT_DAMPING
+    return scene.compile()
+
+
+class MujocoBackend:
+    """The task's scene in MuJoCo (see the module docstring for every setting and why)."""
+
+    name = "mujoco"
+
+    def __init__(self, task: str, render: bool = True):
+        self.task = task
+        self.definition = spec.get_task(task)
+        self.model = compile_scene(task)
+        self.data = mujoco.MjData(self.model)
+        self._hand_body = self.model.body("hand").id
+        self._mocap = self.model.body("mocap").mocapid[0]
+        self._puck_bodies = {p: self.model.body(p).id for p in self.definition.pucks}
+        self._puck_qpos = {p: self.model.jnt_qposadr[self.model.joint(f"{p}_joint").id] for p in self.definition.pucks}
+        self._puck_qvel = {p: self.model.jnt_dofadr[self.model.joint(f"{p}_joint").id] for p in self.definition.pucks}
+        self._landmark_mocap = {
+            o: self.model.body(o).mocapid[0] for o in self.definition.objects if o not in spec.PUCKS
+        }
+        self._hand_geoms = self._collision_geoms_below("right_hand")
+        self._set_hand_friction()
+        self._arm_rest_qpos, self.hand_height = self._calibrate_hand()
+        self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        self._scene_option = mujoco.MjvOption()
+        self._render_enabled = render
+        if render:
+            self._renderer(spec.CAMERA.width, spec.CAMERA.height)  # create once, up front
+        self._closed = False
+
+    # -- construction helpers ---------------------------------------------------------------
+    def _collision_geoms_below(self, body_name: str) -> list[int]:
+        root = self.model.body(body_name).id
+        geoms = []
+        for g in range(self.model.ngeom):
+            body = self.model.geom_bodyid[g]
+            while body not in (root, 0):
+                body = self.model.body_parentid[body]
+            if body == root and (self.model.geom_contype[g] or self.model.geom_conaffinity[g]):
+                geoms.append(g)
+        return geoms
+
+    def _set_hand_friction(self) -> None:
+        for g in self._hand_geoms:
+            self.model.geom_friction[g, 0] = spec.HAND_PUCK_FRICTION
+
+    def _lowest_hand_point(self) -> float:
+        """Lowest z over the hand's collision geoms (boxes exactly, other shapes by bounding box)."""
+        lowest = np.inf
+        for g in self._hand_geoms:
+            center = self.data.geom_xpos[g]
+            rot = self.data.geom_xmat[g].reshape(3, 3)
+            if self.model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
+                half = self.model.geom_size[g]
+                extent = np.abs(rot[2]) @ half
+            else:
+                aabb = self.model.geom_aabb[g]  # local centre (3) then half sizes (3)
+                center = center + rot @ aabb[:3]
+                extent = np.abs(rot[2]) @ aabb[3:]
+            lowest = min(lowest, center[2] - extent)
+        return float(lowest)
+
+    def _settle_hand(self, xy, z: float, seconds: float) -> None:
+        self.data.mocap_pos[self._mocap] = [xy[0], xy[1], z]
+        self.data.mocap_quat[self._mocap] = HAND_QUAT
+        self.data.ctrl[:] = FINGERS_CLOSED
+        for _ in range(int(round(seconds / TIMESTEP))):
+            mujoco.mj_step(self.model, self.data)
+
+    def _calibrate_hand(self) -> tuple[np.ndarray, float]:
+        """Mocap z that puts the closed gripper's lowest point HAND_CLEARANCE above the table,
+        and the arm's joint configuration there (the start of every reset)."""
+        centre = [(spec.HAND_WORKSPACE.x_min + spec.HAND_WORKSPACE.x_max) / 2,
+                  (spec.HAND_WORKSPACE.y_min + spec.HAND_WORKSPACE.y_max) / 2]
+        self.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+        z = 0.15
+        mujoco.mj_resetData(self.model, self.data)
+        for _ in range(3):
+            self._settle_hand(centre, z, 1.5)
+            z += spec.TABLE_TOP_Z + spec.HAND_CLEARANCE - self._lowest_hand_point()
+        self._settle_hand(centre, z, 1.5)
+        self.model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+        return self.data.qpos.copy(), float(z)
+
+    def _renderer(self, width: int, height: int):
+        key = (width, height)
+        if key not in self._renderers:
+            # Offscreen buffer must hold the largest image asked for.
+            self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, width)
+            self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, height)
+            try:
+                renderer = mujoco.Renderer(self.model, height=height, width=width)
+            except Exception as exc:  # GL missing or misconfigured
+                raise BackendUnavailable(
+                    f"MuJoCo cannot render with MUJOCO_GL={os.environ.get('MUJOCO_GL')!r} ({exc}); "
+                    "headless machines need EGL (MUJOCO_GL=egl) or OSMesa (MUJOCO_GL=osmesa, Debian package "
+                    "libosmesa6, PYOPENGL_PLATFORM=osmesa); or build the env with include_image=False"
+                ) from exc
+            renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+            renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+            self._renderers[key] = renderer
+        return self._renderers[key]
+
+    # -- Backend protocol -------------------------------------------------------------------
+    def set_layout(self, layout: Layout) -> None:
+        if layout.task != self.task:
+            raise ValueError(f"a {layout.task!r} layout cannot be set on a {self.task!r} backend")
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:] = self._arm_rest_qpos
+        # Bring the arm to the layout's hand position with contacts off, so it cannot sweep
+        # anything on its way; the pucks are placed afterwards.
+        self.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+        try:
+            self._settle_hand(layout.hand, self.hand_height, SETTLE_SECONDS)
+        finally:
+            self.model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+        self.data.qvel[:] = 0.0
+        self.data.qacc_warmstart[:] = 0.0
+        for puck in self.definition.pucks:
+            x, y = layout.position(puck)
+            adr = self._puck_qpos[puck]
+            self.data.qpos[adr : adr + 7] = [x, y, spec.puck_rest_height(), 1.0, 0.0, 0.0, 0.0]
+        for obj, mocap in self._landmark_mocap.items():
+            x, y = layout.position(obj)
+            self.data.mocap_pos[mocap] = [x, y, spec.TABLE_TOP_Z + spec.LANDMARK_THICKNESS / 2]
+        self.data.time = 0.0
+        mujoco.mj_forward(self.model, self.data)
+
+    def step(self, hand_target_xy) -> None:
+        self.data.mocap_pos[self._mocap] = [hand_target_xy[0], hand_target_xy[1], self.hand_height]
+        mujoco.mj_step(self.model, self.data, nstep=SUBSTEPS)
+
+    def state(self) -> PhysicalState:
+        positions = {"hand": self.data.xpos[self._hand_body, :2].copy()}
+        heights, tilts = {}, {}
+        for puck, body in self._puck_bodies.items():
+            positions[puck] = self.data.xpos[body, :2].copy()
+            heights[puck] = float(self.data.xpos[body, 2])
+            tilts[puck] = float(np.arccos(np.clip(self.data.xmat[body, 8], -1.0, 1.0)))
+        for obj, mocap in self._landmark_mocap.items():
+            positions[obj] = self.data.mocap_pos[mocap, :2].copy()
+        return PhysicalState(positions, heights, tilts, float(self.data.xpos[self._hand_body, 2]))
+
+    def render(self, width: int | None = None, height: int | None = None) -> np.ndarray:
+        if not self._render_enabled:
+            raise RuntimeError("this backend was built with render=False")
+        width, height = require_render_size(width, height)
+        renderer = self._renderer(width, height)
+        renderer.update_scene(self.data, camera="spec_camera", scene_option=self._scene_option)
+        return renderer.render()
+
+    def describe(self) -> dict:
+        return {
+            "engine": "mujoco",
+            "version": mujoco.__version__,
+            "robot": "Rethink Sawyer, metaworld assets (xyz_base.xml)",
+            "metaworld_assets": str(metaworld_assets()),
+            "dt": TIMESTEP,
+            "substeps": SUBSTEPS,
+            "step_seconds": TIMESTEP * SUBSTEPS,
+            "solver": SOLVER,
+            "iterations": ITERATIONS,
+            "cone": "elliptic",
+            "multiccd": True,
+            "control": "mocap weld (solref 0.02 1, torquescale 5), arm gravity-compensated",
+            "arm_joint_damping": ARM_JOINT_DAMPING,
+            "hand_height": self.hand_height,
+            "friction_rule": "max of the pair",
+            "friction": {
+                "table": spec.PUCK_TABLE_FRICTION,
+                "puck": min(spec.PUCK_TABLE_FRICTION, spec.HAND_PUCK_FRICTION),
+                "hand": spec.HAND_PUCK_FRICTION,
+                "effective_puck_table": spec.PUCK_TABLE_FRICTION,
+                "effective_hand_puck": spec.HAND_PUCK_FRICTION,
+            },
+            "render": {"shadowsize": 0, "offsamples": 0, "shadows": False, "reflections": False,
+                       "gl": os.environ.get("MUJOCO_GL")},
+        }
+
+    def close(self) -> None:
+        if getattr(self, "_closed", True):
+            return
+        for renderer in self._renderers.values():
+            renderer.close()
+        self._renderers.clear()
+        self._closed = True
+
+    def __del__(self):  # pragma: no cover - best effort
+        try:
+            self.close()
+        except Exception:
+            pass
