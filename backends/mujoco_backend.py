@@ -32,7 +32,9 @@ Rendering
 
 from __future__ import annotations
 
+import atexit
 import os
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -171,6 +173,19 @@ def compile_scene(task: str) -> "mujoco.MjModel":
     return scene.compile()
 
 
+#: Backends still open, closed before interpreter teardown: a GL context freed after EGL's
+#: own teardown raises noisy EGLErrors from mujoco.Renderer.__del__. The hook is registered
+#: after the first renderer exists, so (atexit being last-in first-out) it runs before the
+#: exit hook that mujoco's GL module registers when it is first imported.
+_OPEN_BACKENDS: "weakref.WeakSet[MujocoBackend]" = weakref.WeakSet()
+_exit_hook_registered = False
+
+
+def _close_open_backends() -> None:
+    for backend in list(_OPEN_BACKENDS):
+        backend.close()
+
+
 class MujocoBackend:
     """The task's scene in MuJoCo (see the module docstring for every setting and why)."""
 
@@ -198,6 +213,7 @@ class MujocoBackend:
         if render:
             self._renderer(spec.CAMERA.width, spec.CAMERA.height)  # create once, up front
         self._closed = False
+        _OPEN_BACKENDS.add(self)
 
     # -- construction helpers ---------------------------------------------------------------
     def _collision_geoms_below(self, body_name: str) -> list[int]:
@@ -267,6 +283,10 @@ class MujocoBackend:
                     "headless machines need EGL (MUJOCO_GL=egl) or OSMesa (MUJOCO_GL=osmesa, Debian package "
                     "libosmesa6, PYOPENGL_PLATFORM=osmesa); or build the env with include_image=False"
                 ) from exc
+            global _exit_hook_registered
+            if not _exit_hook_registered:
+                atexit.register(_close_open_backends)
+                _exit_hook_registered = True
             renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
             renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
             self._renderers[key] = renderer
