@@ -1,0 +1,5 @@
+import sys
+
+from ifig_bench.cli import main
+
+sys.exit(main())

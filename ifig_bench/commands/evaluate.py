@@ -1,0 +1,70 @@
+"""``evaluate``: run a reference policy on a task's fixed evaluation set and print its score."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import gymnasium as gym
+from rich.console import Console
+from rich.table import Table
+
+from ifig_bench.commands.common import add_backend_argument, add_task_argument
+from ifig_bench.env import ENV_ID
+from ifig_bench.evaluation import evaluate
+from ifig_bench.reference_policies import make_reference_policy
+
+REFERENCE_METHODS = ("oracle", "still")
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "evaluate",
+        help="score a reference policy (oracle, still) on the fixed evaluation set",
+        description="Run a reference policy on the task's fixed evaluation set (100 layouts and instructions) "
+        "and print mean final error (cm) and success rate (%%).",
+    )
+    add_backend_argument(parser, allow_all=True)
+    add_task_argument(parser, allow_both=True, default="both")
+    parser.add_argument("--method", choices=REFERENCE_METHODS, default="oracle", help="policy (default oracle)")
+    parser.add_argument("--episodes", type=_positive_int, default=None, help="only the first N episodes (default: all 100)")
+    parser.add_argument("--json", action="store_true", help="print JSON (error_cm, success_rate, per-episode records)")
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    parser.set_defaults(func=run)
+
+
+def _positive_int(value: str) -> int:
+    try:
+        number = int(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value!r}") from None
+    if number <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value!r}")
+    return number
+
+
+def run(args) -> int:
+    results = []
+    for backend in args.backend:
+        for task in args.task:
+            env = gym.make(ENV_ID, task=task, backend=backend, include_image=False)
+            try:
+                results.append(
+                    evaluate(
+                        env, make_reference_policy(args.method, task), task=task, backend=backend,
+                        method=args.method, limit=args.episodes, progress=not args.no_progress,
+                    )
+                )
+            finally:
+                env.close()
+    if args.json:
+        payload = [r.to_dict() for r in results]
+        print(json.dumps(payload[0] if len(payload) == 1 else payload, indent=1))
+        return 0
+    table = Table(title=f"{args.method} on the fixed evaluation set")
+    for column in ("task", "backend", "episodes", "error (cm)", "success (%)", "physics faults"):
+        table.add_column(column, justify="right" if column not in ("task", "backend") else "left")
+    for r in results:
+        table.add_row(r.task, r.backend, str(len(r.episodes)), f"{r.error_cm:.2f}", f"{r.success_rate:.1f}", str(r.physics_faults))
+    Console().print(table)
+    return 0
