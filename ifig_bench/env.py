@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
+import time
+
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
@@ -62,6 +64,9 @@ class PuckArrangementEnv(gym.Env):
     ``goals`` (xy per scored object), ``error_cm`` (mean distance, cm), ``instruction`` (text),
     ``physics_fault`` (bool) and ``physics_fault_reason`` (str or None), ``step``.
 
+    **Timing** ``env.unwrapped.timing``: cumulative seconds in the engine's physics (``physics_s``)
+    and renderer (``render_s``), and counts of steps and resets, since construction.
+
     **Arguments**
         task: "single" (blue puck and landmark, 15 instructions) or "multi" (blue and green
             pucks, 22 instructions).
@@ -110,6 +115,9 @@ class PuckArrangementEnv(gym.Env):
         self._command = np.zeros(2)
         self._encoding = np.zeros(encoding_dim(self.task), np.float32)
         self._steps = 0
+        #: Cumulative wall-clock seconds spent in the engine since construction, so a trainer can
+        #: split its time between simulation, rendering and learning.
+        self.timing = {"physics_s": 0.0, "render_s": 0.0, "steps": 0, "resets": 0}
 
     # -- gymnasium API ------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -140,8 +148,11 @@ class PuckArrangementEnv(gym.Env):
         self._encoding = encode(instruction, self.task)
         self._command = np.array(layout.hand, dtype=np.float64)
         self._steps = 0
+        started = time.perf_counter()
         self.backend.set_layout(layout)
         physical = self.backend.state()
+        self.timing["physics_s"] += time.perf_counter() - started
+        self.timing["resets"] += 1
         return self._observation(physical), self._info(physical, distances(physical.positions, self.goals), None)
 
     def step(self, action):
@@ -154,10 +165,13 @@ class PuckArrangementEnv(gym.Env):
             raise ValueError(f"action {a.tolist()} is not finite; expected {spec.ACTION_DIM} finite numbers in [-1, 1]")
         a = np.clip(a, -1.0, 1.0)
         self._command = spec.HAND_WORKSPACE.clip(self._command + spec.ACTION_SCALE * a)
+        started = time.perf_counter()
         self.backend.step(self._command)
+        physical = self.backend.state()
+        self.timing["physics_s"] += time.perf_counter() - started
+        self.timing["steps"] += 1
         self._steps += 1
 
-        physical = self.backend.state()
         fault = physical.fault()
         if fault:  # truncate, never crash; the reward is the last finite one we can compute
             finite = all(np.all(np.isfinite(v)) for v in physical.positions.values())
@@ -193,7 +207,9 @@ class PuckArrangementEnv(gym.Env):
             state = np.clip(np.nan_to_num(state, nan=0.0), -STATE_BOUND, STATE_BOUND)
         obs = {"state": state.astype(np.float32), "instruction": self._encoding.copy()}
         if self.include_image:
+            started = time.perf_counter()
             obs = {"image": self.backend.render(), **obs}
+            self.timing["render_s"] += time.perf_counter() - started
         return obs
 
     def _info(self, physical, dist: dict[str, float], fault: str | None) -> dict[str, Any]:
