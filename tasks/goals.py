@@ -67,12 +67,6 @@ def infeasibility(instruction: InstructionLike, layout: Layout) -> str | None:
             gap = float(np.linalg.norm(ga - gb))
             if gap < spec.MIN_OBJECT_SEPARATION - 1e-9:
                 return f"{a} and {b} goals are {gap:.3f} m apart (needs {spec.MIN_OBJECT_SEPARATION} m)"
-    travel = float(np.linalg.norm(goal_map[instr.moved_object] - layout.position(instr.moved_object)))
-    if travel < spec.MIN_GOAL_TRAVEL:
-        return (
-            f"the {instr.moved_object} starts {travel:.3f} m from its goal, nearly done already "
-            f"(needs at least {spec.MIN_GOAL_TRAVEL} m to travel)"
-        )
     if instr.relation == "NEAR":
         start = layout.position(instr.moved_object)
         gap = float(np.linalg.norm(start - layout.position(instr.reference_object)))
@@ -81,6 +75,12 @@ def infeasibility(instruction: InstructionLike, layout: Layout) -> str | None:
                 f"NEAR needs the {instr.moved_object} puck to start more than "
                 f"{spec.GOAL_DISTANCE + spec.NEAR_MARGIN:.2f} m from {instr.reference_object} (it is {gap:.3f} m)"
             )
+    travel = float(np.linalg.norm(goal_map[instr.moved_object] - layout.position(instr.moved_object)))
+    if travel <= spec.MIN_GOAL_TRAVEL:
+        return (
+            f"the {instr.moved_object} starts {travel:.3f} m from its goal, nearly done already "
+            f"(needs more than {spec.MIN_GOAL_TRAVEL} m to travel)"
+        )
     return None
 
 

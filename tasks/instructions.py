@@ -103,7 +103,12 @@ def parse_instruction(value: InstructionLike, task: str) -> Instruction:
     if isinstance(value, Instruction):
         candidate = value
     else:
-        tokens = value.split() if isinstance(value, str) else list(value)
+        if isinstance(value, str):
+            tokens = value.split()
+        elif isinstance(value, (list, tuple)):
+            tokens = list(value)
+        else:
+            raise ValueError(_not_allowed(value, task, allowed))
         if len(tokens) != 3 or not all(isinstance(t, str) for t in tokens):
             raise ValueError(_not_allowed(value, task, allowed))
         candidate = Instruction(*(t.upper() for t in tokens))

@@ -28,8 +28,9 @@ VERSION_HISTORY: tuple[tuple[str, str], ...] = (
         "BLUE). Added two physical feasibility rules every task needs: puck goals at least "
         "MIN_OBJECT_SEPARATION apart (two pucks cannot share a place) and an arm goal at least "
         "HAND_PUCK_CLEARANCE from every puck (the hand cannot stand inside a puck), and the "
-        "instructed entity's goal at least MIN_GOAL_TRAVEL from its start (v1.0 offered e.g. BLUE WEST "
-        "LANDMARK with the puck 1.4 mm from its goal: Still scored a success). Hand workspace "
+        "instructed entity's goal more than MIN_GOAL_TRAVEL (= NEAR_MARGIN, the spec's own NEAR rule "
+        "generalised) from its start (v1.0 offered e.g. BLUE WEST LANDMARK with the puck 1.4 mm from "
+        "its goal: Still scored a success). Hand workspace "
         "y_max 0.80 -> 0.78: at (+-0.24, 0.80) and the spec's hand height metaworld's Sawyer stops "
         "2.7 mm short of its command and rises 1.6 mm (the arm is at full reach); at 0.78 it tracks.",
     ),
@@ -116,11 +117,11 @@ HAND_PUCK_CLEARANCE = 0.08
 # --- Goals ---------------------------------------------------------------------------------
 #: D in TASK_SPEC (tunable): how far "NORTH of", "NEAR", "AWAY" and self-moves reach.
 GOAL_DISTANCE = 0.10
-#: An instruction is offered only if it moves its entity at least this far: one whose goal
-#: is already within reach of success at reset would score "do nothing" as a success.
-MIN_GOAL_TRAVEL = 0.05  # twice SUCCESS_THRESHOLD
 #: NEAR is offered only when the puck starts farther than GOAL_DISTANCE + this from R.
 NEAR_MARGIN = 0.03
+#: Spec 1.1 generalises the NEAR rule: every instruction must move its entity more than this.
+#: Above SUCCESS_THRESHOLD, so "do nothing" never starts as a success.
+MIN_GOAL_TRAVEL = NEAR_MARGIN
 
 # --- Success -------------------------------------------------------------------------------
 SUCCESS_THRESHOLD = 0.025
