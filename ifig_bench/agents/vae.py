@@ -1,0 +1,165 @@
+"""The beta-VAE state representation of IFIG (TASK_SPEC "Agents": latent 6, encoder convs
+kernels 5/3/3, filters 16/32/64, strides 3/2/2, then two fully connected layers; decoder mirrors it).
+
+Hand-written because stable-baselines3 has no generative models. The layout follows the
+Skew-Fit reference (rlkit's 48-px ConvVAE): the two fully connected layers are the heads that
+map the 3x3x64 conv features to the latent mean and log-variance; the decoder maps z back to
+3x3x64 with one fully connected layer and mirrors the convs with transposed convs
+(64->32->16->3, kernels 3/3/6, strides 2/2/3), 48x48 out. The encoding of an image is the
+encoder mean (``encode``). Images are uint8 HxWx3 in, floats in [0, 1] inside.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+IMAGE_SIZE = 48
+
+
+@dataclass(frozen=True)
+class VAEConfig:
+    """Architecture and loss of the beta-VAE (TASK_SPEC "Agents", IFIG)."""
+
+    #: Latent dimension (TASK_SPEC: 6).
+    latent_dim: int = 6
+    #: Weight of the KL term. TASK_SPEC gives none; 20 is Skew-Fit's value for its 48-px pusher.
+    beta: float = 20.0
+    #: Adam learning rate of VAE training (rlkit's Skew-Fit default, 1e-3).
+    learning_rate: float = 1e-3
+    #: Minibatch size of VAE training (TASK_SPEC: batch 64).
+    batch_size: int = 64
+
+
+class BetaVAE(nn.Module):
+    def __init__(self, config: VAEConfig = VAEConfig()):
+        super().__init__()
+        self.config = config
+        self.encoder = nn.Sequential(
+            nn.Conv2d(3, 16, 5, stride=3), nn.ReLU(),   # 48 -> 15
+            nn.Conv2d(16, 32, 3, stride=2), nn.ReLU(),  # 15 -> 7
+            nn.Conv2d(32, 64, 3, stride=2), nn.ReLU(),  # 7 -> 3
+            nn.Flatten(),
+        )
+        features = 64 * 3 * 3
+        self.fc_mean = nn.Linear(features, config.latent_dim)
+        self.fc_logvar = nn.Linear(features, config.latent_dim)
+        self.fc_decode = nn.Linear(config.latent_dim, features)
+        self.decoder = nn.Sequential(
+            nn.ReLU(), nn.Unflatten(1, (64, 3, 3)),
+            nn.ConvTranspose2d(64, 32, 3, stride=2), nn.ReLU(),  # 3 -> 7
+            nn.ConvTranspose2d(32, 16, 3, stride=2), nn.ReLU(),  # 7 -> 15
+            nn.ConvTranspose2d(16, 3, 6, stride=3),              # 15 -> 48
+        )
+
+    # -- tensors ---------------------------------------------------------------------------
+    @staticmethod
+    def to_tensor(images) -> torch.Tensor:
+        """uint8 (N, 48, 48, 3) or (48, 48, 3) -> float (N, 3, 48, 48) in [0, 1]."""
+        x = torch.as_tensor(np.asarray(images))
+        if x.ndim == 3:
+            x = x.unsqueeze(0)
+        if x.shape[1:] != (IMAGE_SIZE, IMAGE_SIZE, 3):
+            raise ValueError(f"images must be (N, {IMAGE_SIZE}, {IMAGE_SIZE}, 3) uint8, got {tuple(x.shape)}")
+        return x.permute(0, 3, 1, 2).float() / 255.0
+
+    def encode_tensor(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        h = self.encoder(x)
+        return self.fc_mean(h), self.fc_logvar(h).clamp(-10.0, 10.0)
+
+    def decode_tensor(self, z: torch.Tensor) -> torch.Tensor:
+        return torch.sigmoid(self.decoder(self.fc_decode(z)))
+
+    def forward(self, x: torch.Tensor):
+        mean, logvar = self.encode_tensor(x)
+        z = mean + torch.randn_like(mean) * torch.exp(0.5 * logvar)
+        return self.decode_tensor(z), mean, logvar
+
+    def loss(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
+        """beta-VAE loss per image: Gaussian-decoder reconstruction (summed squared error over
+        pixels, as rlkit's mean-times-size) + beta * KL(q(z|x) || N(0, I))."""
+        recon, mean, logvar = self(x)
+        reconstruction = F.mse_loss(recon, x, reduction="none").flatten(1).sum(1).mean()
+        kl = (-0.5 * (1 + logvar - mean.pow(2) - logvar.exp()).sum(1)).mean()
+        return {"loss": reconstruction + self.config.beta * kl, "reconstruction": reconstruction, "kl": kl}
+
+    # -- numpy conveniences for wrappers and policies ----------------------------------------
+    @torch.no_grad()
+    def encode(self, images, batch_size: int = 512) -> np.ndarray:
+        """z = encoder mean, (N, latent) float32 (or (latent,) for one image)."""
+        single = np.asarray(images).ndim == 3
+        x = self.to_tensor(images)
+        out = [self.encode_tensor(x[i : i + batch_size])[0] for i in range(0, len(x), batch_size)]
+        z = torch.cat(out).numpy().astype(np.float32)
+        return z[0] if single else z
+
+    @torch.no_grad()
+    def decode(self, z) -> np.ndarray:
+        """Latents (N, latent) -> uint8 images (N, 48, 48, 3)."""
+        zt = torch.as_tensor(np.atleast_2d(np.asarray(z, dtype=np.float32)))
+        x = self.decode_tensor(zt).permute(0, 2, 3, 1).numpy()
+        return np.clip(np.round(x * 255.0), 0, 255).astype(np.uint8)
+
+    def save(self, path, extra: dict | None = None) -> None:
+        """Write the weights and config (atomically: temp file, then os.replace)."""
+        from ifig_bench.run_dir import atomic_torch_save
+
+        atomic_torch_save({"config": asdict(self.config), "state_dict": self.state_dict(), "extra": extra or {}}, path)
+
+    @classmethod
+    def load(cls, path) -> tuple["BetaVAE", dict]:
+        payload = torch.load(path, map_location="cpu", weights_only=False)
+        vae = cls(VAEConfig(**payload["config"]))
+        vae.load_state_dict(payload["state_dict"])
+        vae.eval()
+        return vae, payload.get("extra", {})
+
+
+class NonFiniteLoss(RuntimeError):
+    """A training loss became NaN or infinite: the run stops rather than report garbage."""
+
+
+def train_vae(vae: BetaVAE, images: np.ndarray, updates: int, rng: np.random.Generator, *,
+              weights: np.ndarray | None = None, optimizer: torch.optim.Optimizer | None = None,
+              on_update=None) -> torch.optim.Optimizer:
+    """``updates`` Adam steps on minibatches drawn from ``images`` (uniformly, or by ``weights``,
+    Skew-Fit's skewed distribution). ``on_update(k, losses)`` is called after each step with floats.
+    Raises NonFiniteLoss on a NaN/inf loss."""
+    if optimizer is None:
+        optimizer = torch.optim.Adam(vae.parameters(), lr=vae.config.learning_rate)
+    p = None if weights is None else np.asarray(weights, dtype=np.float64) / np.sum(weights)
+    vae.train()
+    for k in range(updates):
+        idx = rng.choice(len(images), size=min(vae.config.batch_size, len(images)), replace=p is not None or len(images) < vae.config.batch_size, p=p)
+        losses = vae.loss(vae.to_tensor(images[idx]))
+        if not torch.isfinite(losses["loss"]):
+            raise NonFiniteLoss(f"VAE loss became {losses['loss'].item()} at update {k} "
+                                f"(reconstruction {losses['reconstruction'].item()}, kl {losses['kl'].item()})")
+        optimizer.zero_grad()
+        losses["loss"].backward()
+        optimizer.step()
+        if on_update is not None:
+            on_update(k, {name: float(v.item()) for name, v in losses.items()})
+    vae.eval()
+    return optimizer
+
+
+@torch.no_grad()
+def reconstruction_error(vae: BetaVAE, images: np.ndarray) -> float:
+    """Mean per-image summed squared error of the deterministic (z = mean) reconstruction."""
+    x = vae.to_tensor(images)
+    recon = vae.decode_tensor(vae.encode_tensor(x)[0])
+    return float(F.mse_loss(recon, x, reduction="none").flatten(1).sum(1).mean())
+
+
+def latent_bounds(latents: np.ndarray, quantile: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
+    """Per-dimension range of the latents seen in data (``quantile`` trimmed at each end, then
+    widened by 10 %): the box the meta-controller's goals live in."""
+    low = np.quantile(latents, quantile, axis=0)
+    high = np.quantile(latents, 1 - quantile, axis=0)
+    margin = 0.1 * np.maximum(high - low, 1e-3)
+    return (low - margin).astype(np.float32), (high + margin).astype(np.float32)

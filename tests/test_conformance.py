@@ -1,0 +1,258 @@
+"""One conformance suite for every registered backend, on the real engines.
+
+A backend added to ``backends.registry`` inherits every test here with no edit. MuJoCo is
+the reference: where a figure is compared across engines, it is compared with MuJoCo's.
+Measured figures are printed side by side at the end of the run (see conftest.py).
+"""
+
+from __future__ import annotations
+
+import gc
+import resource
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import ifig_bench  # noqa: F401  (registers the env)
+from backends.registry import available_backends, make_backend
+from ifig_bench.env import ENV_ID
+from ifig_bench.evaluation import evaluate
+from ifig_bench.reference_policies import make_reference_policy
+from tasks import spec
+from tasks.evaluation_set import evaluation_set
+from tasks.layout import Layout
+
+BACKENDS = available_backends()
+REFERENCE = "mujoco"
+
+#: Layouts with the arm parked South-East, clear of the objects, so nothing is occluded.
+OPEN_LAYOUTS = {
+    "single": {"hand": [0.22, 0.42], "blue": [-0.10, 0.66], "landmark": [0.08, 0.68]},
+    "multi": {"hand": [0.22, 0.42], "blue": [-0.12, 0.62], "green": [0.10, 0.68]},
+}
+
+
+@pytest.fixture(scope="module", params=BACKENDS)
+def backend_name(request):
+    return request.param
+
+
+def _make(backend: str, task: str, include_image: bool = False):
+    return gym.make(ENV_ID, task=task, backend=backend, include_image=include_image)
+
+
+@pytest.mark.parametrize("task", ["single", "multi"])
+def test_explicit_layout_is_placed_within_1mm(backend_name, task, report):
+    env = _make(backend_name, task)
+    try:
+        worst = 0.0
+        for episode in evaluation_set(task)[:5]:
+            observation, _ = env.reset(options=episode.reset_options())
+            expected = episode.layout.state_vector()
+            worst = max(worst, float(np.max(np.abs(observation["state"] - expected))))
+        report(backend_name, f"layout error {task} (mm)", 1000 * worst)
+        assert worst <= 0.001
+    finally:
+        env.close()
+
+
+def test_pucks_rest_at_the_spec_height_and_stay(backend_name, report):
+    backend = make_backend(backend_name, "multi", render=False)
+    try:
+        layout = Layout.from_positions("multi", OPEN_LAYOUTS["multi"])
+        backend.set_layout(layout)
+        for _ in range(10):
+            backend.step(np.array(layout.hand))
+        state = backend.state()
+        sink = max(abs(z - spec.puck_rest_height()) for z in state.puck_heights.values())
+        drift = max(np.linalg.norm(state.positions[p] - layout.position(p)) for p in ("blue", "green"))
+        report(backend_name, "puck rest height error (mm)", 1000 * sink)
+        assert sink <= 0.001, f"pucks rest {sink * 1000:.2f} mm off {spec.puck_rest_height()} m"
+        assert drift <= 0.001, f"resting pucks drifted {drift * 1000:.2f} mm"
+        assert max(state.puck_tilts.values()) < 0.01
+        assert state.fault() is None
+    finally:
+        backend.close()
+
+
+def test_hand_tracks_commanded_moves_within_tolerance(backend_name, report):
+    """2 cm moves in eight directions from several places in free space (objects far away)."""
+    backend = make_backend(backend_name, "single", render=False)
+    try:
+        layout = Layout.from_positions("single", {"hand": [0.0, 0.56], "blue": [-0.17, 0.70], "landmark": [0.17, 0.70]})
+        worst = 0.0
+        starts = [(0.0, 0.56), (-0.20, 0.44), (0.20, 0.44), (-0.20, 0.74), (0.20, 0.74)]
+        directions = [(np.cos(a), np.sin(a)) for a in np.linspace(0, 2 * np.pi, 8, endpoint=False)]
+        for start in starts:
+            backend.set_layout(layout)
+            command = np.array(layout.hand)
+            for _ in range(40):  # walk to the start in 2 cm steps
+                command = command + np.clip(np.array(start) - command, -spec.ACTION_SCALE, spec.ACTION_SCALE)
+                backend.step(command)
+            for direction in directions:
+                target = spec.HAND_WORKSPACE.clip(command + spec.ACTION_SCALE * np.array(direction))
+                backend.step(target)
+                worst = max(worst, float(np.linalg.norm(backend.state().positions["hand"] - target)))
+                command = target
+        report(backend_name, "hand tracking error (mm)", 1000 * worst)
+        assert worst <= spec.HAND_TRACKING_TOLERANCE
+    finally:
+        backend.close()
+
+
+def _straight_push(backend_name: str) -> np.ndarray:
+    """Hand 0.1 m West of the blue puck, commanded 10 steps East at full speed: puck displacement."""
+    env = _make(backend_name, "multi")
+    try:
+        layout = {"hand": [-0.14, 0.58], "blue": [-0.04, 0.58], "green": [0.12, 0.70]}
+        observation, _ = env.reset(options={"layout": layout, "instruction": "BLUE EAST SELF"})
+        start = observation["state"][2:4].copy()
+        for _ in range(10):
+            observation, *_ = env.step(np.array([1.0, 0.0]))
+        for _ in range(10):  # let the puck come to rest
+            observation, *_ = env.step(np.array([-1.0, 0.0]))
+        return observation["state"][2:4] - start
+    finally:
+        env.close()
+
+
+@pytest.fixture(scope="module")
+def reference_push():
+    return _straight_push(REFERENCE)
+
+
+def test_straight_push_moves_the_puck_like_the_reference(backend_name, reference_push, report):
+    displacement = _straight_push(backend_name)
+    report(backend_name, "straight push dx (cm)", 100 * displacement[0])
+    report(backend_name, "straight push dy (cm)", 100 * displacement[1])
+    # The hand travels 0.2 m and meets the puck after about 0.044 m, so a pushed puck moves
+    # East by roughly 0.15 m, plus a few mm of sliding. Every engine must push it East...
+    assert displacement[0] > 0.10, f"puck moved only {displacement[0]:.3f} m East"
+    assert abs(displacement[1]) < 0.01, f"puck veered {displacement[1]:.3f} m sideways"
+    # ...and as far as MuJoCo within 2 cm: hand footprints differ by a few mm between the
+    # engines' grippers and post-contact sliding by a few more; 2 cm is ~13 % of the push.
+    assert abs(displacement[0] - reference_push[0]) < 0.02
+
+
+def _centroids(image: np.ndarray) -> dict[str, np.ndarray]:
+    pixels = image.astype(int)
+    r, g, b = pixels[..., 0], pixels[..., 1], pixels[..., 2]
+    masks = {
+        "blue": (b > 120) & (r < 80) & (g < 80),
+        "green": (g > 120) & (r < 80) & (b < 80),
+        "landmark": (r < 40) & (g < 40) & (b < 40),
+    }
+    centroids = {}
+    for name, mask in masks.items():
+        rows, cols = np.nonzero(mask)
+        if len(rows) >= 5:
+            centroids[name] = np.array([cols.mean() + 0.5, rows.mean() + 0.5])
+    return centroids
+
+
+@pytest.fixture(scope="module")
+def reference_images():
+    images = {}
+    for task, positions in OPEN_LAYOUTS.items():
+        backend = make_backend(REFERENCE, task, render=True)
+        try:
+            backend.set_layout(Layout.from_positions(task, positions))
+            images[task] = backend.render()
+        finally:
+            backend.close()
+    return images
+
+
+@pytest.mark.parametrize("task", ["single", "multi"])
+def test_same_layout_renders_the_same_picture(backend_name, task, reference_images, report):
+    backend = make_backend(backend_name, task, render=True)
+    try:
+        layout = Layout.from_positions(task, OPEN_LAYOUTS[task])
+        backend.set_layout(layout)
+        image = backend.render()
+    finally:
+        backend.close()
+    assert image.shape == (spec.CAMERA.height, spec.CAMERA.width, 3) and image.dtype == np.uint8
+    ours, reference = _centroids(image), _centroids(reference_images[task])
+    for obj in spec.get_task(task).objects:
+        assert obj in ours, f"{obj} not visible in the {backend_name} image"
+        gap = float(np.linalg.norm(ours[obj] - reference[obj]))
+        report(backend_name, f"{obj} centroid vs mujoco, {task} (px)", gap)
+        assert gap <= 1.5, f"{obj} centroid {ours[obj]} vs MuJoCo's {reference[obj]}"
+        # And both agree with the spec camera's pinhole projection of the object's top face.
+        top = spec.PUCK_HEIGHT if obj in spec.PUCKS else spec.LANDMARK_THICKNESS
+        projected = spec.project_to_pixels([[*layout.position(obj), top]])[0]
+        assert np.linalg.norm(ours[obj] - projected) <= 1.5
+
+
+@pytest.mark.parametrize("task", ["single", "multi"])
+def test_oracle_succeeds_on_the_evaluation_set(backend_name, task, report):
+    env = _make(backend_name, task)
+    try:
+        result = evaluate(env, make_reference_policy("oracle", task), task=task, backend=backend_name,
+                          method="oracle", progress=False)
+    finally:
+        env.close()
+    report(backend_name, f"oracle success {task} (%)", result.success_rate)
+    report(backend_name, f"oracle error {task} (cm)", result.error_cm)
+    assert len(result.episodes) == spec.EVAL_SET_SIZE
+    assert result.success_rate >= 80.0
+
+
+def _rollout(env, seed: int, steps: int = 30):
+    observation, _ = env.reset(seed=seed)
+    actions = np.random.default_rng(seed).uniform(-1, 1, (steps, 2))
+    states, images = [observation["state"]], [observation["image"]]
+    for action in actions:
+        observation, *_ = env.step(action)
+        states.append(observation["state"])
+        images.append(observation["image"])
+    return np.array(states), np.array(images)
+
+
+def test_same_seed_gives_an_identical_episode(backend_name):
+    env = _make(backend_name, "multi", include_image=True)
+    try:
+        first_states, first_images = _rollout(env, seed=11)
+        _rollout(env, seed=12)  # something else in between
+        second_states, second_images = _rollout(env, seed=11)
+    finally:
+        env.close()
+    np.testing.assert_array_equal(first_states, second_states)
+    np.testing.assert_array_equal(first_images, second_images)
+    assert np.abs(np.diff(first_states[:, :2], axis=0)).max() > 0  # the hand did move
+
+
+@pytest.mark.parametrize("task", ["single", "multi"])
+def test_gymnasium_env_checker_passes(backend_name, task):
+    env = _make(backend_name, task, include_image=True)
+    try:
+        check_env(env.unwrapped, skip_render_check=True)
+    finally:
+        env.close()
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * resource.getpagesize() / 2**20
+
+
+def test_make_close_cycles_do_not_leak(backend_name, report):
+    def cycle():
+        env = _make(backend_name, "single", include_image=True)
+        env.reset(seed=0)
+        env.step(np.zeros(2))
+        env.close()
+
+    for _ in range(3):  # warm caches and allocators
+        cycle()
+    gc.collect()
+    before = _rss_mb()
+    for _ in range(20):
+        cycle()
+    gc.collect()
+    growth = _rss_mb() - before
+    report(backend_name, "RSS growth over 20 make/close (MB)", growth)
+    assert growth < 8.0, f"RSS grew {growth:.1f} MB over 20 make/close cycles"
