@@ -1,0 +1,262 @@
+"""One run's directory ``runs/<task>/<backend>/<method>/seed<k>/``: paths, atomic writes,
+status, checkpoints and learning curves that survive a kill -9 at any moment.
+
+Every file is written to a temporary name in the same folder and moved into place with
+``os.replace`` (atomic on POSIX), so a reader (or a resumed run) sees the old file or the new
+one, never half of one. A checkpoint is a folder of files plus a pointer file written last: the
+pointer is the commit point, so a kill between the two leaves the previous checkpoint in force.
+
+Layout::
+
+    config.json            resolved config: task, backend, method, seed, preset, hyperparameters,
+                           library and engine versions
+    status.json            state (running / done / failed), current phase, completed phases, error
+    timings.json           per phase: wall-clock, env steps, simulation / rendering / learning seconds
+    curves/<phase>.csv     learning curves, one row per update or episode (step column first)
+    checkpoints/<phase>.json + checkpoints/<phase>-<step>/   last checkpoint of each phase
+    vae.pt, controller.zip, meta_controller.zip            trained models (IFIG)
+    evaluation.csv         one row per evaluation episode (index, instruction, error, success, ...)
+    metrics.json           final metrics on the fixed evaluation set
+    figures/*.png          VAE reconstructions, imagined goals (paper Figures 4 and 6)
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+
+def _tmp_path(path: Path) -> Path:
+    # keep the suffix: some writers (SB3's save) add one if it is missing
+    fd, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    return Path(name)
+
+
+def atomic_write_via(path, write: Callable[[Path], None]) -> None:
+    """Call ``write(temp_path)``, then move the temp file onto ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _tmp_path(path)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def atomic_write_text(path, text: str) -> None:
+    atomic_write_via(path, lambda tmp: tmp.write_text(text))
+
+
+def _json_default(value):
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def _finite_or_none(value):
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _finite_or_none(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite_or_none(v) for v in value]
+    return value
+
+
+def atomic_write_json(path, payload: Any) -> None:
+    """Strict JSON (NaN/inf become null) written atomically."""
+    atomic_write_text(path, json.dumps(_finite_or_none(payload), indent=1, default=_json_default, allow_nan=False) + "\n")
+
+
+def read_json(path, default=None):
+    path = Path(path)
+    if not path.exists():
+        return default
+    return json.loads(path.read_text())
+
+
+def atomic_torch_save(obj, path) -> None:
+    import torch
+
+    atomic_write_via(path, lambda tmp: torch.save(obj, tmp))
+
+
+def atomic_write_csv(path, rows: list[dict], fields: list[str] | None = None) -> None:
+    if fields is None:
+        fields = []
+        for row in rows:
+            fields.extend(k for k in row if k not in fields)
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=fields, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(path, buffer.getvalue())
+
+
+def read_csv(path) -> list[dict]:
+    path = Path(path)
+    if not path.exists():
+        return []
+    with path.open(newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+class CurveLog:
+    """A learning curve kept in memory and rewritten atomically on :meth:`flush`.
+
+    Rows carry a step column (``step_key``); on resume :meth:`truncate` drops every row past the
+    checkpoint's step, so work redone after a kill is logged once, and nothing before it is lost.
+    """
+
+    def __init__(self, path, step_key: str):
+        self.path = Path(path)
+        self.step_key = step_key
+        self.rows: list[dict] = read_csv(self.path)
+        self._dirty = False
+
+    def truncate(self, max_step: int | None) -> None:
+        """Keep rows with step <= max_step (None: drop all)."""
+        kept = [] if max_step is None else [r for r in self.rows if float(r[self.step_key]) <= max_step]
+        if len(kept) != len(self.rows) or not self.path.exists():
+            self.rows = kept
+            self._dirty = True
+            self.flush()
+
+    def append(self, row: dict) -> None:
+        if self.step_key not in row:
+            raise KeyError(f"curve row needs a {self.step_key!r} column: {row}")
+        self.rows.append(row)
+        self._dirty = True
+
+    def flush(self) -> None:
+        if self._dirty or not self.path.exists():
+            fields = [self.step_key] + [k for r in self.rows for k in r if k != self.step_key]
+            atomic_write_csv(self.path, self.rows, list(dict.fromkeys(fields)))
+            self._dirty = False
+
+    def column(self, key: str) -> list[float]:
+        return [float(r[key]) for r in self.rows if r.get(key) not in (None, "")]
+
+
+class RunDir:
+    """Paths and bookkeeping of one run."""
+
+    def __init__(self, runs_dir, task: str, backend: str, method: str, seed: int):
+        self.root = Path(runs_dir) / task / backend / method / f"seed{seed}"
+
+    # -- paths ---------------------------------------------------------------------------------
+    @property
+    def config_path(self) -> Path:
+        return self.root / "config.json"
+
+    @property
+    def status_path(self) -> Path:
+        return self.root / "status.json"
+
+    @property
+    def timings_path(self) -> Path:
+        return self.root / "timings.json"
+
+    @property
+    def metrics_path(self) -> Path:
+        return self.root / "metrics.json"
+
+    @property
+    def evaluation_path(self) -> Path:
+        return self.root / "evaluation.csv"
+
+    @property
+    def checkpoints(self) -> Path:
+        return self.root / "checkpoints"
+
+    @property
+    def figures(self) -> Path:
+        return self.root / "figures"
+
+    def curve(self, name: str, step_key: str) -> CurveLog:
+        return CurveLog(self.root / "curves" / f"{name}.csv", step_key)
+
+    def path(self, name: str) -> Path:
+        return self.root / name
+
+    # -- status ----------------------------------------------------------------------------------
+    def status(self) -> dict:
+        return read_json(self.status_path, default={"state": "new", "phase": None, "completed_phases": []})
+
+    def write_status(self, **changes) -> dict:
+        status = {**self.status(), **changes, "updated": time.strftime("%Y-%m-%dT%H:%M:%S")}
+        atomic_write_json(self.status_path, status)
+        return status
+
+    def is_done(self) -> bool:
+        return self.status().get("state") == "done" and self.metrics_path.exists()
+
+    # -- checkpoints -----------------------------------------------------------------------------
+    def save_checkpoint(self, phase: str, step: int, write: Callable[[Path], None], extra: dict | None = None) -> Path:
+        """Write a checkpoint of ``phase`` at ``step``: ``write(folder)`` fills a fresh folder,
+        then the pointer ``checkpoints/<phase>.json`` is replaced (the commit), then older
+        folders of the phase are removed."""
+        self.checkpoints.mkdir(parents=True, exist_ok=True)
+        name = f"{phase}-{int(step):09d}"
+        staging = Path(tempfile.mkdtemp(prefix=f".{name}.", dir=self.checkpoints))
+        write(staging)
+        final = self.checkpoints / name
+        if final.exists():
+            shutil.rmtree(final)
+        os.replace(staging, final)
+        atomic_write_json(self.checkpoints / f"{phase}.json", {"phase": phase, "step": int(step), "folder": name, "extra": extra or {}})
+        for old in self.checkpoints.glob(f"{phase}-*"):
+            if old.name != name:
+                shutil.rmtree(old, ignore_errors=True)
+        return final
+
+    def load_checkpoint(self, phase: str) -> tuple[int, Path, dict] | None:
+        pointer = read_json(self.checkpoints / f"{phase}.json")
+        if pointer is None:
+            return None
+        folder = self.checkpoints / pointer["folder"]
+        if not folder.is_dir():
+            raise RuntimeError(f"checkpoint pointer {self.checkpoints / (phase + '.json')} names a missing folder {folder}")
+        return int(pointer["step"]), folder, pointer.get("extra", {})
+
+    def clean_staging(self) -> None:
+        """Remove half-written temp files and checkpoint folders a kill left behind."""
+        if not self.root.exists():
+            return
+        for stale in list(self.root.rglob(".*")):
+            if stale.is_dir():
+                shutil.rmtree(stale, ignore_errors=True)
+            elif stale.is_file():
+                stale.unlink(missing_ok=True)
+
+
+def check_writable(directory) -> Path:
+    """Create ``directory`` if needed and prove we can write there; a clear error otherwise."""
+    directory = Path(directory)
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        probe = tempfile.NamedTemporaryFile(dir=directory, prefix=".write-probe.", delete=True)
+        probe.close()
+    except OSError as exc:
+        raise ValueError(f"runs directory {str(directory)!r} is not writable ({exc.strerror or exc}); "
+                         f"pass --runs-dir with a folder you can write to") from None
+    return directory
+
+
+def iter_run_dirs(runs_dir, task: str | None = None, backend: str | None = None) -> Iterable[Path]:
+    base = Path(runs_dir)
+    pattern = f"{task or '*'}/{backend or '*'}/*/seed*"
+    yield from sorted(p for p in base.glob(pattern) if (p / "config.json").exists())
