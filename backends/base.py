@@ -39,8 +39,9 @@ class PhysicalState:
 
     def fault(self) -> str | None:
         """A physics fault (TASK_SPEC): a non-finite state, a puck off the table or tipped over."""
-        values = [*self.positions.values(), *self.puck_heights.values(), *self.puck_tilts.values()]
-        if not all(np.all(np.isfinite(v)) for v in values):
+        values = np.concatenate([np.ravel(v) for v in self.positions.values()]
+                                + [np.fromiter(self.puck_heights.values(), float), np.fromiter(self.puck_tilts.values(), float)])
+        if not np.isfinite(values).all():
             return "non-finite state"
         rest = spec.puck_rest_height()
         for puck, z in self.puck_heights.items():
@@ -87,6 +88,12 @@ class Backend(Protocol):
 
     def close(self) -> None:
         """Free the engine's resources; idempotent."""
+
+    # Optional, for the speed suite (benchmarks/): ``anchors()`` returns callables that do the
+    # same work with the engine's own calls and nothing of ours:
+    # {"raw_step": f(hand_target_xy): write the hand command with the engine's own API and
+    #              advance STEP_SECONDS with its stepping call (no state read, no checks),
+    #  "raw_render": f(): one spec-camera frame with the engine's render call}.
 
 
 def require_render_size(width: int | None, height: int | None) -> tuple[int, int]:

@@ -368,6 +368,24 @@ class MujocoBackend:
                        "gl": os.environ.get("MUJOCO_GL")},
         }
 
+    def anchors(self) -> dict:
+        """The engine's own calls for the same work, for the speed suite to measure beside ours."""
+
+        def raw_step(hand_target_xy):
+            self.data.mocap_pos[self._mocap, :2] = hand_target_xy
+            mujoco.mj_step(self.model, self.data, nstep=SUBSTEPS)
+
+        anchors = {"raw_step": raw_step}
+        if self._render_enabled:
+            renderer = self._renderer(spec.CAMERA.width, spec.CAMERA.height)
+
+            def raw_render():
+                renderer.update_scene(self.data, camera="spec_camera")
+                return renderer.render()
+
+            anchors["raw_render"] = raw_render
+        return anchors
+
     def close(self) -> None:
         if getattr(self, "_closed", True):
             return

@@ -13,6 +13,7 @@ from backends.base import Backend, BackendUnavailable
 #: name -> (module, class, the pip package that provides the engine)
 BACKENDS: dict[str, tuple[str, str, str]] = {
     "mujoco": ("backends.mujoco_backend", "MujocoBackend", "mujoco"),
+    "pybullet": ("backends.pybullet_backend", "PybulletBackend", "pybullet"),
 }
 
 

@@ -1,0 +1,583 @@
+"""robosuite backend: robosuite's own Sawyer, driven by its OSC position controller, in a scene
+built from the spec.
+
+Scene
+    The arm is robosuite's ``Sawyer`` robot model (its meshes, its torque actuators, its
+    ``RethinkMount`` pedestal) with its default ``RethinkGripper``. Everything else is ours,
+    generated from ``tasks.spec``: the arena (robosuite's empty arena stripped of its walls,
+    skybox, textures, lights and cameras, the floor a plain grey plane under the pedestal),
+    the table box (top at z = 0, colour TABLE_RGB), the two cylinder pucks (robosuite
+    ``CylinderObject``; mass exactly PUCK_MASS through the density), the landmark (a flat
+    visual-only black box on a mocap body, so a layout moves it without touching the model),
+    the lights and the spec camera.
+
+    The Sawyer's arm base (``right_arm_base_link``) sits at the world origin at table-top
+    height, facing +y (North), exactly where metaworld puts the same arm in the MuJoCo
+    backend: the same reach over the same workspace on both engines. robosuite's own Lift
+    puts the robot behind the table's edge facing +x; we rotate it by +90 degrees about z.
+    From there the gripper reaches all of HAND_WORKSPACE at the spec hand height (checked by
+    IK at build, see ``_calibrate``, and by the tracking test).
+
+Physics
+    robosuite's model timestep, ``robosuite.macros.SIMULATION_TIMESTEP`` = 2 ms, and
+    ``control_freq`` = 10 Hz, so one env step is 50 substeps = spec.STEP_SECONDS. robosuite's
+    other options are kept (Newton solver, 100 iterations, elliptic cones, ``impratio`` 20,
+    Euler integrator) except:
+
+    - ``multiccd`` enabled: with MuJoCo 3.3's default collision a flat cylinder on the table box
+      gets one contact, sinks ~1.2 cm and the hand slides over it (ENGINE_NOTES; robosuite
+      shows the same).
+    - air ``density`` and ``viscosity`` 0 (robosuite's base.xml sets 1.2 and 2e-5): the spec's
+      pucks slide under friction only, as in the MuJoCo backend.
+    - puck contacts use MuJoCo's default ``solref`` 0.02 1 and no contact margin (robosuite's
+      CylinderObject sets solref 0.01 0.5, an underdamped contact, and a 1 mm margin on which a
+      resting puck floats 0.9 mm above the table).
+
+    Friction: MuJoCo combines a geom pair by the maximum of the two coefficients. We set the
+    table to PUCK_TABLE_FRICTION, every collision geom of the hand and gripper to
+    HAND_PUCK_FRICTION (robosuite's RethinkGripper ships finger pads with friction 0 and a base
+    with 1) and the pucks to the min of the two, so max(puck, table) and max(puck, gripper) are
+    exactly the spec's values.
+
+Control
+    robosuite's ``BASIC`` composite controller with the arm part ``OSC_POSITION`` (robosuite's
+    operational-space position controller, gravity and Coriolis compensated through
+    ``qfrc_bias``, nullspace posture torques toward the rest posture) and the gripper part
+    ``GRIP``, held closed. Changes from robosuite's default OSC_POSITION config, and why:
+
+    - ``input_type`` "absolute", ``input_ref_frame`` "world": a backend step receives an absolute
+      xy command; robosuite's default (a delta from the achieved position, scaled to 5 cm)
+      would accumulate lag into drift.
+    - goal update mode "desired": OSC_POSITION leaves the orientation goal unset; robosuite's
+      default mode re-reads it from the achieved orientation every step, which lets the hand
+      turn a little more on each push. With "desired" it stays the fixed pointing-down
+      orientation we set at every layout (fingers across North-South, as metaworld's claws).
+    - ``kp`` OSC_KP (robosuite: 150) with ``damping_ratio`` 1. At 150 the arm's natural frequency
+      is 12 rad/s and a 2 cm step is still 1.3 cm short after 0.1 s; the spec asks for 5 mm
+      (HAND_TRACKING_TOLERANCE). See OSC_KP for the measured margin.
+
+    The hand height is found once at build: the grip-site z that puts the lowest point of the
+    closed gripper's collision geoms HAND_CLEARANCE above the table. The state's "hand" is
+    robosuite's grip site (the gripper's centre point between the fingertips) projected on the
+    table, and ``hand_height`` is its z.
+
+Layouts (no hard reset)
+    robosuite rebuilds the whole XML on a hard reset (1-2 s, and every model edit is lost), so
+    the env is made with ``hard_reset=False`` and reset once; a layout is then set directly:
+    ``mj_resetData``, the arm joints from damped-least-squares IK on the grip site (position and
+    orientation, nullspace pulled to the rest posture, always started from that posture, so
+    the result depends on the layout alone), fingers closed, pucks' free joints, the landmark's
+    mocap, the controller goals. Same layout and same actions give a bit-identical trajectory
+    whatever ran before.
+
+Hot path
+    A step runs, per substep, ``mj_step1``, robosuite's ``Robot.control`` (the composite
+    controller: OSC torques and gripper command, clipped to the actuator ranges) and
+    ``mj_step2`` -- exactly the loop of robosuite's ``env.step`` with ``lite_physics`` -- but
+    without robosuite's observables (the env defines none), reward, horizon and camera
+    observation machinery around it.
+
+Rendering
+    One ``mujoco.Renderer`` per image size on robosuite's underlying MjModel, created once;
+    the spec camera is a model camera (eye, look-at axes, fovy from spec.CAMERA). The XML has
+    ``shadowsize=0`` and ``offsamples=0`` before the model is compiled, shadows and reflections
+    are off in the scene, and only geom group 1 (robosuite's visual group; our table, pucks and
+    landmark are in it) is drawn: robosuite's collision geoms (group 0), its eef-target mocap
+    markers (group 2) and all sites stay hidden. ``mujoco.Renderer`` returns rows top-down, so no
+    flip is needed (robosuite's own camera observables come upside down).
+"""
+
+from __future__ import annotations
+
+import atexit
+import copy
+import logging
+import os
+import weakref
+from collections import OrderedDict
+
+import numpy as np
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # headless by default; a user's choice wins
+
+from backends.base import BackendUnavailable, PhysicalState, require_render_size  # noqa: E402
+from tasks import spec  # noqa: E402
+from tasks.layout import Layout  # noqa: E402
+
+try:
+    import mujoco
+    import robosuite
+    import robosuite.macros as robosuite_macros
+    from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
+    from robosuite.models.arenas import Arena
+    from robosuite.models.objects import CylinderObject
+    from robosuite.models.tasks import ManipulationTask
+    from robosuite.utils.mjcf_utils import array_to_string, new_body, new_element, new_geom, xml_path_completion
+except ImportError as exc:  # pragma: no cover - robosuite is a dependency
+    raise BackendUnavailable(f"the robosuite backend needs the 'robosuite' and 'mujoco' packages ({exc})") from exc
+
+logging.getLogger("robosuite_logs").setLevel(logging.ERROR)  # robosuite logs every controller config it loads
+
+ROBOT = "Sawyer"
+TIMESTEP = float(robosuite_macros.SIMULATION_TIMESTEP)
+CONTROL_FREQ = int(round(1.0 / spec.STEP_SECONDS))
+SUBSTEPS = int(round(spec.STEP_SECONDS / TIMESTEP))
+#: OSC stiffness (robosuite's default: 150) and damping ratio (critical, robosuite's default).
+OSC_KP = 1000.0
+OSC_DAMPING_RATIO = 1.0
+UNCOUPLE_POS_ORI = False
+#: Where the arm base (right_arm_base_link) stands: metaworld's place for the same arm.
+ARM_BASE_POS = np.array([0.0, 0.0, spec.TABLE_TOP_Z])
+#: Yaw of the robot base: robosuite's Sawyer faces +x, the spec's robot faces +y.
+ARM_BASE_YAW = np.pi / 2
+#: Grip-site orientation: gripper z-axis pointing down, fingers closing along world y
+#: (North-South), like metaworld's claws. Columns are the gripper base's axes in the world.
+#: (The gripper is symmetric; of the two such orientations this one keeps right_j6 near 0.)
+GRIPPER_BASE_AXES = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]).T
+#: robosuite's gripper command that closes the RethinkGripper (-1 opens).
+GRIPPER_CLOSE = 1.0
+#: Table box half thickness (its top is the spec's table top).
+TABLE_HALF_THICKNESS = 0.02
+#: Damped-least-squares IK: iterations, damping and the nullspace gain toward the rest posture.
+IK_ITERATIONS = 100
+IK_DAMPING = 1e-4
+IK_NULLSPACE_GAIN = 0.2
+IK_TOLERANCE = 1e-7
+
+
+def _rgba(rgb) -> str:
+    return array_to_string([*rgb, 1.0])
+
+
+def _controller_config() -> dict:
+    """robosuite's Sawyer composite config with the arm on OSC_POSITION, changed as the module
+    docstring says."""
+    config = robosuite.load_composite_controller_config(robot=ROBOT)
+    arm = robosuite.load_part_controller_config(default_controller="OSC_POSITION")
+    arm.update(
+        input_type="absolute",
+        input_ref_frame="world",
+        kp=OSC_KP,
+        damping_ratio=OSC_DAMPING_RATIO,
+        gripper={"type": "GRIP"}, uncouple_pos_ori=UNCOUPLE_POS_ORI,
+    )
+    config["body_parts"] = {"right": arm}
+    return config
+
+
+class SpecArena(Arena):
+    """robosuite's empty arena stripped to its floor, plus the spec's table, landmark, lights and camera."""
+
+    def __init__(self, task: str, floor_z: float):
+        super().__init__(xml_path_completion("arenas/empty_arena.xml"))
+        for element in list(self.asset):  # skybox, floor and wall textures
+            self.asset.remove(element)
+        for element in list(self.worldbody):
+            if element.get("name") not in ("floor", "left_eef_target", "right_eef_target"):
+                self.worldbody.remove(element)  # walls, robosuite's light and cameras
+        self.floor.attrib.pop("material", None)
+        self.floor.set("rgba", "0.5 0.5 0.5 1")
+        self.floor.set("pos", array_to_string([0.0, 0.0, floor_z]))
+
+        tx, ty = spec.TABLE_CENTER_XY
+        hx, hy = spec.TABLE_HALF_SIZE_XY
+        table = new_body(name="table", pos=array_to_string([tx, ty, spec.TABLE_TOP_Z - TABLE_HALF_THICKNESS]))
+        table.append(
+            new_geom(
+                name="table_geom", type="box", size=[hx, hy, TABLE_HALF_THICKNESS], rgba=_rgba(spec.TABLE_RGB),
+                friction=[spec.PUCK_TABLE_FRICTION, 0.005, 0.0001], condim=3, contype=1, conaffinity=1, group=1,
+            )
+        )
+        self.worldbody.append(table)
+        for obj in spec.get_task(task).objects:
+            if obj in spec.PUCKS:
+                continue
+            s, t = spec.LANDMARK_HALF_SIZE, spec.LANDMARK_THICKNESS
+            landmark = new_body(name=obj, pos=array_to_string([tx, ty, spec.TABLE_TOP_Z + t / 2]), mocap=True)
+            landmark.append(
+                new_geom(name=f"{obj}_geom", type="box", size=[s, s, t / 2], rgba=_rgba(spec.COLORS[obj]),
+                         contype=0, conaffinity=0, group=1)
+            )
+            self.worldbody.append(landmark)
+        # Lights as in the MuJoCo backend, so the same layout gives nearly the same picture.
+        self.worldbody.append(
+            new_element("light", name="top_light", directional="true", castshadow="false", diffuse="0.3 0.3 0.3",
+                        specular="0 0 0", pos=array_to_string([tx, ty, 2.0]), dir="0 0 -1")
+        )
+        right, up, _ = spec.camera_axes()
+        camera = spec.CAMERA
+        self.worldbody.append(
+            new_element("camera", name="spec_camera", mode="fixed", pos=array_to_string(camera.eye),
+                        xyaxes=" ".join(f"{v:.9g}" for v in (*right, *up)), fovy=f"{camera.fovy_degrees:g}")
+        )
+
+
+class PuckArrangementScene(ManipulationEnv):
+    """The task's scene as a robosuite environment: robosuite's Sawyer plus :class:`SpecArena` and pucks.
+
+    It defines no observables and no reward: the gymnasium env (ifig_bench.env) reads ground
+    truth from the backend and scores it with tasks/.
+    """
+
+    def __init__(self, task: str):
+        self.task_definition = spec.get_task(task)
+        super().__init__(
+            robots=ROBOT,
+            controller_configs=_controller_config(),
+            gripper_types="default",
+            initialization_noise=None,
+            use_camera_obs=False,
+            has_renderer=False,
+            has_offscreen_renderer=False,
+            control_freq=CONTROL_FREQ,
+            lite_physics=True,
+            horizon=spec.MAX_EPISODE_STEPS,
+            ignore_done=True,
+            hard_reset=False,
+            renderer="mujoco",
+        )
+
+    def _load_model(self):
+        super()._load_model()  # loads the robot model
+        robot_model = self.robots[0].robot_model
+        robot_model.set_base_ori(np.array([0.0, 0.0, ARM_BASE_YAW]))
+        # set_base_xpos places the mount's bottom; the arm base link sits this far above it.
+        mount_height = -robot_model.bottom_offset[2]
+        floor_z = ARM_BASE_POS[2] - mount_height
+        robot_model.set_base_xpos(np.array([ARM_BASE_POS[0], ARM_BASE_POS[1], floor_z]))
+        arena = SpecArena(self.task_definition.name, floor_z)
+
+        r, h, m = spec.PUCK_RADIUS, spec.PUCK_HEIGHT, spec.PUCK_MASS
+        puck_friction = min(spec.PUCK_TABLE_FRICTION, spec.HAND_PUCK_FRICTION)
+        self.pucks = {
+            name: CylinderObject(
+                name=name, size=[r, h / 2], density=m / (np.pi * r * r * h), rgba=[*spec.COLORS[name], 1.0],
+                friction=[puck_friction, 0.005, 0.0001], solref=[0.02, 1.0], solimp=[0.9, 0.95, 0.001],
+                joints=[{"type": "free"}], obj_type="all", duplicate_collision_geoms=True,
+            )
+            for name in self.task_definition.pucks
+        }
+        for puck in self.pucks.values():  # robosuite's primitives carry a 1 mm contact margin: pucks would float on it
+            for geom in puck.get_obj().iter("geom"):
+                if geom.get("margin") is not None:
+                    geom.set("margin", "0")
+        self.model = ManipulationTask(mujoco_arena=arena, mujoco_robots=[robot_model],
+                                      mujoco_objects=list(self.pucks.values()))
+        self._edit_options()
+
+    def _edit_options(self) -> None:
+        """Physics and render settings written into the XML, so they exist before the sim does."""
+        root = self.model.root
+        option = root.find("option")
+        option.set("timestep", f"{TIMESTEP:g}")
+        option.set("density", "0")
+        option.set("viscosity", "0")
+        flag = option.find("flag")
+        if flag is None:
+            flag = new_element("flag", None)
+            option.append(flag)
+        flag.set("multiccd", "enable")
+        visual = root.find("visual")
+        if visual is None:
+            visual = new_element("visual", None)
+            root.append(visual)
+        for tag in ("quality", "headlight", "rgba"):
+            for element in visual.findall(tag):
+                visual.remove(element)
+        visual.append(new_element("quality", None, shadowsize="0", offsamples="0"))
+        visual.append(new_element("headlight", None, ambient="0.5 0.5 0.5", diffuse="0.4 0.4 0.4", specular="0 0 0"))
+        visual.append(new_element("rgba", None, haze="0.6 0.6 0.6 1"))
+
+    def _setup_observables(self):
+        return OrderedDict()  # ground truth is read by the backend; observables cost time every substep
+
+    def reward(self, action=None):
+        return 0.0
+
+    def _check_success(self):
+        return False
+
+
+#: Backends still open, closed before interpreter teardown (see the MuJoCo backend: a GL
+#: context freed after EGL's own teardown raises noisy EGLErrors).
+_OPEN_BACKENDS: "weakref.WeakSet[RobosuiteBackend]" = weakref.WeakSet()
+_exit_hook_registered = False
+
+
+def _close_open_backends() -> None:
+    for backend in list(_OPEN_BACKENDS):
+        backend.close()
+
+
+class RobosuiteBackend:
+    """The task's scene in robosuite (see the module docstring for every setting and why)."""
+
+    name = "robosuite"
+
+    def __init__(self, task: str, render: bool = True):
+        self.task = task
+        self.definition = spec.get_task(task)
+        self._closed = True
+        self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        self.env = PuckArrangementScene(task)
+        self.env.reset()  # once: builds robot, controllers and references (hard_reset=False keeps this model)
+        self._closed = False
+        _OPEN_BACKENDS.add(self)
+        self.sim = self.env.sim
+        self.model = self.sim.model._model
+        self.data = self.sim.data._data
+        self.robot = self.env.robots[0]
+        self.arm_controller = self.robot.part_controllers["right"]
+        gripper = self.robot.gripper["right"]
+        self.gripper = gripper
+        self._grip_site = self.model.site(gripper.important_sites["grip_site"]).id
+        self._arm_qpos = np.array(self.robot._ref_joint_pos_indexes)
+        self._arm_dofs = np.array(self.robot._ref_joint_vel_indexes)
+        self._finger_qpos = np.array(self.robot._ref_gripper_joint_pos_indexes["right"])
+        self._finger_closed = np.array(gripper.init_qpos, dtype=np.float64)
+        self._puck_bodies, self._puck_qpos = {}, {}
+        for name, puck in self.env.pucks.items():
+            self._puck_bodies[name] = self.model.body(puck.root_body).id
+            self._puck_qpos[name] = self.model.jnt_qposadr[self.model.joint(puck.joints[0]).id]
+        self._landmark_mocap = {
+            o: self.model.body(o).mocapid[0] for o in self.definition.objects if o not in spec.PUCKS
+        }
+        # The hand body that carries the gripper, and every collision geom on it or below it.
+        gripper_base = self.model.body(gripper.root_body).id
+        self._hand_geoms = self._collision_geoms_below(int(self.model.body_parentid[gripper_base]))
+        for g in self._hand_geoms:
+            self.model.geom_friction[g, 0] = spec.HAND_PUCK_FRICTION
+        # Site orientation that puts the gripper base at GRIPPER_BASE_AXES.
+        site_in_base = self.data.xmat[gripper_base].reshape(3, 3).T @ self.data.site_xmat[self._grip_site].reshape(3, 3)
+        self.hand_orientation = GRIPPER_BASE_AXES @ site_in_base
+        self._ik_data = mujoco.MjData(self.model)
+        self._rest_qpos, self.hand_height = self._calibrate()
+        self._action = np.zeros(self.robot.action_dim)
+        self._action[2] = self.hand_height
+        self._action[3] = GRIPPER_CLOSE
+        self._scene_option = mujoco.MjvOption()
+        self._scene_option.geomgroup[:] = 0
+        self._scene_option.geomgroup[1] = 1
+        self._scene_option.sitegroup[:] = 0
+        self._render_enabled = render
+        if render:
+            self._renderer(spec.CAMERA.width, spec.CAMERA.height)  # create once, up front
+
+    # -- construction helpers ---------------------------------------------------------------
+    def _collision_geoms_below(self, root: int) -> list[int]:
+        geoms = []
+        for g in range(self.model.ngeom):
+            body = self.model.geom_bodyid[g]
+            while body not in (root, 0):
+                body = self.model.body_parentid[body]
+            if body == root and (self.model.geom_contype[g] or self.model.geom_conaffinity[g]):
+                geoms.append(g)
+        return geoms
+
+    def _lowest_hand_point(self, data) -> float:
+        """Lowest z over the hand's collision geoms (boxes exactly, other shapes by bounding box)."""
+        lowest = np.inf
+        for g in self._hand_geoms:
+            center = data.geom_xpos[g]
+            rot = data.geom_xmat[g].reshape(3, 3)
+            if self.model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
+                extent = np.abs(rot[2]) @ self.model.geom_size[g]
+            else:
+                aabb = self.model.geom_aabb[g]  # local centre (3) then half sizes (3)
+                center = center + rot @ aabb[:3]
+                extent = np.abs(rot[2]) @ aabb[3:]
+            lowest = min(lowest, center[2] - extent)
+        return float(lowest)
+
+    def _solve_ik(self, target_pos, start_qpos) -> np.ndarray:
+        """Arm joint angles that put the grip site at ``target_pos`` with ``hand_orientation``.
+
+        Damped least squares on position and orientation from ``start_qpos``, with the arm's
+        redundancy pulled toward the rest posture; deterministic in its inputs.
+        """
+        data = self._ik_data
+        mujoco.mj_resetData(self.model, data)
+        data.qpos[self._arm_qpos] = start_qpos
+        data.qpos[self._finger_qpos] = self._finger_closed
+        rest = getattr(self, "_rest_qpos", start_qpos)
+        jacp = np.zeros((3, self.model.nv))
+        jacr = np.zeros((3, self.model.nv))
+        target_pos = np.asarray(target_pos, dtype=np.float64)
+        for _ in range(IK_ITERATIONS):
+            mujoco.mj_kinematics(self.model, data)
+            mujoco.mj_comPos(self.model, data)
+            pos_error = target_pos - data.site_xpos[self._grip_site]
+            current = data.site_xmat[self._grip_site].reshape(3, 3)
+            rot_error = 0.5 * (np.cross(current[:, 0], self.hand_orientation[:, 0])
+                               + np.cross(current[:, 1], self.hand_orientation[:, 1])
+                               + np.cross(current[:, 2], self.hand_orientation[:, 2]))
+            error = np.concatenate([pos_error, rot_error])
+            if float(error @ error) < IK_TOLERANCE**2:
+                break
+            mujoco.mj_jacSite(self.model, data, jacp, jacr, self._grip_site)
+            jac = np.vstack([jacp[:, self._arm_dofs], jacr[:, self._arm_dofs]])
+            jjt = jac @ jac.T + IK_DAMPING * np.eye(6)
+            step = jac.T @ np.linalg.solve(jjt, error)
+            nullspace = np.eye(len(self._arm_dofs)) - np.linalg.pinv(jac) @ jac  # exact: no leak into the task
+            q = data.qpos[self._arm_qpos]
+            data.qpos[self._arm_qpos] = q + step + IK_NULLSPACE_GAIN * nullspace @ (rest - q)
+        else:
+            raise RuntimeError(f"robosuite backend: IK did not reach {target_pos.tolist()} (residual {np.linalg.norm(error):.2e})")
+        return data.qpos[self._arm_qpos].copy()
+
+    def _calibrate(self) -> tuple[np.ndarray, float]:
+        """Rest posture (hand over the workspace centre at the hand height) and the hand height:
+        the grip-site z that puts the closed gripper's lowest point HAND_CLEARANCE above the table."""
+        ws = spec.HAND_WORKSPACE
+        centre = np.array([(ws.x_min + ws.x_max) / 2, (ws.y_min + ws.y_max) / 2])
+        start = np.array(self.robot.init_qpos, dtype=np.float64)
+        z = 0.1
+        for _ in range(2):  # the gripper is rigid under a fixed orientation: the second pass is exact
+            qpos = self._solve_ik([*centre, z], start)
+            z += spec.TABLE_TOP_Z + spec.HAND_CLEARANCE - self._lowest_hand_point(self._ik_data)
+            start = qpos
+        self._rest_qpos = self._solve_ik([*centre, z], start)
+        # Nullspace torques of the OSC pull toward this posture from now on.
+        self.data.qpos[self._arm_qpos] = self._rest_qpos
+        self.data.qpos[self._finger_qpos] = self._finger_closed
+        mujoco.mj_forward(self.model, self.data)
+        self.arm_controller.update_initial_joints(self._rest_qpos)
+        self.arm_controller.set_goal_update_mode("desired")
+        return self._rest_qpos, float(z)
+
+    def _renderer(self, width: int, height: int):
+        key = (width, height)
+        if key not in self._renderers:
+            self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, width)
+            self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, height)
+            try:
+                renderer = mujoco.Renderer(self.model, height=height, width=width)
+            except Exception as exc:  # GL missing or misconfigured
+                raise BackendUnavailable(
+                    f"robosuite (MuJoCo) cannot render with MUJOCO_GL={os.environ.get('MUJOCO_GL')!r} ({exc}); "
+                    "headless machines need EGL (MUJOCO_GL=egl) or OSMesa (MUJOCO_GL=osmesa, Debian package "
+                    "libosmesa6, PYOPENGL_PLATFORM=osmesa); or build the env with include_image=False"
+                ) from exc
+            global _exit_hook_registered
+            if not _exit_hook_registered:
+                atexit.register(_close_open_backends)
+                _exit_hook_registered = True
+            renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+            renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+            self._renderers[key] = renderer
+        return self._renderers[key]
+
+    # -- Backend protocol -------------------------------------------------------------------
+    def set_layout(self, layout: Layout) -> None:
+        if layout.task != self.task:
+            raise ValueError(f"a {layout.task!r} layout cannot be set on a {self.task!r} backend")
+        hand = np.array([*layout.hand, self.hand_height])
+        arm_qpos = self._solve_ik(hand, self._rest_qpos)
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[self._arm_qpos] = arm_qpos
+        self.data.qpos[self._finger_qpos] = self._finger_closed
+        for puck in self.definition.pucks:
+            x, y = layout.position(puck)
+            adr = self._puck_qpos[puck]
+            self.data.qpos[adr : adr + 7] = [x, y, spec.puck_rest_height(), 1.0, 0.0, 0.0, 0.0]
+        for obj, mocap in self._landmark_mocap.items():
+            x, y = layout.position(obj)
+            self.data.mocap_pos[mocap] = [x, y, spec.TABLE_TOP_Z + spec.LANDMARK_THICKNESS / 2]
+        mujoco.mj_forward(self.model, self.data)
+        # Controller state: goals at the layout, the orientation goal fixed, the gripper closed.
+        self.arm_controller.update(force=True)
+        self.arm_controller.goal_pos = hand.copy()
+        self.arm_controller.goal_ori = self.hand_orientation.copy()
+        self.gripper.current_action = np.array([1.0, -1.0])
+        self.env.timestep = 0
+        self.env.cur_time = 0.0
+
+    def step(self, hand_target_xy) -> None:
+        self._action[0] = hand_target_xy[0]
+        self._action[1] = hand_target_xy[1]
+        model, data, robot = self.model, self.data, self.robot
+        for i in range(SUBSTEPS):
+            mujoco.mj_step1(model, data)
+            robot.control(self._action, policy_step=(i == 0))
+            mujoco.mj_step2(model, data)
+
+    def state(self) -> PhysicalState:
+        site = self.data.site_xpos[self._grip_site]
+        positions = {"hand": site[:2].copy()}
+        heights, tilts = {}, {}
+        for puck, body in self._puck_bodies.items():
+            positions[puck] = self.data.xpos[body, :2].copy()
+            heights[puck] = float(self.data.xpos[body, 2])
+            tilts[puck] = float(np.arccos(np.clip(self.data.xmat[body, 8], -1.0, 1.0)))
+        for obj, mocap in self._landmark_mocap.items():
+            positions[obj] = self.data.mocap_pos[mocap, :2].copy()
+        return PhysicalState(positions, heights, tilts, float(site[2]))
+
+    def render(self, width: int | None = None, height: int | None = None) -> np.ndarray:
+        if not self._render_enabled:
+            raise RuntimeError("this backend was built with render=False")
+        width, height = require_render_size(width, height)
+        renderer = self._renderer(width, height)
+        renderer.update_scene(self.data, camera="spec_camera", scene_option=self._scene_option)
+        return renderer.render()
+
+    def describe(self) -> dict:
+        c = self.arm_controller
+        return {
+            "engine": "robosuite",
+            "version": robosuite.__version__,
+            "mujoco_version": mujoco.__version__,
+            "robot": f"robosuite {ROBOT} ({type(self.robot.robot_model).__name__}), gripper "
+                     f"{type(self.gripper).__name__}, mount {type(self.robot.robot_model.base).__name__}",
+            "arm_base": {"pos": ARM_BASE_POS.tolist(), "yaw": ARM_BASE_YAW},
+            "dt": TIMESTEP,
+            "substeps": SUBSTEPS,
+            "step_seconds": TIMESTEP * SUBSTEPS,
+            "control_freq": CONTROL_FREQ,
+            "solver": ["PGS", "CG", "Newton"][int(self.model.opt.solver)],
+            "iterations": int(self.model.opt.iterations),
+            "cone": ["pyramidal", "elliptic"][int(self.model.opt.cone)],
+            "impratio": float(self.model.opt.impratio),
+            "multiccd": bool(self.model.opt.enableflags & int(mujoco.mjtEnableBit.mjENBL_MULTICCD)),
+            "controller": {
+                "composite": "BASIC",
+                "arm": c.name,
+                "input_type": c.input_type,
+                "input_ref_frame": c.input_ref_frame,
+                "goal_update_mode": c._goal_update_mode,
+                "kp": c.kp.tolist(),
+                "kd": c.kd.tolist(),
+                "damping_ratio": OSC_DAMPING_RATIO,
+                "gripper": "GRIP, closed",
+            },
+            "hand_height": self.hand_height,
+            "hand_point": "grip site (gripper centre between the fingertips)",
+            "friction_rule": "max of the pair",
+            "friction": {
+                "table": spec.PUCK_TABLE_FRICTION,
+                "puck": min(spec.PUCK_TABLE_FRICTION, spec.HAND_PUCK_FRICTION),
+                "gripper": spec.HAND_PUCK_FRICTION,
+                "effective_puck_table": spec.PUCK_TABLE_FRICTION,
+                "effective_hand_puck": spec.HAND_PUCK_FRICTION,
+            },
+            "render": {"shadowsize": int(self.model.vis.quality.shadowsize),
+                       "offsamples": int(self.model.vis.quality.offsamples),
+                       "shadows": False, "reflections": False, "geom_groups": [1],
+                       "gl": os.environ.get("MUJOCO_GL")},
+        }
+
+    def close(self) -> None:
+        if getattr(self, "_closed", True):
+            return
+        for renderer in self._renderers.values():
+            renderer.close()
+        self._renderers.clear()
+        self.env.close()
+        self._ik_data = None
+        self._closed = True
+
+    def __del__(self):  # pragma: no cover - best effort
+        try:
+            self.close()
+        except Exception:
+            pass

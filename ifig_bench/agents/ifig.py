@@ -1,0 +1,373 @@
+"""IFIG (Kanu et al. 2020): imagine a visual goal, then reach it.
+
+Phases, each resumable from its last checkpoint (see ifig_bench/runner.py for the context):
+
+1. ``explore``: frames from uniformly random actions on random layouts and instructions.
+2. ``vae``: the beta-VAE (:mod:`.vae`) on those frames; z = encoder mean.
+3. ``skewfit``: the task-agnostic goal-reaching controller: SB3 SAC (MLP 400-300) with
+   HerReplayBuffer ("future" relabelling) on :class:`~.latent_wrappers.LatentGoalEnv`; rollout
+   goals drawn from the visited frames skewed by p(z)^-1 (:mod:`.skewfit`); after each round the
+   VAE is fine-tuned on skewed frames and the replay buffer and goal pool are re-encoded.
+4. ``meta``: the meta-controller: SB3 SAC (MLP 128-128) on
+   :class:`~.latent_wrappers.MetaControllerEnv` (observation [z_t; L(l)], action a latent goal
+   in the VAE's latent box, 25 frozen-controller steps per goal, 10 goals per episode, task reward).
+
+The phases are disjoint (TASK_SPEC): the controller is frozen in phase 4, so no off-policy
+correction is needed. This module is the glue between SB3 and the hand-written parts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from stable_baselines3 import SAC, HerReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback
+
+from ifig_bench.agents.latent_wrappers import (
+    CONTROLLER_PATH_LENGTH, GOALS_PER_EPISODE, LatentGoalEnv, MetaControllerEnv, reencode_replay_buffer,
+)
+from ifig_bench.agents.skewfit import SKEW_ALPHA, GoalPool
+from ifig_bench.agents.vae import BetaVAE, NonFiniteLoss, VAEConfig, latent_bounds, reconstruction_error, train_vae
+from ifig_bench.run_dir import atomic_write_via
+
+
+@dataclass(frozen=True)
+class IFIGConfig:
+    """IFIG's hyperparameters: TASK_SPEC "Agents" (the paper's values) unless noted."""
+
+    vae: VAEConfig = field(default_factory=VAEConfig)
+    #: Controller (goal reaching) SAC MLP (TASK_SPEC: 400-300).
+    controller_net: tuple[int, ...] = (400, 300)
+    #: Meta-controller SAC MLP (TASK_SPEC: 128-128).
+    meta_net: tuple[int, ...] = (128, 128)
+    #: TASK_SPEC: batch 64, discount 0.99, policy lr, value lr and target update rate 0.005.
+    batch_size: int = 64
+    gamma: float = 0.99
+    learning_rate: float = 0.005
+    tau: float = 0.005
+    #: Skew-Fit's exponent (TASK_SPEC: -1).
+    skew_alpha: float = SKEW_ALPHA
+    #: HER: relabelled goals per real transition, from the future of the trajectory (SB3 default 4).
+    her_goals_per_transition: int = 4
+    #: Controller path length and goals per episode (TASK_SPEC: 25 and 10: 250 steps).
+    path_length: int = CONTROLLER_PATH_LENGTH
+    goals_per_episode: int = GOALS_PER_EPISODE
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class NonFiniteGuard(BaseCallback):
+    """Stops SAC training on a NaN/inf loss (SB3 would carry on and return garbage)."""
+
+    def __init__(self, on_step=None):
+        super().__init__()
+        self._on_step_hook = on_step
+
+    def _on_step(self) -> bool:
+        values = self.model.logger.name_to_value
+        for key in ("train/critic_loss", "train/actor_loss", "train/ent_coef"):
+            if key in values and not np.isfinite(values[key]):
+                raise NonFiniteLoss(f"SAC {key} became {values[key]} at step {self.model.num_timesteps}")
+        if self._on_step_hook is not None:
+            self._on_step_hook(self)
+        return True
+
+
+def _losses(model) -> dict:
+    v = model.logger.name_to_value
+    return {k.split("/")[1]: float(v[k]) for k in ("train/critic_loss", "train/actor_loss", "train/ent_coef") if k in v}
+
+
+class ControllerPolicy:
+    """The frozen goal-reaching controller: (z, z_g) -> action."""
+
+    def __init__(self, model: SAC):
+        self.model = model
+
+    def __call__(self, z, goal) -> np.ndarray:
+        obs = {"observation": np.asarray(z, np.float32), "achieved_goal": np.asarray(z, np.float32),
+               "desired_goal": np.asarray(goal, np.float32)}
+        return self.model.predict(obs, deterministic=True)[0]
+
+
+class IFIGPolicy:
+    """IFIG on the raw env, for evaluation: every 25 steps the meta-controller imagines a latent
+    goal from [z_t; L(l)], and the controller acts toward it. ``goals`` keeps the episode's goals."""
+
+    def __init__(self, vae: BetaVAE, controller: ControllerPolicy, meta: SAC, low, high, goal_steps: int):
+        self.vae, self.controller, self.meta = vae, controller, meta
+        self.low, self.high, self.goal_steps = low, high, goal_steps
+        self.goals: list[np.ndarray] = []
+        self._t = 0
+        self._goal = None
+
+    def reset(self, observation, info) -> None:
+        self.goals, self._t = [], 0
+
+    def act(self, observation, info) -> np.ndarray:
+        z = self.vae.encode(observation["image"])
+        if self._t % self.goal_steps == 0:
+            meta_obs = np.concatenate([z, np.asarray(observation["instruction"], np.float32)])
+            self._goal = np.clip(self.meta.predict(meta_obs, deterministic=True)[0], self.low, self.high)
+            self.goals.append(self._goal.copy())
+        self._t += 1
+        return self.controller(z, self._goal)
+
+
+class IFIGTrainer:
+    """The IFIG method for the runner: phases, the evaluation policy, pictures."""
+
+    name = "ifig"
+    phases = ("explore", "vae", "skewfit", "meta")
+    needs_images = True
+
+    def __init__(self, config: IFIGConfig = IFIGConfig()):
+        self.config = config
+
+    def hyperparameters(self) -> dict:
+        return self.config.to_dict()
+
+    def plan(self, preset) -> list[dict]:
+        """What each phase costs: env steps (rendered) and gradient updates by network."""
+        c = self.config
+        return [
+            {"phase": "explore", "env_steps": preset.explore_steps, "updates": {}},
+            {"phase": "vae", "env_steps": 0, "updates": {"vae": preset.vae_updates}},
+            {"phase": "skewfit", "env_steps": preset.controller_steps,
+             "updates": {"sac_400_300": (preset.controller_steps - preset.controller_learning_starts) * preset.controller_updates_per_step,
+                         "vae": preset.skewfit_rounds * preset.vae_finetune_updates}},
+            {"phase": "meta", "env_steps": preset.meta_steps * c.path_length,
+             "updates": {"sac_128_128": (preset.meta_steps - preset.meta_learning_starts) * preset.meta_updates_per_step}},
+        ]
+
+    def run_phase(self, phase: str, ctx) -> None:
+        getattr(self, f"_phase_{phase}")(ctx)
+
+    # -- phase 1 ------------------------------------------------------------------------------
+    def _phase_explore(self, ctx) -> None:
+        n = ctx.preset.explore_steps
+        env = ctx.make_env(include_image=True)
+        rng = np.random.default_rng([ctx.seed, 1])
+        images = np.zeros((n, 48, 48, 3), np.uint8)
+        obs, _ = env.reset(seed=int(rng.integers(2**31)))
+        bar = ctx.progress(n, "explore (random actions)", unit="step")
+        for k in range(n):
+            images[k] = obs["image"]
+            obs, _, terminated, truncated, _ = env.step(rng.uniform(-1, 1, 2).astype(np.float32))
+            if terminated or truncated:
+                obs, _ = env.reset(seed=int(rng.integers(2**31)))
+            bar.update(1)
+        bar.close()
+        env.close()
+        ctx.checkpoint(n, lambda folder: _savez(folder / "images.npz", images=images))
+
+    # -- phase 2 ------------------------------------------------------------------------------
+    def _phase_vae(self, ctx) -> None:
+        images = np.load(ctx.output("explore") / "images.npz")["images"]
+        rng = np.random.default_rng([ctx.seed, 2])
+        torch.manual_seed(ctx.seed)
+        held_out = images[rng.choice(len(images), size=min(256, len(images) // 5), replace=False)]
+        vae = BetaVAE(self.config.vae)
+        curve = ctx.curve("vae", "update")
+        curve.truncate(None)  # the phase has one checkpoint, at its end: a restart redoes it all
+        updates = ctx.preset.vae_updates
+        every = max(1, updates // 100)
+        bar = ctx.progress(updates, "vae (beta-VAE on exploration frames)", unit="upd")
+
+        def on_update(k, losses):
+            bar.update(1)
+            if k % every == 0 or k == updates - 1:
+                curve.append({"update": k + 1, **losses, "held_out_reconstruction": reconstruction_error(vae, held_out)})
+                vae.train()
+                bar.set_postfix(recon=f"{losses['reconstruction']:.1f}")
+
+        try:
+            train_vae(vae, images, updates, rng, on_update=on_update)
+        finally:
+            bar.close()
+            curve.flush()
+        low, high = latent_bounds(vae.encode(images))
+        ctx.figure_reconstructions(vae, held_out[:8], "vae_reconstructions_pretrained.png")
+        ctx.checkpoint(updates, lambda folder: vae.save(folder / "vae.pt", {"low": low, "high": high}))
+
+    # -- phase 3 ------------------------------------------------------------------------------
+    def _phase_skewfit(self, ctx) -> None:
+        c, p = self.config, ctx.preset
+        torch.manual_seed(ctx.seed)
+        explore = np.load(ctx.output("explore") / "images.npz")["images"]
+        steps_per_round = max(c.path_length, (p.controller_steps // p.skewfit_rounds) // c.path_length * c.path_length)
+        total = steps_per_round * p.skewfit_rounds
+        capacity = len(explore) + total + total // c.path_length + 64
+        pool = GoalPool(capacity, latent_dim=c.vae.latent_dim, alpha=c.skew_alpha)
+        resume = ctx.resume_point()
+        env = ctx.make_env(include_image=True)
+        if resume is None:
+            vae, _ = BetaVAE.load(ctx.output("vae") / "vae.pt")
+            pool.add_many(explore, vae.encode(explore))
+            done_rounds = 0
+        else:
+            step, folder, extra = resume
+            vae, _ = BetaVAE.load(folder / "vae.pt")
+            saved = np.load(folder / "pool.npz")
+            pool.load_state({"images": saved["images"], "latents": saved["latents"]})
+            done_rounds = int(extra["round"])
+        pool.update_weights(np.random.default_rng([ctx.seed, 3]))
+        wrapper = LatentGoalEnv(env, vae, pool, seed=int(np.random.default_rng([ctx.seed, 4, done_rounds]).integers(2**31)),
+                                path_length=c.path_length, paths_per_reset=c.goals_per_episode)
+        if resume is None:
+            model = SAC(
+                "MultiInputPolicy", wrapper, learning_rate=c.learning_rate, buffer_size=total + 1,
+                learning_starts=p.controller_learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
+                train_freq=1, gradient_steps=p.controller_updates_per_step,
+                replay_buffer_class=HerReplayBuffer,
+                replay_buffer_kwargs={"n_sampled_goal": c.her_goals_per_transition, "goal_selection_strategy": "future"},
+                policy_kwargs={"net_arch": list(c.controller_net)}, seed=ctx.seed, device="cpu", verbose=0,
+            )
+        else:
+            model = SAC.load(folder / "controller.zip", env=wrapper, device="cpu")
+            model.load_replay_buffer(folder / "replay_buffer.pkl")
+            wrapper.transitions = [tuple(t) for t in saved["transitions"].tolist()]
+            wrapper.path_distances = saved["path_distances"].tolist()
+        curve = ctx.curve("controller", "env_step")
+        curve.truncate(model.num_timesteps if resume is not None else None)
+        logged = len(wrapper.path_distances)
+        bar = ctx.progress(total, "skewfit (goal-reaching controller)", unit="step", initial=model.num_timesteps)
+
+        def log_paths(callback):
+            nonlocal logged
+            bar.update(1)
+            while logged < len(wrapper.path_distances):
+                logged += 1
+                curve.append({"env_step": callback.model.num_timesteps, "path": logged,
+                              "final_latent_distance": wrapper.path_distances[logged - 1], **_losses(callback.model)})
+                if logged % 20 == 0:
+                    recent = wrapper.path_distances[-20:]
+                    bar.set_postfix(latent_dist=f"{np.mean(recent):.2f}")
+                    curve.flush()
+
+        guard = NonFiniteGuard(log_paths)
+        finetune_rng = np.random.default_rng([ctx.seed, 5, done_rounds])
+        try:
+            for round_index in range(done_rounds, p.skewfit_rounds):
+                model.learn(steps_per_round, reset_num_timesteps=False, callback=guard, progress_bar=False)
+                # Skew-Fit: fine-tune the VAE on frames drawn by p(z)^alpha, then re-encode
+                old = pool.latents[: pool.size].copy()
+                pool.update_weights(finetune_rng)
+                train_vae(vae, pool.images[: pool.size], p.vae_finetune_updates, finetune_rng, weights=pool.weights)
+                pool.reencode(vae)
+                reencode_replay_buffer(model.replay_buffer, wrapper.transition_log(), old, pool.latents[: pool.size])
+                model._last_obs = {k: v[None] for k, v in wrapper.refresh_latents().items()}
+                curve.flush()
+                low, high = latent_bounds(pool.latents[: pool.size])
+                ctx.checkpoint(model.num_timesteps, lambda folder: self._save_controller(folder, model, vae, pool, wrapper, low, high),
+                               {"round": round_index + 1})
+        except NonFiniteLoss:
+            curve.flush()
+            model.save(ctx.run_dir.path("failed_controller.zip"))
+            raise
+        finally:
+            bar.close()
+        folder = ctx.output("skewfit")
+        vae, _ = BetaVAE.load(folder / "vae.pt")
+        ctx.figure_reconstructions(vae, pool.images[np.random.default_rng(0).choice(pool.size, 8, replace=False)],
+                                   "vae_reconstructions.png")
+        env.close()
+
+    @staticmethod
+    def _save_controller(folder: Path, model, vae, pool, wrapper, low, high) -> None:
+        model.save(folder / "controller.zip")
+        model.save_replay_buffer(folder / "replay_buffer.pkl")
+        vae.save(folder / "vae.pt", {"low": low, "high": high})
+        _savez(folder / "pool.npz", images=pool.images[: pool.size], latents=pool.latents[: pool.size],
+               transitions=wrapper.transition_log(), path_distances=np.asarray(wrapper.path_distances, np.float64))
+
+    # -- phase 4 ------------------------------------------------------------------------------
+    def load_controller(self, ctx):
+        folder = ctx.output("skewfit")
+        vae, extra = BetaVAE.load(folder / "vae.pt")
+        controller = ControllerPolicy(SAC.load(folder / "controller.zip", device="cpu"))
+        return vae, controller, np.asarray(extra["low"], np.float32), np.asarray(extra["high"], np.float32)
+
+    def _phase_meta(self, ctx) -> None:
+        c, p = self.config, ctx.preset
+        torch.manual_seed(ctx.seed)
+        vae, controller, low, high = self.load_controller(ctx)
+        env = MetaControllerEnv(ctx.make_env(include_image=True), vae, controller, low, high,
+                                goal_steps=c.path_length, goals_per_episode=c.goals_per_episode)
+        env.reset(seed=int(np.random.default_rng([ctx.seed, 6]).integers(2**31)))
+        resume = ctx.resume_point()
+        if resume is None:
+            model = SAC(
+                "MlpPolicy", env, learning_rate=c.learning_rate, buffer_size=p.meta_steps + 1,
+                learning_starts=p.meta_learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
+                train_freq=1, gradient_steps=p.meta_updates_per_step,
+                policy_kwargs={"net_arch": list(c.meta_net)}, seed=ctx.seed, device="cpu", verbose=0,
+            )
+        else:
+            _, folder, _ = resume
+            model = SAC.load(folder / "meta_controller.zip", env=env, device="cpu")
+            model.load_replay_buffer(folder / "replay_buffer.pkl")
+        curve = ctx.curve("meta", "meta_step")
+        curve.truncate(model.num_timesteps if resume is not None else None)
+        episode = {"return": 0.0}
+        bar = ctx.progress(p.meta_steps, "meta (meta-controller, 25 env steps per goal)", unit="goal", initial=model.num_timesteps)
+
+        def log_episodes(callback):
+            bar.update(1)
+            episode["return"] += float(callback.locals["rewards"][0])
+            if callback.locals["dones"][0]:
+                info = callback.locals["infos"][0]
+                curve.append({"meta_step": callback.model.num_timesteps, "episode_return": episode["return"],
+                              "error_cm": info.get("error_cm"), "success": int(bool(info.get("success"))),
+                              "instruction": info.get("instruction"), **_losses(callback.model)})
+                episode["return"] = 0.0
+                bar.set_postfix(error=f"{info.get('error_cm', float('nan')):.2f}cm")
+
+        guard = NonFiniteGuard(log_episodes)
+        try:
+            while model.num_timesteps < p.meta_steps:
+                chunk = min(p.meta_checkpoint_every, p.meta_steps - model.num_timesteps)
+                model.learn(chunk, reset_num_timesteps=False, callback=guard, progress_bar=False)
+                curve.flush()
+
+                def write(folder):
+                    model.save(folder / "meta_controller.zip")
+                    model.save_replay_buffer(folder / "replay_buffer.pkl")
+
+                ctx.checkpoint(model.num_timesteps, write)
+        except NonFiniteLoss:
+            curve.flush()
+            model.save(ctx.run_dir.path("failed_meta_controller.zip"))
+            raise
+        finally:
+            bar.close()
+        env.close()
+
+    # -- evaluation ---------------------------------------------------------------------------
+    def make_policy(self, ctx) -> IFIGPolicy:
+        vae, controller, low, high = self.load_controller(ctx)
+        meta = SAC.load(ctx.output("meta") / "meta_controller.zip", device="cpu")
+        return IFIGPolicy(vae, controller, meta, low, high, self.config.path_length)
+
+    def figures(self, ctx, env, policy, episodes) -> None:
+        """Paper Figures 4 and 6: per episode the initial image, the decoded latent goals in
+        order, and the final image."""
+        rows = []
+        for episode in episodes:
+            obs, info = env.reset(options=episode.reset_options())
+            first = obs["image"]
+            policy.reset(obs, info)
+            while True:
+                obs, _, terminated, truncated, info = env.step(policy.act(obs, info))
+                if terminated or truncated:
+                    break
+            rows.append((episode, first, policy.vae.decode(np.stack(policy.goals)), obs["image"], info))
+        ctx.figure_imagined_goals(rows, "imagined_goals.png")
+
+
+def _savez(path: Path, **arrays) -> None:
+    atomic_write_via(path, lambda tmp: np.savez(tmp, **arrays))

@@ -1,0 +1,124 @@
+"""``run``: train, time and evaluate methods on one backend; print the paper's Table 1 for it."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from rich.console import Console
+
+from ifig_bench.commands.common import add_backend_argument, add_task_argument
+from ifig_bench.methods import available_methods
+from ifig_bench.presets import DEFAULT_PRESET, PRESETS
+
+
+def _method_list(value: str) -> list[str]:
+    allowed = available_methods()
+    names = allowed if value == "all" else [v.strip() for v in value.split(",") if v.strip()]
+    bad = [n for n in names if n not in allowed]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(f"unknown method {', '.join(map(repr, bad)) or repr(value)}; allowed: {', '.join(allowed)}, all")
+    return list(dict.fromkeys(names))
+
+
+_method_list.__name__ = "method"
+
+
+def _preset(value: str) -> str:
+    if value not in PRESETS:
+        raise argparse.ArgumentTypeError(f"unknown preset {value!r}; allowed: {', '.join(PRESETS)}")
+    return value
+
+
+_preset.__name__ = "preset"
+
+
+def _positive(value: str) -> int:
+    try:
+        number = int(value)
+    except ValueError:
+        number = 0
+    if number <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value!r}")
+    return number
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "run",
+        help="train and evaluate methods (IFIG, oracle, still, ...) on one backend; print Table 1",
+        description="Train, time and evaluate each method on each task and seed, writing "
+        "runs/<task>/<backend>/<method>/seed<k>/ (config, curves, checkpoints, evaluation, timings, pictures), "
+        "then print the paper's Table 1 for the backend. Presets: smoke (the whole pipeline in minutes, "
+        "numbers mean nothing), quick (default; tens of minutes per method on 2 cores), paper (the paper's scale).",
+    )
+    add_backend_argument(parser)
+    add_task_argument(parser, allow_both=True, default="both")
+    parser.add_argument("--method", type=_method_list, default=None,
+                        help=f"comma-separated methods ({', '.join(available_methods())}, all; default all)")
+    parser.add_argument("--preset", type=_preset, default=DEFAULT_PRESET,
+                        help=f"experiment scale ({', '.join(PRESETS)}; default {DEFAULT_PRESET})")
+    parser.add_argument("--seeds", type=_positive, default=None,
+                        help="number of training seeds 0..N-1 (default: 1 for smoke and quick, 3 for paper)")
+    parser.add_argument("--runs-dir", type=Path, default=Path("runs"), help="where run directories go (default runs/)")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue unfinished runs from their last checkpoint (finished runs are always skipped)")
+    parser.add_argument("--eval-episodes", type=_positive, default=None,
+                        help="evaluate on the first N of the 100 fixed episodes (default: the preset's); for tests")
+    parser.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    parser.add_argument("--yes", "-y", action="store_true", help=argparse.SUPPRESS)  # reserved; runs never prompt
+    parser.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from dataclasses import replace
+
+    from ifig_bench.presets import get_preset
+    from ifig_bench.run_dir import check_writable
+    from ifig_bench.runner import RunConfig, estimate_seconds, measure_env_rates, run_one
+    from ifig_bench.tables import table_1
+
+    console = Console(stderr=False)
+    preset = get_preset(args.preset)
+    if args.eval_episodes is not None:
+        from tasks.spec import EVAL_SET_SIZE
+
+        if args.eval_episodes > EVAL_SET_SIZE:
+            raise ValueError(f"--eval-episodes {args.eval_episodes} is more than the {EVAL_SET_SIZE} fixed evaluation episodes")
+        preset = replace(preset, eval_episodes=args.eval_episodes)
+    runs_dir = check_writable(args.runs_dir)
+    methods = args.method or available_methods()
+    seeds = args.seeds or preset.seeds
+    configs = [RunConfig(task, args.backend, method, seed, preset, runs_dir)
+               for method in methods for task in args.task for seed in range(seeds)]
+    pending = [c for c in configs if not c.run_dir.is_done()]
+
+    rates = measure_env_rates(args.task[0], args.backend) if pending else {}
+    estimates = {c: estimate_seconds(c, rates) for c in pending}
+    console.print(f"[bold]ifig_bench run[/bold]: backend {args.backend}, preset {preset.name}, "
+                  f"{len(configs)} runs ({len(configs) - len(pending)} already finished) in {runs_dir}")
+    if rates:
+        console.print(f"  measured here: {rates['image']:.0f} env steps/s with the image, {rates['state']:.0f} without")
+    for c in configs:
+        note = f"~{_duration(estimates[c])}" if c in estimates else "finished, skipped"
+        console.print(f"  {c.label():40s} {note}")
+    if pending:
+        console.print(f"  estimated total: ~{_duration(sum(estimates.values()))} (rough: +-50 %, more on a busy machine)")
+
+    for config in configs:
+        run_one(config, resume=args.resume, progress=not args.no_progress, echo=console.print)
+
+    table = table_1(runs_dir, args.backend, methods=methods, preset=preset.name)
+    if table is not None:
+        console.print(table)
+    console.print(f"run directories: {runs_dir / '<task>' / args.backend / '<method>' / 'seed<k>'}")
+    return 0
+
+
+def _duration(seconds: float) -> str:
+    seconds = int(round(seconds))
+    if seconds < 90:
+        return f"{seconds} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"

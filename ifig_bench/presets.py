@@ -1,0 +1,107 @@
+"""Experiment scales: ``smoke`` (the whole pipeline in minutes), ``quick`` (a meaningful
+experiment of tens of minutes per method on 2 cores) and ``paper`` (the paper's scale, for a
+cluster).
+
+Budgets are counted in env steps (one step = 0.1 s of simulated time, TASK_SPEC) and gradient
+updates; measured rates on 2 cores (ENGINE_NOTES, and ``run``'s own warm-up): about 170 env
+steps/s with the 48x48 image rendered, about 120 SAC updates/s for a 400-300 MLP. Baselines add
+their own budget fields here when they arrive.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+from tasks import spec
+
+
+@dataclass(frozen=True)
+class Preset:
+    """One experiment scale. Every field is recorded in the run's config.json."""
+
+    name: str
+    #: Training seeds when ``--seeds`` is not given.
+    seeds: int
+    #: Evaluation episodes: the first N of the task's fixed evaluation set (TASK_SPEC: all 100).
+    eval_episodes: int
+    #: IFIG, phase "explore": env steps of uniformly random actions whose frames train the VAE
+    #: and seed Skew-Fit's goal pool.
+    explore_steps: int
+    #: IFIG, phase "vae": Adam updates (batch 64) of the beta-VAE on the exploration frames.
+    vae_updates: int
+    #: IFIG, phase "skewfit": env steps of the goal-reaching controller (SAC with HER).
+    controller_steps: int
+    #: IFIG: random-action steps before the controller's first SAC update (SB3 learning_starts).
+    controller_learning_starts: int
+    #: IFIG: controller gradient updates per env step (update-to-data ratio; rlkit uses 1).
+    controller_updates_per_step: int
+    #: IFIG: Skew-Fit rounds; after each, the VAE is fine-tuned on skewed data and the replay
+    #: buffer is re-encoded, and a checkpoint is written.
+    skewfit_rounds: int
+    #: IFIG: VAE fine-tuning updates per Skew-Fit round, on frames drawn by p(z)^alpha.
+    vae_finetune_updates: int
+    #: IFIG, phase "meta": meta-controller decisions (each = 25 env steps of the frozen
+    #: controller; 10 per episode).
+    meta_steps: int
+    #: IFIG: random latent goals before the meta-controller's first update.
+    meta_learning_starts: int
+    #: IFIG: meta-controller gradient updates per decision (cheap: a 128-128 MLP).
+    meta_updates_per_step: int
+    #: IFIG: meta-controller decisions between checkpoints.
+    meta_checkpoint_every: int
+    #: Evaluation episodes pictured (initial image, decoded latent goals, final image).
+    figure_episodes: int = 3
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def ifig_env_steps(self) -> int:
+        goal_steps = spec.MAX_EPISODE_STEPS // 10
+        return self.explore_steps + self.controller_steps + self.meta_steps * goal_steps
+
+
+PRESETS: dict[str, Preset] = {
+    # Every phase runs and writes every file; the numbers are no result. The evaluation uses
+    # the first 20 of the 100 fixed episodes (an IFIG episode is 250 rendered steps, about 1.5 s
+    # here, so all 100 on both tasks would alone take 5 minutes).
+    "smoke": Preset(
+        name="smoke", seeds=1, eval_episodes=20,
+        explore_steps=500, vae_updates=150,
+        controller_steps=500, controller_learning_starts=100, controller_updates_per_step=1,
+        skewfit_rounds=2, vae_finetune_updates=20,
+        meta_steps=20, meta_learning_starts=10, meta_updates_per_step=2, meta_checkpoint_every=10,
+        figure_episodes=2,
+    ),
+    # About 15-20 minutes per task for IFIG on 2 cores: the controller gets 30k steps (Skew-Fit's
+    # pusher needs ~450k for 4 cm puck accuracy, so expect hand reaching, little pushing), the
+    # meta-controller 1,200 decisions (120 episodes), evaluation all 100 episodes.
+    "quick": Preset(
+        name="quick", seeds=1, eval_episodes=spec.EVAL_SET_SIZE,
+        explore_steps=5_000, vae_updates=3_000,
+        controller_steps=30_000, controller_learning_starts=1_000, controller_updates_per_step=1,
+        skewfit_rounds=3, vae_finetune_updates=500,
+        meta_steps=1_200, meta_learning_starts=100, meta_updates_per_step=4, meta_checkpoint_every=200,
+    ),
+    # The paper's scale (Skew-Fit's pusher: ~450k env steps for the controller); for a cluster.
+    "paper": Preset(
+        name="paper", seeds=3, eval_episodes=spec.EVAL_SET_SIZE,
+        explore_steps=10_000, vae_updates=20_000,
+        controller_steps=450_000, controller_learning_starts=10_000, controller_updates_per_step=1,
+        skewfit_rounds=15, vae_finetune_updates=1_000,
+        meta_steps=20_000, meta_learning_starts=1_000, meta_updates_per_step=1, meta_checkpoint_every=1_000,
+    ),
+}
+
+DEFAULT_PRESET = "quick"
+
+
+def get_preset(name: str) -> Preset:
+    try:
+        return PRESETS[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown preset {name!r}; allowed: {', '.join(PRESETS)}") from None
+
+
+def preset_from_dict(values: dict) -> Preset:
+    known = {f.name for f in fields(Preset)}
+    return Preset(**{k: v for k, v in values.items() if k in known})

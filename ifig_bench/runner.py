@@ -1,0 +1,301 @@
+"""One experiment run: config -> env factory -> training phases (each timed, checkpointed,
+resumable) -> evaluation on the task's fixed evaluation set -> run directory (run_dir.py).
+
+Timing per phase: wall-clock, env steps, and the split of the wall-clock between simulation
+(``env.unwrapped.timing["physics_s"]``), rendering (``render_s``) and learning (the rest:
+gradient updates, VAE encoding, policy inference, bookkeeping). Timings count the work that a
+run keeps: after a kill, the time between the last checkpoint and the kill is not counted.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from tqdm.auto import tqdm
+
+import ifig_bench
+from ifig_bench.env import ENV_ID
+from ifig_bench.evaluation import EpisodeRecord, EvaluationResult, run_episode
+from ifig_bench.methods import get_method
+from ifig_bench.presets import Preset
+from ifig_bench.run_dir import RunDir, atomic_write_csv, atomic_write_json, read_csv, read_json
+from tasks import spec
+from tasks.evaluation_set import evaluation_set
+
+#: Gradient updates per second on 2 CPU cores (ENGINE_NOTES and smoke runs), for estimates only.
+UPDATE_RATES = {"sac_400_300": 120.0, "sac_128_128": 350.0, "vae": 60.0}
+#: Fraction of the rendered-env rate left once IFIG encodes every frame and runs its policies.
+IFIG_OVERHEAD = 0.6
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    task: str
+    backend: str
+    method: str
+    seed: int
+    preset: Preset
+    runs_dir: Path
+
+    @property
+    def run_dir(self) -> RunDir:
+        return RunDir(self.runs_dir, self.task, self.backend, self.method, self.seed)
+
+    def label(self) -> str:
+        return f"{self.task}/{self.backend}/{self.method}/seed{self.seed}"
+
+
+class RunFailed(RuntimeError):
+    """A run stopped (non-finite loss, ...); its state is saved and status.json says why."""
+
+
+def library_versions() -> dict:
+    import importlib.metadata as md
+
+    out = {"python": platform.python_version(), "platform": platform.platform(), "ifig_bench": ifig_bench.__version__,
+           "task_spec": spec.SPEC_VERSION}
+    for package in ("numpy", "torch", "stable-baselines3", "gymnasium", "scipy", "mujoco", "pybullet", "robosuite"):
+        try:
+            out[package] = md.version(package)
+        except md.PackageNotFoundError:
+            pass
+    return out
+
+
+def make_env(task: str, backend: str, include_image: bool):
+    return gym.make(ENV_ID, task=task, backend=backend, include_image=include_image)
+
+
+class PhaseContext:
+    """What a trainer's phase may use: the env factory (tracked for timing), curves,
+    checkpoints, outputs of earlier phases, progress bars, pictures."""
+
+    def __init__(self, config: RunConfig, phase: str, progress: bool):
+        self.config, self.phase, self.show_progress = config, phase, progress
+        self.task, self.backend, self.seed, self.preset = config.task, config.backend, config.seed, config.preset
+        self.run_dir = config.run_dir
+        self._envs: list = []
+        self._started = time.perf_counter()
+        self._offset = {"wall_s": 0.0, "env_steps": 0, "physics_s": 0.0, "render_s": 0.0}
+        point = self.run_dir.load_checkpoint(phase) if phase else None
+        if point is not None:
+            self._offset.update(point[2].get("timing", {}))
+
+    def make_env(self, include_image: bool):
+        env = make_env(self.task, self.backend, include_image)
+        self._envs.append(env.unwrapped)
+        return env
+
+    def timing(self) -> dict:
+        envs = self._envs
+        physics = self._offset["physics_s"] + sum(e.timing["physics_s"] for e in envs)
+        render = self._offset["render_s"] + sum(e.timing["render_s"] for e in envs)
+        wall = self._offset["wall_s"] + time.perf_counter() - self._started
+        steps = int(self._offset["env_steps"] + sum(e.timing["steps"] for e in envs))
+        return {"wall_s": wall, "env_steps": steps, "physics_s": physics, "render_s": render,
+                "learning_s": max(0.0, wall - physics - render)}
+
+    def progress(self, total: int, desc: str, unit: str = "it", initial: int = 0):
+        return tqdm(total=total, initial=initial, desc=f"  {desc}", unit=unit, disable=not self.show_progress,
+                    dynamic_ncols=True, leave=True, file=sys.stderr)
+
+    def curve(self, name: str, step_key: str):
+        return self.run_dir.curve(name, step_key)
+
+    def checkpoint(self, step: int, write, extra: dict | None = None):
+        timing = self.timing()
+        return self.run_dir.save_checkpoint(self.phase, step, write, {**(extra or {}), "timing": timing})
+
+    def resume_point(self):
+        """(step, folder, extra) of this phase's last checkpoint, or None to start it afresh."""
+        return self.run_dir.load_checkpoint(self.phase)
+
+    def output(self, phase: str) -> Path:
+        point = self.run_dir.load_checkpoint(phase)
+        if point is None:
+            raise RuntimeError(f"phase {phase!r} has no checkpoint in {self.run_dir.root}; the run is incomplete")
+        return point[1]
+
+    def figure_reconstructions(self, vae, images, name: str) -> None:
+        from ifig_bench.figures import save_reconstructions
+
+        save_reconstructions(vae, images, self.run_dir.figures / name)
+
+    def figure_imagined_goals(self, rows, name: str) -> None:
+        from ifig_bench.figures import save_imagined_goals
+
+        save_imagined_goals(rows, self.run_dir.figures / name)
+
+
+def resolved_config(config: RunConfig, trainer, describe: dict | None) -> dict:
+    return {
+        "task": config.task, "backend": config.backend, "method": config.method, "seed": config.seed,
+        "preset": config.preset.to_dict(), "hyperparameters": trainer.hyperparameters(),
+        "versions": library_versions(), "backend_describe": describe, "command": sys.argv,
+    }
+
+
+def check_compatible(stored: dict, config: RunConfig, trainer) -> None:
+    """A stored run may be resumed (or skipped as done) only with the same preset and method settings."""
+    root = config.run_dir.root
+    wanted = config.preset.to_dict()
+    have = stored.get("preset", {})
+    diffs = [k for k in wanted if have.get(k) != wanted[k]]
+    if diffs:
+        detail = ", ".join(f"{k}={have.get(k)!r} (asked {wanted[k]!r})" for k in diffs[:4])
+        raise ValueError(
+            f"{root} was started with preset {have.get('name')!r} and you asked for {wanted['name']!r} "
+            f"(differs in {detail}); rerun with --preset {have.get('name')} (and the same --eval-episodes), "
+            f"or choose another --runs-dir")
+    if json.loads(json.dumps(trainer.hyperparameters())) != stored.get("hyperparameters"):
+        raise ValueError(f"{root} was started with other {config.method} hyperparameters; choose another --runs-dir")
+
+
+def _record_row(record: EpisodeRecord) -> dict:
+    return {"index": record.index, "instruction": record.instruction, "error_cm": record.error_cm,
+            "success": int(record.success), "steps": record.steps, "episode_return": record.episode_return,
+            "physics_fault": int(record.physics_fault), "physics_fault_reason": record.physics_fault_reason or "",
+            "final_distances": json.dumps(record.final_distances)}
+
+
+def _row_record(row: dict) -> EpisodeRecord:
+    return EpisodeRecord(index=int(row["index"]), instruction=row["instruction"], error_cm=float(row["error_cm"]),
+                         success=bool(int(row["success"])), steps=int(row["steps"]), episode_return=float(row["episode_return"]),
+                         physics_fault=bool(int(row["physics_fault"])), physics_fault_reason=row["physics_fault_reason"] or None,
+                         final_distances=json.loads(row["final_distances"]))
+
+
+def run_one(config: RunConfig, *, resume: bool = False, progress: bool = True, echo=print) -> dict:
+    """Train (or resume) and evaluate one run. Returns its metrics; a finished run is not redone."""
+    method = get_method(config.method)
+    trainer = method.make_trainer()
+    rd = config.run_dir
+    stored = read_json(rd.config_path)
+    if stored is not None:
+        check_compatible(stored, config, trainer)
+        if rd.is_done():
+            echo(f"[skip] {config.label()}: finished earlier ({rd.root})")
+            return read_json(rd.metrics_path)
+        if not resume:
+            status = rd.status()
+            raise ValueError(f"{rd.root} holds an unfinished run (state {status.get('state')!r}, phase "
+                             f"{status.get('phase')!r}); pass --resume to continue it, or remove the folder")
+        echo(f"[resume] {config.label()} from phase {rd.status().get('phase')!r}")
+        rd.clean_staging()
+    else:
+        rd.root.mkdir(parents=True, exist_ok=True)
+        env = make_env(config.task, config.backend, include_image=False)
+        try:
+            describe = env.unwrapped.backend.describe()
+        finally:
+            env.close()
+        atomic_write_json(rd.config_path, resolved_config(config, trainer, describe))
+        rd.write_status(state="running", phase=None, completed_phases=[], error=None)
+        echo(f"[start] {config.label()} -> {rd.root}")
+
+    timings = read_json(rd.timings_path, default={})
+    status = rd.status()
+    completed = list(status.get("completed_phases", []))
+    try:
+        for phase in trainer.phases:
+            if phase in completed:
+                continue
+            rd.write_status(state="running", phase=phase, error=None)
+            ctx = PhaseContext(config, phase, progress)
+            trainer.run_phase(phase, ctx)
+            timings[phase] = ctx.timing()
+            atomic_write_json(rd.timings_path, timings)
+            completed.append(phase)
+            rd.write_status(completed_phases=completed)
+        rd.write_status(state="running", phase="evaluate", error=None)
+        result, eval_timing = _evaluate(config, trainer, progress)
+    except Exception as exc:
+        from ifig_bench.agents.vae import NonFiniteLoss
+
+        if isinstance(exc, NonFiniteLoss):
+            rd.write_status(state="failed", error=str(exc))
+            raise RunFailed(f"{config.label()} stopped: {exc}. The last checkpoint and the state at the failure are in "
+                            f"{rd.root} (status.json says which phase); a lower learning rate or another seed may help") from exc
+        rd.write_status(error=f"{type(exc).__name__}: {exc}")
+        raise
+    timings["evaluate"] = eval_timing
+    atomic_write_json(rd.timings_path, timings)
+    metrics = {**result.summary(), "seed": config.seed, "preset": config.preset.name,
+               "eval_set_size": spec.EVAL_SET_SIZE, "train_wall_s": sum(t["wall_s"] for k, t in timings.items() if k != "evaluate"),
+               "total_wall_s": sum(t["wall_s"] for t in timings.values())}
+    atomic_write_json(rd.metrics_path, metrics)
+    rd.write_status(state="done", phase=None, completed_phases=completed + ["evaluate"], error=None)
+    echo(f"[done] {config.label()}: error {result.error_cm:.2f} cm, success {result.success_rate:.1f} % "
+         f"over {len(result.episodes)} episodes, {metrics['total_wall_s']:.0f} s")
+    return metrics
+
+
+def _evaluate(config: RunConfig, trainer, progress: bool):
+    """The fixed evaluation set's first ``eval_episodes`` episodes, resumable episode by episode
+    (evaluation.csv is rewritten atomically after each)."""
+    rd = config.run_dir
+    ctx = PhaseContext(config, "", progress)
+    ctx._offset.update(read_json(rd.path("evaluation_timing.json"), default={}))
+    episodes = evaluation_set(config.task)[: config.preset.eval_episodes]
+    rows = [r for r in read_csv(rd.evaluation_path)]
+    rows = [r for k, r in enumerate(rows) if k < len(episodes) and int(r["index"]) == episodes[k].index]
+    env = ctx.make_env(include_image=trainer.needs_images)
+    try:
+        policy = trainer.make_policy(ctx)
+        result = EvaluationResult(task=config.task, backend=config.backend, method=config.method,
+                                  episodes=[_row_record(r) for r in rows])
+        bar = ctx.progress(len(episodes), f"evaluate {config.method} (fixed set)", unit="ep", initial=len(rows))
+        for episode in episodes[len(rows):]:
+            record = run_episode(env, policy, episode)
+            result.episodes.append(record)
+            rows.append(_record_row(record))
+            atomic_write_csv(rd.evaluation_path, rows)
+            atomic_write_json(rd.path("evaluation_timing.json"), {k: v for k, v in ctx.timing().items() if k != "learning_s"})
+            bar.update(1)
+            bar.set_postfix(error=f"{result.error_cm:.2f}cm", success=f"{result.success_rate:.0f}%")
+        bar.close()
+        if not rows:
+            atomic_write_csv(rd.evaluation_path, rows)
+        figures = getattr(trainer, "figures", None)
+        if figures is not None and config.preset.figure_episodes > 0:
+            figures(ctx, env, policy, episodes[: config.preset.figure_episodes])
+    finally:
+        env.close()
+    return result, ctx.timing()
+
+
+# -- estimates --------------------------------------------------------------------------------
+def measure_env_rates(task: str, backend: str, steps: int = 30) -> dict:
+    """Env steps per second with and without the rendered image, from a short warm-up."""
+    rates = {}
+    for include_image in (True, False):
+        env = make_env(task, backend, include_image)
+        try:
+            env.reset(seed=0)
+            rng = np.random.default_rng(0)
+            started = time.perf_counter()
+            for _ in range(steps):
+                env.step(rng.uniform(-1, 1, 2).astype(np.float32))
+            rates["image" if include_image else "state"] = steps / (time.perf_counter() - started)
+        finally:
+            env.close()
+    return rates
+
+
+def estimate_seconds(config: RunConfig, rates: dict) -> float:
+    trainer = get_method(config.method).make_trainer()
+    seconds = 0.0
+    for phase in trainer.plan(config.preset):
+        rate = rates["image"] * (IFIG_OVERHEAD if phase["phase"] != "explore" else 1.0)
+        seconds += phase["env_steps"] / rate
+        seconds += sum(n / UPDATE_RATES.get(kind, 100.0) for kind, n in phase["updates"].items())
+    eval_steps = config.preset.eval_episodes * spec.MAX_EPISODE_STEPS * (0.5 if config.method == "oracle" else 1.0)
+    seconds += eval_steps / (rates["image"] * IFIG_OVERHEAD if trainer.needs_images else rates["state"])
+    return seconds
