@@ -8,6 +8,9 @@ Scene
     origins equal metaworld's body poses, so one joint configuration gives the same link poses
     on both engines (``tests/test_pybullet_backend.py`` checks every link).
 
+    Loaded with URDF_USE_INERTIA_FROM_FILE (PyBullet otherwise recomputes link inertias from
+    the primitive collision shapes) and URDF_IGNORE_VISUAL_SHAPES (see Rendering).
+
     The URDF has no gripper. One fixed link, ``hand``, is appended to ``right_l6``; its frame is
     metaworld's ``hand`` body frame and it carries the closed gripper's four finger boxes
     (``rightclaw_it``, ``rightpad_geom``, ``leftclaw_it``, ``leftpad_geom``, half sizes
@@ -21,8 +24,9 @@ Scene
     of every reset and the inverse kinematics' null-space target) and the hand orientation.
 
     Table (a static box, top at z = 0, extent from the spec), pucks (cylinders, spec radius,
-    height, mass and colour) and the landmark (a visual-only black square, no collision, as
-    thick as spec.LANDMARK_THICKNESS so the renderer keeps it above the table) come from
+    height, mass and colour; Bullet's implicit cylinder, which rests at the spec height within
+    0.02 mm) and the landmark (a black square drawn spec.LANDMARK_THICKNESS thick so the
+    renderer keeps it above the table; it has no body in the physics world) come from
     ``tasks.spec``.
 
 Physics
@@ -36,39 +40,61 @@ Physics
     pucks = f, table = PUCK_TABLE_FRICTION / f and hand = HAND_PUCK_FRICTION / f, so
     puck-table and hand-puck products are exactly the spec values, puck-puck is
     min(PT, HP) = MuJoCo's max(puck, puck), and hand-table is max(PT, HP) as in MuJoCo: all
-    four pairs match the MuJoCo backend. Rolling and spinning friction are 0 (MuJoCo condim 3).
+    four pairs match the MuJoCo backend (0.3 each with the spec's values). Rolling and
+    spinning friction are 0 (MuJoCo's pucks are condim 3; its pads are condim 4 with
+    torsional friction 0.1, which is not reproduced). A 0.3 m/s puck slides 15.3 mm on both
+    engines (theory: v^2 / (2 mu g) = 15.3 mm).
 
 Control
     Inverse kinematics + joint position motors. Each step solves Bullet's damped-least-squares
-    IK (null-space variant, rest pose = MuJoCo's rest configuration, so the redundant elbow
-    stays where MuJoCo keeps it) for the commanded xy at the hand height and the fixed
-    "gripper down" orientation, refined until the hand is within IK_TOLERANCE, and hands the
-    joint targets to POSITION_CONTROL motors. A Bullet position motor is a velocity
-    constraint v = kp (q* - q) / dt solved with the contacts, so it holds the arm against
-    gravity without a steady-state error (no gravity compensation needed); kp = MOTOR_GAIN
-    closes that fraction of the joint error per substep. A fixed constraint on the hand (the
-    analogue of MuJoCo's mocap weld) would leave the redundant elbow and the other joints
-    free to swing; motors on every joint track the command and pin the null space.
+    IK for the commanded xy at the hand height and the fixed "gripper down" orientation in two
+    passes: the null-space variant (rest pose = MuJoCo's rest configuration, which keeps the
+    redundant joints near where MuJoCo holds them but leaves ~0.1 mm of error), then the plain
+    one from that answer, which removes the error (< 1 um) with a minimum-norm correction.
+    The joint targets then move to that solution as a critically damped second-order
+    reference (REFERENCE_TIME_CONSTANT = 0.02 s, the time constant of the MuJoCo backend's
+    weld), and POSITION_CONTROL motors follow the reference's position and velocity. A Bullet
+    position motor is a velocity constraint v = kp (q* - q) / dt + q*' solved with the
+    contacts (kp = MOTOR_GAIN, force limit = the URDF's joint efforts), so it holds the arm
+    against gravity without steady-state error and without gravity compensation. Feeding the
+    IK answer to the motors directly would jump the hand to ~1 m/s at the start of every step
+    and kick pucks; with the reference the hand's speed peaks at ~0.37 m/s (MuJoCo: ~0.33) and
+    it ends a 2 cm step within ~0.7 mm of the command (MuJoCo: ~0.3 mm; spec: 5 mm). A fixed
+    constraint on the hand, the analogue of MuJoCo's mocap weld, would leave the redundant
+    joints free to swing; motors on every joint track the command and pin the null space.
     The hand height is found once: the z that puts the lowest finger-box corner
-    HAND_CLEARANCE above the table, from the boxes themselves.
+    HAND_CLEARANCE above the table, from the boxes themselves (equal to MuJoCo's to 1e-11 m).
 
 Reset
     set_layout restores an in-memory snapshot of the freshly built world (``saveState`` /
-    ``restoreState``), then places the arm kinematically at the IK solution for the layout's
-    hand position (from the rest configuration, so independent of the previous episode) and
-    the pucks at rest. Bullet keeps contact manifolds and solver warm-start impulses between
-    steps; restoring the snapshot first is what makes the same layout give a bit-identical
-    trajectory whatever ran before (tested).
+    ``restoreState``) in which the pucks are parked 10 m away and the hand raised 25 cm, runs
+    one collision pass, then places the arm kinematically at the IK solution for the layout's
+    hand (from the rest configuration, independent of the previous episode) and the pucks at
+    rest. restoreState alone is not enough: Bullet keeps the contact manifold (cached points and
+    their warm-start impulses) of every pair whose bounding boxes still overlap and refreshes it
+    instead of rebuilding it, so a puck reset where it rested last episode started from last
+    episode's contacts (positions differed by a few um after one step; without restoreState by
+    7 mm after an episode). The collision pass with everything apart drops those pairs. Same
+    layout and actions now give bit-identical states whatever ran before (tested).
 
 Rendering
-    ER_TINY_RENDERER (CPU), through the spec's camera (computeViewMatrix from eye, target, up;
-    computeProjectionMatrixFOV from fovy, near, far). The arm's pictures are the meshes and
-    colours MuJoCo draws (metaworld's STL meshes, byte-identical to robosuite's base and
-    l0-l5, read from the MuJoCo model), held by visual-only bodies that are moved onto their
-    Bullet links before each frame; the high-poly collada visuals of the URDF are not loaded.
-    Meshes are decimated at build time by vertex clustering (VISUAL_MESH_CELL) to keep a
-    48x48 frame at a few ms. Lighting (ambient, diffuse, no specular, no shadow) is chosen so
-    the table and the pucks come out in the colours MuJoCo renders.
+    ER_TINY_RENDERER (CPU), through the spec's camera: computeViewMatrix(eye, target, up) and
+    computeProjectionMatrixFOV(fovy, aspect, near, far), shifted by half a pixel because
+    TinyRenderer samples pixel corners (without it every object sat 0.5 px right of and above
+    MuJoCo's and the spec's pinhole). The arm is drawn with the meshes and colours MuJoCo draws
+    (metaworld's STL meshes, byte-identical to robosuite's base and l0-l5, read from the
+    MuJoCo model with their geom poses), decimated by vertex clustering (VISUAL_MESH_CELL
+    6 mm, under a pixel at arm height: ~19k triangles; TinyRenderer's cost grows with the
+    triangle count even off screen), flat shaded; the URDF's collada visuals are never loaded.
+    All drawing happens in one physics-free PyBullet world per process (RenderWorld), posed
+    from the backend's state before each picture: PyBullet does not free visual shapes built
+    from vertex arrays on disconnect (+23 MB per backend made and closed), and rendering
+    cannot then disturb the physics. Lighting: ambient 0.6, diffuse 0.6 from straight above,
+    no specular, no shadow, which gives MuJoCo's colours (table 255/255/245 on both; arm mean
+    red 113 vs MuJoCo's 109). Measured on the 200 evaluation layouts: unoccluded puck and
+    landmark centroids (colour segmentation, 48x48) within 0.65 px of MuJoCo's (mean 0.13 px);
+    where the arm hides part of a puck the two can differ by a few pixels, because the arm's
+    redundant joints (not its hand) sit up to ~0.3 rad apart on the two engines.
 """
 
 from __future__ import annotations
@@ -76,6 +102,7 @@ from __future__ import annotations
 import functools
 import os
 import tempfile
+import threading
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -110,11 +137,16 @@ MOTOR_FORCE_SCALE = 1.0
 IK_TOLERANCE = 1e-6
 IK_NULL_SPACE_ITERATIONS = 20
 IK_ITERATIONS = 100
+#: The clean state parks the pucks this far (m) from everything and raises the hand this much.
+PARK_DISTANCE = 10.0
+PARK_RISE = 0.25
 #: set_layout places the arm kinematically: up to this many IK solves, until within the tolerance (m).
 PLACEMENT_SOLVES = 6
 PLACEMENT_TOLERANCE = 1e-5
 #: Vertex-clustering cell (m) for the visual meshes: finer than a pixel (about 1 cm here).
-VISUAL_MESH_CELL = 0.004
+VISUAL_MESH_CELL = 0.006
+#: Half thickness (m) of the table box whose top is spec.TABLE_TOP_Z.
+TABLE_HALF_THICKNESS = 0.02
 ARM_JOINTS = tuple(f"right_j{i}" for i in range(7))
 ARM_LINKS = ("right_arm_base_link",) + tuple(f"right_l{i}" for i in range(7))
 HAND_LINK = "hand"
@@ -204,9 +236,12 @@ def sawyer_reference() -> SawyerReference:
     Built once per process (about 0.4 s) with ``render=False``: no GL context is made.
     """
     try:
-        import mujoco
-
+        # The MuJoCo backend module first: it chooses MuJoCo's GL platform (MUJOCO_GL) before
+        # mujoco is imported; importing mujoco ahead of it would break MuJoCo rendering later
+        # in this process.
         from backends.mujoco_backend import MujocoBackend
+
+        import mujoco
     except ImportError as exc:
         raise BackendUnavailable(
             f"the PyBullet backend reads metaworld's Sawyer gripper and meshes through MuJoCo ({exc})"
@@ -310,10 +345,35 @@ def sawyer_urdf_text(reference: SawyerReference) -> str:
     return ET.tostring(robot, encoding="unicode")
 
 
+def _package_version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("pybullet")
+    except Exception:  # pragma: no cover - metadata missing
+        return "unknown"
+
+
 def bullet_frictions() -> dict[str, float]:
     """Per-body lateral friction whose pairwise PRODUCTS are the spec's effective values."""
     puck = float(np.sqrt(min(spec.PUCK_TABLE_FRICTION, spec.HAND_PUCK_FRICTION)))
     return {"puck": puck, "table": spec.PUCK_TABLE_FRICTION / puck, "hand": spec.HAND_PUCK_FRICTION / puck}
+
+
+def spec_projection_matrix(width: int, height: int) -> list[float]:
+    """The spec camera's projection (computeProjectionMatrixFOV), moved by half a pixel.
+
+    TinyRenderer samples a pixel at its corner, not its centre: unshifted, every object lands
+    half a pixel right of and above where the spec's pinhole (``spec.project_to_pixels``,
+    pixel centres at +0.5) and MuJoCo put it. The shift is applied in normalised device
+    coordinates, so it is exact at every image size.
+    """
+    c = spec.CAMERA
+    flat = pybullet.computeProjectionMatrixFOV(c.fovy_degrees, width / height, c.near, c.far)
+    matrix = np.array(flat, dtype=np.float64).reshape(4, 4).T  # OpenGL column-major -> rows
+    matrix[0] += PIXEL_SHIFT[0] * (2.0 / width) * matrix[3]
+    matrix[1] += PIXEL_SHIFT[1] * (2.0 / height) * matrix[3]
+    return matrix.T.reshape(-1).tolist()
 
 
 class _Client:
@@ -326,6 +386,99 @@ class _Client:
         function = functools.partial(getattr(pybullet, name), physicsClientId=self.id)
         setattr(self, name, function)
         return function
+
+
+class RenderWorld:
+    """A physics-free PyBullet world that only draws: the table, both pucks, the landmark and
+    the arm's MuJoCo meshes, posed from a backend's state before each picture.
+
+    One per process, shared by every backend: PyBullet does not give back the memory of
+    visual shapes made from vertex arrays when a client disconnects (about 23 MB per backend
+    built with its own copies), so a benchmark that makes and closes environments would grow
+    without bound. Drawing is synchronous and guarded by a lock, so backends in several
+    threads can share it; a forked child builds its own.
+    """
+
+    def __init__(self):
+        client = pybullet.connect(pybullet.DIRECT)
+        if client < 0:
+            raise BackendUnavailable("pybullet.connect(DIRECT) failed for the renderer")
+        self._p = _Client(client)
+        self.pid = os.getpid()
+        self.lock = threading.Lock()
+        self.reference = sawyer_reference()
+        p = self._p
+        hx, hy = spec.TABLE_HALF_SIZE_XY
+        cx, cy = spec.TABLE_CENTER_XY
+        table = p.createVisualShape(pybullet.GEOM_BOX, halfExtents=(hx, hy, TABLE_HALF_THICKNESS), rgbaColor=(*spec.TABLE_RGB, 1.0))
+        p.createMultiBody(0.0, -1, table, basePosition=(cx, cy, spec.TABLE_TOP_Z - TABLE_HALF_THICKNESS))
+        self._objects = {}
+        for puck in spec.PUCKS:
+            shape = p.createVisualShape(pybullet.GEOM_CYLINDER, radius=spec.PUCK_RADIUS, length=spec.PUCK_HEIGHT, rgbaColor=(*spec.COLORS[puck], 1.0))
+            self._objects[puck] = p.createMultiBody(0.0, -1, shape, basePosition=HIDDEN)
+        s = spec.LANDMARK_HALF_SIZE
+        shape = p.createVisualShape(pybullet.GEOM_BOX, halfExtents=(s, s, spec.LANDMARK_THICKNESS / 2), rgbaColor=(*spec.COLORS["landmark"], 1.0))
+        self._objects["landmark"] = p.createMultiBody(0.0, -1, shape, basePosition=HIDDEN)
+        self._parts = []
+        for part in self.reference.visuals:
+            if part.kind == "mesh":
+                tri = part.vertices[part.faces]  # (n, 3, 3): flat shaded, one normal per face
+                normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+                normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+                shape = p.createVisualShape(
+                    pybullet.GEOM_MESH, vertices=tri.reshape(-1, 3).tolist(), indices=list(range(tri.shape[0] * 3)),
+                    normals=np.repeat(normals, 3, axis=0).tolist(), rgbaColor=part.rgba,
+                )
+            elif part.kind == "box":
+                shape = p.createVisualShape(pybullet.GEOM_BOX, halfExtents=part.size, rgbaColor=part.rgba)
+            else:
+                shape = p.createVisualShape(pybullet.GEOM_CYLINDER, radius=part.size[0], length=2 * part.size[1], rgbaColor=part.rgba)
+            if shape < 0:
+                raise BackendUnavailable(f"PyBullet could not create the {part.kind} visual of {part.link}")
+            self._parts.append((p.createMultiBody(0.0, -1, shape, basePosition=HIDDEN), part))
+        self._view = pybullet.computeViewMatrix(spec.CAMERA.eye, spec.CAMERA.target, spec.CAMERA.up)
+        self._projections: dict[tuple[int, int], list] = {}
+
+    def draw(self, poses: dict, width: int, height: int) -> np.ndarray:
+        with self.lock:
+            p = self._p
+            for body, part in self._parts:
+                frame_pos, frame_quat = poses["links"][part.link]
+                p.resetBasePositionAndOrientation(body, *pybullet.multiplyTransforms(frame_pos, frame_quat, part.pos, part.quat))
+            for name, body in self._objects.items():
+                pos, quat = poses["objects"].get(name, (HIDDEN, (0.0, 0.0, 0.0, 1.0)))
+                p.resetBasePositionAndOrientation(body, pos, quat)
+            return self.camera_image(width, height)
+
+    def camera_image(self, width: int, height: int) -> np.ndarray:
+        """The spec camera's picture of the world as last posed (the raw render call)."""
+        p = self._p
+        key = (width, height)
+        if key not in self._projections:
+            self._projections[key] = spec_projection_matrix(width, height)
+        try:
+            _, _, rgba, _, _ = p.getCameraImage(
+                width, height, self._view, self._projections[key],
+                renderer=pybullet.ER_TINY_RENDERER, flags=pybullet.ER_NO_SEGMENTATION_MASK,
+                shadow=0, lightDirection=LIGHT_DIRECTION, lightColor=(1.0, 1.0, 1.0),
+                lightAmbientCoeff=LIGHT_AMBIENT, lightDiffuseCoeff=LIGHT_DIFFUSE, lightSpecularCoeff=0.0,
+            )
+        except pybullet.error as exc:
+            raise BackendUnavailable(f"PyBullet's TinyRenderer failed ({exc})") from exc
+        return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()
+
+
+_RENDER_WORLD: RenderWorld | None = None
+_RENDER_WORLD_LOCK = threading.Lock()
+
+
+def render_world() -> RenderWorld:
+    """This process's RenderWorld, built on first use."""
+    global _RENDER_WORLD
+    with _RENDER_WORLD_LOCK:
+        if _RENDER_WORLD is None or _RENDER_WORLD.pid != os.getpid():
+            _RENDER_WORLD = RenderWorld()
+        return _RENDER_WORLD
 
 
 class PybulletBackend:
@@ -356,16 +509,19 @@ class PybulletBackend:
         self._build_table()
         self._build_arm()
         self._pucks = {puck: self._build_puck(puck) for puck in self.definition.pucks}
-        self._landmarks = {o: self._build_landmark(o) for o in self.definition.objects if o not in spec.PUCKS}
+        #: The landmark has no body here (it does not collide): only a place, drawn by RenderWorld.
+        self._landmarks = {o: (0.0, 0.6) for o in self.definition.objects if o not in spec.PUCKS}
         self.hand_height = self._hand_height()
         self._render_enabled = bool(render)
-        self._visual_bodies: list[tuple[int, int, tuple, tuple]] = []
         if render:
-            self._build_visuals()
-        self._view = pybullet.computeViewMatrix(spec.CAMERA.eye, spec.CAMERA.target, spec.CAMERA.up)
-        self._projections: dict[tuple[int, int], list] = {}
-        # The clean world every reset starts from.
+            render_world()  # built once per process, up front
+        # The clean world every reset starts from: nothing touches anything (see set_layout).
         self._reset_joint_targets(self.reference.rest_qpos)
+        self._parked_q = self._ik([*self._hand_pose()[0][:2], self.hand_height + PARK_RISE])
+        self._reset_joint_targets(self._parked_q)
+        for k, body in enumerate(self._pucks.values()):
+            p.resetBasePositionAndOrientation(body, (PARK_DISTANCE * (k + 1), PARK_DISTANCE, PARK_DISTANCE), (0.0, 0.0, 0.0, 1.0))
+        p.performCollisionDetection()
         self._clean_state = p.saveState()
 
     # -- construction -------------------------------------------------------------------------
@@ -375,11 +531,10 @@ class PybulletBackend:
     def _build_table(self) -> None:
         p = self._p
         hx, hy = spec.TABLE_HALF_SIZE_XY
-        half = (hx, hy, 0.02)
+        half = (hx, hy, TABLE_HALF_THICKNESS)
         shape = p.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
-        visual = p.createVisualShape(pybullet.GEOM_BOX, halfExtents=half, rgbaColor=(*spec.TABLE_RGB, 1.0))
         cx, cy = spec.TABLE_CENTER_XY
-        self._table = p.createMultiBody(0.0, shape, visual, basePosition=(cx, cy, spec.TABLE_TOP_Z - half[2]))
+        self._table = p.createMultiBody(0.0, shape, -1, basePosition=(cx, cy, spec.TABLE_TOP_Z - half[2]))
         p.changeDynamics(self._table, -1, lateralFriction=self.friction["table"], rollingFriction=0.0, spinningFriction=0.0, restitution=0.0)
 
     def _build_arm(self) -> None:
@@ -397,6 +552,7 @@ class PybulletBackend:
         self._link_index = {"right_arm_base_link": -1, **names}
         self._joints = [names[f"right_l{i}"] for i in range(7)]  # link i's parent joint is right_j{i}
         self._hand_link = names[HAND_LINK]
+        self._drawn_links = sorted({self._link_index[part.link] for part in self.reference.visuals} - {-1})
         info = [p.getJointInfo(self._arm, j) for j in self._joints]
         self._lower = [i[8] for i in info]
         self._upper = [i[9] for i in info]
@@ -407,23 +563,19 @@ class PybulletBackend:
         self._velocity_gains = [1.0] * len(self._joints)
         for link in range(-1, p.getNumJoints(self._arm)):
             self._no_sleep(self._arm, link)
+            # Bullet draws a link without a visual as its collision shapes, in white; the
+            # arm's picture is the MuJoCo meshes of _build_visuals, so hide those.
+            p.changeVisualShape(self._arm, link, rgbaColor=(1.0, 1.0, 1.0, 0.0))
         p.changeDynamics(self._arm, self._hand_link, lateralFriction=self.friction["hand"], rollingFriction=0.0, spinningFriction=0.0, restitution=0.0)
 
     def _build_puck(self, puck: str) -> int:
         p = self._p
         shape = p.createCollisionShape(pybullet.GEOM_CYLINDER, radius=spec.PUCK_RADIUS, height=spec.PUCK_HEIGHT)
-        visual = p.createVisualShape(pybullet.GEOM_CYLINDER, radius=spec.PUCK_RADIUS, length=spec.PUCK_HEIGHT, rgbaColor=(*spec.COLORS[puck], 1.0))
-        body = p.createMultiBody(spec.PUCK_MASS, shape, visual, basePosition=(0, 0.6, spec.puck_rest_height()))
+        body = p.createMultiBody(spec.PUCK_MASS, shape, -1, basePosition=(0, 0.6, spec.puck_rest_height()))
         p.changeDynamics(body, -1, lateralFriction=self.friction["puck"], rollingFriction=0.0, spinningFriction=0.0, restitution=0.0,
                          linearDamping=0.0, angularDamping=0.0)
         self._no_sleep(body)
         return body
-
-    def _build_landmark(self, name: str) -> int:
-        p = self._p
-        s = spec.LANDMARK_HALF_SIZE
-        visual = p.createVisualShape(pybullet.GEOM_BOX, halfExtents=(s, s, spec.LANDMARK_THICKNESS / 2), rgbaColor=(*spec.COLORS[name], 1.0))
-        return p.createMultiBody(0.0, -1, visual, basePosition=(0, 0.6, spec.TABLE_TOP_Z + spec.LANDMARK_THICKNESS / 2))
 
     def _hand_height(self) -> float:
         """Hand z that puts the lowest finger-box corner HAND_CLEARANCE above the table."""
@@ -433,29 +585,6 @@ class PybulletBackend:
             box_rot = rot @ np.array(pybullet.getMatrixFromQuaternion(quat)).reshape(3, 3)
             lowest = min(lowest, (rot @ np.array(pos))[2] - np.abs(box_rot[2]) @ np.array(half))
         return float(spec.TABLE_TOP_Z + spec.HAND_CLEARANCE - lowest)
-
-    def _build_visuals(self) -> None:
-        p = self._p
-        for part in self.reference.visuals:
-            if part.kind == "mesh":
-                tri = part.vertices[part.faces]  # (n, 3, 3): flat-shaded, one normal per face
-                normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-                normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
-                shape = p.createVisualShape(
-                    pybullet.GEOM_MESH,
-                    vertices=tri.reshape(-1, 3).tolist(),
-                    indices=np.arange(tri.shape[0] * 3).tolist(),
-                    normals=np.repeat(normals, 3, axis=0).tolist(),
-                    rgbaColor=part.rgba,
-                )
-            elif part.kind == "box":
-                shape = p.createVisualShape(pybullet.GEOM_BOX, halfExtents=part.size, rgbaColor=part.rgba)
-            else:
-                shape = p.createVisualShape(pybullet.GEOM_CYLINDER, radius=part.size[0], length=2 * part.size[1], rgbaColor=part.rgba)
-            if shape < 0:
-                raise BackendUnavailable(f"PyBullet could not create the {part.kind} visual of {part.link}")
-            body = p.createMultiBody(0.0, -1, shape, basePosition=(0, 0, -5))
-            self._visual_bodies.append((body, self._link_index[part.link], part.pos, part.quat))
 
     # -- control ------------------------------------------------------------------------------
     def _joint_positions(self) -> np.ndarray:
@@ -524,7 +653,15 @@ class PybulletBackend:
         if layout.task != self.task:
             raise ValueError(f"a {layout.task!r} layout cannot be set on a {self.task!r} backend")
         p = self._p
+        # restoreState brings back positions, velocities and the solver's state, but Bullet
+        # keeps a contact manifold (cached points and their warm-start impulses) for every
+        # pair of bodies whose bounding boxes still overlap, and refreshes it rather than
+        # rebuilding it: a puck reset to where it rested last episode would start from last
+        # episode's contacts. In the clean state the pucks are parked far away and the hand
+        # raised, so one collision pass drops every such pair; contacts then build from scratch.
         p.restoreState(self._clean_state)
+        p.performCollisionDetection()
+        self._set_joints(self.reference.rest_qpos)
         target = np.array([layout.hand[0], layout.hand[1], self.hand_height])
         # From the rest pose a far target takes a few IK solves; each starts where the last ended.
         for _ in range(PLACEMENT_SOLVES):
@@ -536,9 +673,8 @@ class PybulletBackend:
             x, y = layout.position(puck)
             p.resetBasePositionAndOrientation(body, (x, y, spec.puck_rest_height()), identity)
             p.resetBaseVelocity(body, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
-        for name, body in self._landmarks.items():
-            x, y = layout.position(name)
-            p.resetBasePositionAndOrientation(body, (x, y, spec.TABLE_TOP_Z + spec.LANDMARK_THICKNESS / 2), identity)
+        for name in self._landmarks:
+            self._landmarks[name] = tuple(float(v) for v in layout.position(name))
 
     def step(self, hand_target_xy) -> None:
         target = [float(hand_target_xy[0]), float(hand_target_xy[1]), self.hand_height]
@@ -559,44 +695,57 @@ class PybulletBackend:
             heights[puck] = float(pos[2])
             axis_z = pybullet.getMatrixFromQuaternion(quat)[8]
             tilts[puck] = float(np.arccos(np.clip(axis_z, -1.0, 1.0)))
-        for name, body in self._landmarks.items():
-            pos, _ = p.getBasePositionAndOrientation(body)
-            positions[name] = np.array(pos[:2])
+        for name, xy in self._landmarks.items():
+            positions[name] = np.array(xy)
         return PhysicalState(positions, heights, tilts, float(hand[2]))
 
-    def _sync_visuals(self) -> None:
+    def _scene_poses(self) -> dict:
+        """World poses of everything drawn: arm links, pucks, landmark."""
         p = self._p
-        for body, link, pos, quat in self._visual_bodies:
-            if link == -1:
-                frame_pos, frame_quat = p.getBasePositionAndOrientation(self._arm)
-            else:
-                state = p.getLinkState(self._arm, link, computeForwardKinematics=True)
-                frame_pos, frame_quat = state[4], state[5]
-            world_pos, world_quat = pybullet.multiplyTransforms(frame_pos, frame_quat, pos, quat)
-            p.resetBasePositionAndOrientation(body, world_pos, world_quat)
+        links = {-1: p.getBasePositionAndOrientation(self._arm)}
+        for state, link in zip(p.getLinkStates(self._arm, self._drawn_links, computeForwardKinematics=True), self._drawn_links):
+            links[link] = (state[4], state[5])
+        objects = {name: p.getBasePositionAndOrientation(body) for name, body in self._pucks.items()}
+        for name, (x, y) in self._landmarks.items():
+            objects[name] = ((x, y, spec.TABLE_TOP_Z + spec.LANDMARK_THICKNESS / 2), (0.0, 0.0, 0.0, 1.0))
+        return {"links": {name: links[index] for name, index in self._link_index.items() if index in links}, "objects": objects}
 
     def render(self, width: int | None = None, height: int | None = None) -> np.ndarray:
         if not self._render_enabled:
             raise RuntimeError("this backend was built with render=False")
         width, height = require_render_size(width, height)
-        key = (width, height)
-        if key not in self._projections:
-            c = spec.CAMERA
-            self._projections[key] = pybullet.computeProjectionMatrixFOV(c.fovy_degrees, width / height, c.near, c.far)
-        self._sync_visuals()
-        _, _, rgba, _, _ = self._p.getCameraImage(
-            width, height, self._view, self._projections[key],
-            renderer=pybullet.ER_TINY_RENDERER, flags=pybullet.ER_NO_SEGMENTATION_MASK,
-            shadow=0, lightDirection=LIGHT_DIRECTION, lightColor=(1.0, 1.0, 1.0),
-            lightAmbientCoeff=LIGHT_AMBIENT, lightDiffuseCoeff=LIGHT_DIFFUSE, lightSpecularCoeff=0.0,
-        )
-        return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()
+        return render_world().draw(self._scene_poses(), width, height)
+
+    def anchors(self) -> dict:
+        """The engine's own calls for the same work, for the speed suite to measure beside ours:
+        one IK solve, one motor command and SUBSTEPS stepSimulation calls; one getCameraImage."""
+        p = self._p
+
+        def raw_step(hand_target_xy):
+            target = [float(hand_target_xy[0]), float(hand_target_xy[1]), self.hand_height]
+            q = p.calculateInverseKinematics(self._arm, self._hand_link, target, self.reference.hand_orientation)
+            p.setJointMotorControlArray(self._arm, self._joints, pybullet.POSITION_CONTROL, targetPositions=q,
+                                        forces=self._max_force)
+            for _ in range(SUBSTEPS):
+                p.stepSimulation()
+
+        anchors = {"raw_step": raw_step}
+        if self._render_enabled:
+            world = render_world()
+            self.render()  # pose the drawing world once; the raw call then only draws
+
+            def raw_render():
+                return world.camera_image(spec.CAMERA.width, spec.CAMERA.height)
+
+            anchors["raw_render"] = raw_render
+        return anchors
 
     def describe(self) -> dict:
         f = self.friction
         return {
             "engine": "pybullet",
-            "version": pybullet.getAPIVersion(),
+            "version": _package_version(),
+            "api_version": pybullet.getAPIVersion(),
             "robot": "Rethink Sawyer: robosuite sawyer_arm.urdf + metaworld closed gripper boxes (read from MuJoCo)",
             "urdf": str(robosuite_sawyer_urdf()),
             "dt": TIMESTEP,
@@ -605,8 +754,9 @@ class PybulletBackend:
             "solver": "sequential impulse (Bullet multibody)",
             "iterations": SOLVER_ITERATIONS,
             "deterministic_overlapping_pairs": True,
-            "control": (f"IK (null space, rest = MuJoCo rest pose, tolerance {IK_TOLERANCE} m) + POSITION_CONTROL motors "
-                        f"(positionGain {MOTOR_GAIN}, force = {MOTOR_FORCE_SCALE} x URDF effort limits)"),
+            "control": (f"IK (null-space pass toward MuJoCo's rest pose, then plain pass; tolerance {IK_TOLERANCE} m) -> "
+                        f"critically damped joint reference (time constant {REFERENCE_TIME_CONSTANT} s) -> POSITION_CONTROL "
+                        f"motors (positionGain {MOTOR_GAIN}, velocity feed-forward, force = {MOTOR_FORCE_SCALE} x URDF effort limits)"),
             "hand_height": self.hand_height,
             "friction_rule": "product of the pair",
             "friction": {
@@ -618,7 +768,8 @@ class PybulletBackend:
             },
             "render": {"renderer": "ER_TINY_RENDERER", "shadow": False, "light_direction": LIGHT_DIRECTION,
                        "ambient": LIGHT_AMBIENT, "diffuse": LIGHT_DIFFUSE, "specular": 0.0,
-                       "visual_mesh_cell": VISUAL_MESH_CELL},
+                       "visual_mesh_cell": VISUAL_MESH_CELL, "pixel_shift": PIXEL_SHIFT,
+                       "arm_meshes": "metaworld STL via the MuJoCo model, decimated", "shared_render_world": True},
         }
 
     def close(self) -> None:
@@ -637,6 +788,10 @@ class PybulletBackend:
             pass
 
 
+#: (columns, rows) TinyRenderer's picture is moved by, in pixels (see spec_projection_matrix).
+PIXEL_SHIFT = (-0.5, -0.5)
+#: Where the render world keeps what the current picture does not show (under the table).
+HIDDEN = (0.0, 0.0, -10.0)
 LIGHT_DIRECTION = (0.0, 0.0, 1.0)
 LIGHT_AMBIENT = 0.6
 LIGHT_DIFFUSE = 0.6

@@ -14,6 +14,7 @@ from backends.base import Backend, BackendUnavailable
 BACKENDS: dict[str, tuple[str, str, str]] = {
     "mujoco": ("backends.mujoco_backend", "MujocoBackend", "mujoco"),
     "pybullet": ("backends.pybullet_backend", "PybulletBackend", "pybullet"),
+    "robosuite": ("backends.robosuite_backend", "RobosuiteBackend", "robosuite"),
 }
 
 

@@ -51,7 +51,7 @@ Control
     - goal update mode "desired": OSC_POSITION leaves the orientation goal unset; robosuite's
       default mode re-reads it from the achieved orientation every step, which lets the hand
       turn a little more on each push. With "desired" it stays the fixed pointing-down
-      orientation we set at every layout (fingers across North-South, as metaworld's claws).
+      orientation we set at every layout (see GRIPPER_YAW).
     - ``kp`` OSC_KP (robosuite: 150) with ``damping_ratio`` 1. At 150 the arm's natural frequency
       is 12 rad/s and a 2 cm step is still 1.3 cm short after 0.1 s; the spec asks for 5 mm
       (HAND_TRACKING_TOLERANCE). See OSC_KP for the measured margin.
@@ -106,6 +106,7 @@ from tasks.layout import Layout  # noqa: E402
 
 try:
     import mujoco
+    import mujoco.gl_context as mujoco_gl_context
     import robosuite
     import robosuite.macros as robosuite_macros
     from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
@@ -123,21 +124,34 @@ TIMESTEP = float(robosuite_macros.SIMULATION_TIMESTEP)
 CONTROL_FREQ = int(round(1.0 / spec.STEP_SECONDS))
 SUBSTEPS = int(round(spec.STEP_SECONDS / TIMESTEP))
 #: OSC stiffness (robosuite's default: 150) and damping ratio (critical, robosuite's default).
-OSC_KP = 1000.0
-OSC_DAMPING_RATIO = 1.0
+OSC_KP = 2000.0
+OSC_DAMPING_RATIO = 0.8
 UNCOUPLE_POS_ORI = False
 #: Where the arm base (right_arm_base_link) stands: metaworld's place for the same arm.
 ARM_BASE_POS = np.array([0.0, 0.0, spec.TABLE_TOP_Z])
 #: Yaw of the robot base: robosuite's Sawyer faces +x, the spec's robot faces +y.
 ARM_BASE_YAW = np.pi / 2
-#: Grip-site orientation: gripper z-axis pointing down, fingers closing along world y
-#: (North-South), like metaworld's claws. Columns are the gripper base's axes in the world.
-#: (The gripper is symmetric; of the two such orientations this one keeps right_j6 near 0.)
-GRIPPER_BASE_AXES = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]).T
+#: Gripper orientation: z-axis pointing down, the fingers closing along North-South as
+#: metaworld's claws do. The closed RethinkGripper is then, at puck height, a flat bar 39 mm
+#: wide (North-South) and 10 mm deep (East-West): a push along an axis meets a flat face and
+#: goes straight (turned 45 degrees the bar ploughs a pushed puck 5 cm sideways in 10 steps).
+#: Columns are the gripper base's axes in the world; of the two such orientations (the
+#: gripper is symmetric) this one keeps right_j6 near the middle of its range.
+GRIPPER_YAW = 0.0
+_c, _s = np.cos(GRIPPER_YAW), np.sin(GRIPPER_YAW)
+GRIPPER_BASE_AXES = np.array([[_c, -_s, 0.0], [_s, _c, 0.0], [0.0, 0.0, 1.0]]) @ np.diag([1.0, -1.0, -1.0])
 #: robosuite's gripper command that closes the RethinkGripper (-1 opens).
 GRIPPER_CLOSE = 1.0
 #: Table box half thickness (its top is the spec's table top).
 TABLE_HALF_THICKNESS = 0.02
+#: Bodies the spec camera can never see, whose visual meshes are not drawn (geom group 3): the
+#: pedestal (under the table top, behind the table's South edge), the arm base, link l0 and the
+#: head, all within 0.35 m of the base axis at the origin, while the camera's view at their
+#: heights lies North of y = 0.34 (checked in tests/test_robosuite_backend.py). They are a third
+#: of the Sawyer's 290k visual triangles, and llvmpipe pays for every one it is given.
+NEVER_VISIBLE_BODIES = ("fixed_mount0_", "robot0_base", "robot0_right_arm_base_link", "robot0_right_l0",
+                        "robot0_head", "robot0_screen", "robot0_head_camera", "robot0_right_torso_itb")
+HIDDEN_GROUP = 3
 #: Damped-least-squares IK: iterations, damping and the nullspace gain toward the rest posture.
 IK_ITERATIONS = 100
 IK_DAMPING = 1e-4
@@ -288,6 +302,13 @@ class PuckArrangementScene(ManipulationEnv):
         visual.append(new_element("headlight", None, ambient="0.5 0.5 0.5", diffuse="0.4 0.4 0.4", specular="0 0 0"))
         visual.append(new_element("rgba", None, haze="0.6 0.6 0.6 1"))
 
+        for body in root.iter("body"):
+            name = body.get("name", "")
+            if name.startswith(NEVER_VISIBLE_BODIES) and not name.startswith("robot0_right_l0_"):
+                for geom in body.findall("geom"):  # the body's own geoms, not its children's
+                    if geom.get("group") == "1" and geom.get("contype") == "0":
+                        geom.set("group", str(HIDDEN_GROUP))
+
     def _setup_observables(self):
         return OrderedDict()  # ground truth is read by the backend; observables cost time every substep
 
@@ -333,8 +354,13 @@ class RobosuiteBackend:
         self._grip_site = self.model.site(gripper.important_sites["grip_site"]).id
         self._arm_qpos = np.array(self.robot._ref_joint_pos_indexes)
         self._arm_dofs = np.array(self.robot._ref_joint_vel_indexes)
-        self._finger_qpos = np.array(self.robot._ref_gripper_joint_pos_indexes["right"])
-        self._finger_closed = np.array(gripper.init_qpos, dtype=np.float64)
+        self._gripper_controller = self.robot.part_controllers[self.robot.get_gripper_name("right")]
+        actuators = self.robot._ref_actuators_indexes_dict
+        self._arm_actuators = np.array(actuators["right"])
+        self._gripper_actuators = np.array(actuators[self.robot.get_gripper_name("right")])
+        self._arm_low, self._arm_high = self.model.actuator_ctrlrange[self._arm_actuators].T.copy()
+        self._gripper_low, self._gripper_high = self.model.actuator_ctrlrange[self._gripper_actuators].T.copy()
+        self._gripper_closed_action, self._finger_qpos, self._finger_closed = self._closed_gripper()
         self._puck_bodies, self._puck_qpos = {}, {}
         for name, puck in self.env.pucks.items():
             self._puck_bodies[name] = self.model.body(puck.root_body).id
@@ -364,6 +390,23 @@ class RobosuiteBackend:
             self._renderer(spec.CAMERA.width, spec.CAMERA.height)  # create once, up front
 
     # -- construction helpers ---------------------------------------------------------------
+    def _closed_gripper(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """robosuite's closed-gripper state: the ramped gripper action after a sustained "close"
+        command, and the finger joints where its position targets leave them (the targets lie
+        beyond the joint limits, so the fingers close onto the limits)."""
+        self.gripper.current_action = np.zeros(len(self._gripper_actuators))
+        for _ in range(int(np.ceil(2.0 / self.gripper.speed))):  # the action ramps by `speed` per step
+            action = self.gripper.format_action(np.array([GRIPPER_CLOSE]))
+        closed_action = np.array(action, dtype=np.float64)
+        self._gripper_controller.set_goal(closed_action)
+        targets = np.clip(self._gripper_controller.run_controller(), self._gripper_low, self._gripper_high)
+        qpos_adr, closed = [], []
+        for actuator, target in zip(self._gripper_actuators, targets):
+            joint = self.model.actuator_trnid[actuator, 0]
+            qpos_adr.append(self.model.jnt_qposadr[joint])
+            closed.append(np.clip(target, *self.model.jnt_range[joint]))
+        return closed_action, np.array(qpos_adr), np.array(closed)
+
     def _collision_geoms_below(self, root: int) -> list[int]:
         geoms = []
         for g in range(self.model.ngeom):
@@ -453,8 +496,10 @@ class RobosuiteBackend:
             try:
                 renderer = mujoco.Renderer(self.model, height=height, width=width)
             except Exception as exc:  # GL missing or misconfigured
+                chosen = getattr(mujoco_gl_context, "_MUJOCO_GL", "?") or "glfw"
                 raise BackendUnavailable(
-                    f"robosuite (MuJoCo) cannot render with MUJOCO_GL={os.environ.get('MUJOCO_GL')!r} ({exc}); "
+                    f"robosuite (MuJoCo) cannot render: mujoco uses the {chosen!r} GL backend, chosen from "
+                    f"MUJOCO_GL when mujoco was first imported ({exc}); "
                     "headless machines need EGL (MUJOCO_GL=egl) or OSMesa (MUJOCO_GL=osmesa, Debian package "
                     "libosmesa6, PYOPENGL_PLATFORM=osmesa); or build the env with include_image=False"
                 ) from exc
@@ -488,17 +533,29 @@ class RobosuiteBackend:
         self.arm_controller.update(force=True)
         self.arm_controller.goal_pos = hand.copy()
         self.arm_controller.goal_ori = self.hand_orientation.copy()
-        self.gripper.current_action = np.array([1.0, -1.0])
+        self.gripper.current_action = self._gripper_closed_action.copy()
         self.env.timestep = 0
         self.env.cur_time = 0.0
 
     def step(self, hand_target_xy) -> None:
+        """robosuite's control loop (``Robot.control`` between ``mj_step1`` and ``mj_step2``), with
+        the work that cannot change within a step done once per step: the goals (robosuite's
+        composite ``set_goal``), the controller origin (the base is fixed) and the gripper command
+        (a constant position target while the goal holds). The OSC torques are computed every
+        substep. Bit-identical to calling ``Robot.control`` each substep (tested)."""
         self._action[0] = hand_target_xy[0]
         self._action[1] = hand_target_xy[1]
-        model, data, robot = self.model, self.data, self.robot
+        model, data, arm = self.model, self.data, self.arm_controller
+        composite = self.robot.composite_controller
+        mujoco.mj_step1(model, data)
+        composite.update_state()
+        composite.set_goal(self._action)
+        gripper_ctrl = np.clip(self._gripper_controller.run_controller(), self._gripper_low, self._gripper_high)
         for i in range(SUBSTEPS):
-            mujoco.mj_step1(model, data)
-            robot.control(self._action, policy_step=(i == 0))
+            if i:
+                mujoco.mj_step1(model, data)
+            data.ctrl[self._arm_actuators] = np.clip(arm.run_controller(), self._arm_low, self._arm_high)
+            data.ctrl[self._gripper_actuators] = gripper_ctrl
             mujoco.mj_step2(model, data)
 
     def state(self) -> PhysicalState:

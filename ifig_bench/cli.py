@@ -11,7 +11,7 @@ import importlib
 import sys
 
 #: Command modules, in the order ``--help`` lists them.
-COMMANDS = ("evaluate", "render", "speed")
+COMMANDS = ("evaluate", "render", "speed", "run")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -72,15 +72,15 @@ PRESETS: dict[str, Preset] = {
         meta_steps=20, meta_learning_starts=10, meta_updates_per_step=2, meta_checkpoint_every=10,
         figure_episodes=2,
     ),
-    # About 15-20 minutes per task for IFIG on 2 cores: the controller gets 30k steps (Skew-Fit's
+    # About 15 minutes per task for IFIG on 2 cores: the controller gets 20k steps (Skew-Fit's
     # pusher needs ~450k for 4 cm puck accuracy, so expect hand reaching, little pushing), the
-    # meta-controller 1,200 decisions (120 episodes), evaluation all 100 episodes.
+    # meta-controller 1,000 decisions (100 episodes), evaluation all 100 episodes.
     "quick": Preset(
         name="quick", seeds=1, eval_episodes=spec.EVAL_SET_SIZE,
         explore_steps=5_000, vae_updates=3_000,
-        controller_steps=30_000, controller_learning_starts=1_000, controller_updates_per_step=1,
+        controller_steps=20_000, controller_learning_starts=1_000, controller_updates_per_step=1,
         skewfit_rounds=3, vae_finetune_updates=500,
-        meta_steps=1_200, meta_learning_starts=100, meta_updates_per_step=4, meta_checkpoint_every=200,
+        meta_steps=1_000, meta_learning_starts=100, meta_updates_per_step=4, meta_checkpoint_every=200,
     ),
     # The paper's scale (Skew-Fit's pusher: ~450k env steps for the controller); for a cluster.
     "paper": Preset(

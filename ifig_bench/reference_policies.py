@@ -29,8 +29,13 @@ ORBIT_MARGIN = 0.008
 ORBIT_STEP = 0.6
 #: Push when the hand is on the puck's far side from the goal within this lateral offset (m)...
 PUSH_LATERAL_TOLERANCE = 0.012
-#: ...and at most this far behind contact.
+#: ...and at most this far behind contact...
 PUSH_DEPTH_TOLERANCE = 0.03
+#: ...and with its centre outside the puck. Not CONTACT minus a margin: a hand touching the
+#: puck on the push line may stand anywhere from PUCK_RADIUS plus its own half-depth, and a
+#: gripper thinner than HAND_RADIUS along the push (robosuite's closed RethinkGripper is 5 mm
+#: deep East-West) would otherwise be sent back to the approach point at every contact.
+PUSH_MIN_BEHIND = spec.PUCK_RADIUS
 #: A puck this close to its goal is left alone (the success threshold is 0.025 m).
 PUCK_DONE = 0.008
 #: The arm's goal is approached to within this.
@@ -163,12 +168,15 @@ class OraclePolicy:
         rel = hand - p
         behind = -float(np.dot(rel, u))  # how far behind the puck the hand is, along the push line
         lateral = float(np.linalg.norm(rel + behind * u))
-        if lateral < PUSH_LATERAL_TOLERANCE and CONTACT - 0.01 < behind < CONTACT + PUSH_DEPTH_TOLERANCE:
+        # Near the workspace edge the approach point behind the puck is clipped into the
+        # workspace, off the push line: widen the push window by as much, or the hand would
+        # stand at the clipped point forever.
+        ideal = p - (CONTACT + APPROACH_GAP) * u
+        approach = spec.HAND_WORKSPACE.clip(ideal)
+        tolerance = PUSH_LATERAL_TOLERANCE + float(np.linalg.norm(approach - ideal))
+        if lateral < tolerance and PUSH_MIN_BEHIND < behind < CONTACT + PUSH_DEPTH_TOLERANCE:
             advance = min(spec.ACTION_SCALE, float(np.linalg.norm(offset)))
             return p + (advance - CONTACT) * u  # hand target that pushes the puck by `advance`
-        # Near the workspace edge the full approach gap may not fit behind the puck; the push
-        # window (up to PUSH_DEPTH_TOLERANCE behind contact) still admits the clipped point.
-        approach = spec.HAND_WORKSPACE.clip(p - (CONTACT + APPROACH_GAP) * u)
         others = [positions[o] for o in self.definition.pucks]
         return navigate(hand, approach, others)
 

@@ -104,7 +104,8 @@ class PhaseContext:
 
     def progress(self, total: int, desc: str, unit: str = "it", initial: int = 0):
         return tqdm(total=total, initial=initial, desc=f"  {desc}", unit=unit, disable=not self.show_progress,
-                    dynamic_ncols=True, leave=True, file=sys.stderr)
+                    dynamic_ncols=True, leave=True, file=sys.stderr,
+                    mininterval=0.2 if sys.stderr.isatty() else 15.0)
 
     def curve(self, name: str, step_key: str):
         return self.run_dir.curve(name, step_key)

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from stable_baselines3 import SAC, HerReplayBuffer
+from stable_baselines3.common.buffers import DictReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 
 from ifig_bench.agents.latent_wrappers import (
@@ -82,6 +83,16 @@ def _losses(model) -> dict:
     return {k.split("/")[1]: float(v[k]) for k in ("train/critic_loss", "train/actor_loss", "train/ent_coef") if k in v}
 
 
+def act_deterministic(model: SAC, obs) -> np.ndarray:
+    """``model.predict(obs, deterministic=True)`` for one observation without its per-call
+    checks (a third of an evaluation step's time here): preprocess, actor mean, unsquash."""
+    policy = model.policy
+    with torch.no_grad():
+        tensor, _ = policy.obs_to_tensor(obs)
+        action = policy._predict(tensor, deterministic=True).cpu().numpy().reshape(model.action_space.shape)
+    return policy.unscale_action(action) if policy.squash_output else action
+
+
 class ControllerPolicy:
     """The frozen goal-reaching controller: (z, z_g) -> action."""
 
@@ -91,7 +102,7 @@ class ControllerPolicy:
     def __call__(self, z, goal) -> np.ndarray:
         obs = {"observation": np.asarray(z, np.float32), "achieved_goal": np.asarray(z, np.float32),
                "desired_goal": np.asarray(goal, np.float32)}
-        return self.model.predict(obs, deterministic=True)[0]
+        return act_deterministic(self.model, obs)
 
 
 class IFIGPolicy:
@@ -112,10 +123,35 @@ class IFIGPolicy:
         z = self.vae.encode(observation["image"])
         if self._t % self.goal_steps == 0:
             meta_obs = np.concatenate([z, np.asarray(observation["instruction"], np.float32)])
-            self._goal = np.clip(self.meta.predict(meta_obs, deterministic=True)[0], self.low, self.high)
+            self._goal = np.clip(act_deterministic(self.meta, meta_obs), self.low, self.high)
             self.goals.append(self._goal.copy())
         self._t += 1
         return self.controller(z, self._goal)
+
+
+#: Fixed (start, goal) pairs on which the controller is measured before training and after each round.
+PROBE_PATHS = 8
+
+
+def controller_probe(model: SAC, vae: BetaVAE, env, goal_images: np.ndarray, seed: int, path_length: int = CONTROLLER_PATH_LENGTH) -> dict:
+    """The controller's deterministic reaching on fixed pairs: start layouts from fixed seeds,
+    goals from fixed exploration frames, both encoded with the current VAE. Returns the mean
+    initial and final latent distance (the learning signal that does not depend on which goals
+    Skew-Fit happened to sample)."""
+    goals = vae.encode(goal_images)
+    initial, final = [], []
+    for k, goal in enumerate(goals):
+        obs, _ = env.reset(seed=int(seed) * 1000 + k)
+        z = vae.encode(obs["image"])
+        initial.append(float(np.linalg.norm(z - goal)))
+        for _ in range(path_length):
+            action = act_deterministic(model, {"observation": z, "achieved_goal": z, "desired_goal": goal})
+            obs, _, terminated, truncated, _ = env.step(action)
+            z = vae.encode(obs["image"])
+            if terminated or truncated:
+                break
+        final.append(float(np.linalg.norm(z - goal)))
+    return {"initial_latent_distance": float(np.mean(initial)), "final_latent_distance": float(np.mean(final))}
 
 
 class IFIGTrainer:
@@ -251,6 +287,13 @@ class IFIGTrainer:
 
         guard = NonFiniteGuard(log_paths)
         finetune_rng = np.random.default_rng([ctx.seed, 5, done_rounds])
+        probe_env = ctx.make_env(include_image=True)
+        probe_goals = explore[np.random.default_rng([ctx.seed, 7]).choice(len(explore), PROBE_PATHS, replace=False)]
+        probe_curve = ctx.curve("controller_probe", "env_step")
+        probe_curve.truncate(model.num_timesteps if resume is not None else None)
+        if resume is None:
+            probe_curve.append({"env_step": 0, "round": 0, **controller_probe(model, vae, probe_env, probe_goals, ctx.seed)})
+            probe_curve.flush()
         try:
             for round_index in range(done_rounds, p.skewfit_rounds):
                 model.learn(steps_per_round, reset_num_timesteps=False, callback=guard, progress_bar=False)
@@ -262,6 +305,9 @@ class IFIGTrainer:
                 reencode_replay_buffer(model.replay_buffer, wrapper.transition_log(), old, pool.latents[: pool.size])
                 model._last_obs = {k: v[None] for k, v in wrapper.refresh_latents().items()}
                 curve.flush()
+                probe_curve.append({"env_step": model.num_timesteps, "round": round_index + 1,
+                                    **controller_probe(model, vae, probe_env, probe_goals, ctx.seed)})
+                probe_curve.flush()
                 low, high = latent_bounds(pool.latents[: pool.size])
                 ctx.checkpoint(model.num_timesteps, lambda folder: self._save_controller(folder, model, vae, pool, wrapper, low, high),
                                {"round": round_index + 1})
@@ -276,6 +322,7 @@ class IFIGTrainer:
         ctx.figure_reconstructions(vae, pool.images[np.random.default_rng(0).choice(pool.size, 8, replace=False)],
                                    "vae_reconstructions.png")
         env.close()
+        probe_env.close()
 
     @staticmethod
     def _save_controller(folder: Path, model, vae, pool, wrapper, low, high) -> None:
@@ -289,7 +336,10 @@ class IFIGTrainer:
     def load_controller(self, ctx):
         folder = ctx.output("skewfit")
         vae, extra = BetaVAE.load(folder / "vae.pt")
-        controller = ControllerPolicy(SAC.load(folder / "controller.zip", device="cpu"))
+        # for acting only: no HER buffer (which needs an env), a one-slot plain buffer instead
+        model = SAC.load(folder / "controller.zip", device="cpu", custom_objects={
+            "replay_buffer_class": DictReplayBuffer, "replay_buffer_kwargs": {}, "buffer_size": 1})
+        controller = ControllerPolicy(model)
         return vae, controller, np.asarray(extra["low"], np.float32), np.asarray(extra["high"], np.float32)
 
     def _phase_meta(self, ctx) -> None:
@@ -350,7 +400,7 @@ class IFIGTrainer:
     # -- evaluation ---------------------------------------------------------------------------
     def make_policy(self, ctx) -> IFIGPolicy:
         vae, controller, low, high = self.load_controller(ctx)
-        meta = SAC.load(ctx.output("meta") / "meta_controller.zip", device="cpu")
+        meta = SAC.load(ctx.output("meta") / "meta_controller.zip", device="cpu", custom_objects={"buffer_size": 1})
         return IFIGPolicy(vae, controller, meta, low, high, self.config.path_length)
 
     def figures(self, ctx, env, policy, episodes) -> None:
