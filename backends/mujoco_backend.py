@@ -32,9 +32,7 @@ Rendering
 
 from __future__ import annotations
 
-import atexit
 import os
-import weakref
 from pathlib import Path
 
 import numpy as np
@@ -48,7 +46,8 @@ except ImportError as exc:  # pragma: no cover - mujoco is a dependency
 
     raise BackendUnavailable(f"the MuJoCo backend needs the 'mujoco' package ({exc})") from exc
 
-from backends.base import BackendUnavailable, PhysicalState, require_render_size
+from backends.base import BackendUnavailable, PhysicalState
+from backends.mujoco_tools import SpecCameraRenderers, collision_geoms_below, lowest_point
 from tasks import spec
 from tasks.layout import Layout
 
@@ -173,19 +172,6 @@ def compile_scene(task: str) -> "mujoco.MjModel":
     return scene.compile()
 
 
-#: Backends still open, closed before interpreter teardown: a GL context freed after EGL's
-#: own teardown raises noisy EGLErrors from mujoco.Renderer.__del__. The hook is registered
-#: after the first renderer exists, so (atexit being last-in first-out) it runs before the
-#: exit hook that mujoco's GL module registers when it is first imported.
-_OPEN_BACKENDS: "weakref.WeakSet[MujocoBackend]" = weakref.WeakSet()
-_exit_hook_registered = False
-
-
-def _close_open_backends() -> None:
-    for backend in list(_OPEN_BACKENDS):
-        backend.close()
-
-
 class MujocoBackend:
     """The task's scene in MuJoCo (see the module docstring for every setting and why)."""
 
@@ -204,48 +190,22 @@ class MujocoBackend:
         self._landmark_mocap = {
             o: self.model.body(o).mocapid[0] for o in self.definition.objects if o not in spec.PUCKS
         }
-        self._hand_geoms = self._collision_geoms_below("right_hand")
+        self._hand_geoms = collision_geoms_below(self.model, self.model.body("right_hand").id)
         self._set_hand_friction()
         self._arm_rest_qpos, self.hand_height = self._calibrate_hand()
-        self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
-        self._scene_option = mujoco.MjvOption()
+        self._renderers = SpecCameraRenderers(self.model, "spec_camera")
         self._render_enabled = render
         if render:
-            self._renderer(spec.CAMERA.width, spec.CAMERA.height)  # create once, up front
+            self._renderers.get(spec.CAMERA.width, spec.CAMERA.height)  # create once, up front
         self._closed = False
-        _OPEN_BACKENDS.add(self)
 
     # -- construction helpers ---------------------------------------------------------------
-    def _collision_geoms_below(self, body_name: str) -> list[int]:
-        root = self.model.body(body_name).id
-        geoms = []
-        for g in range(self.model.ngeom):
-            body = self.model.geom_bodyid[g]
-            while body not in (root, 0):
-                body = self.model.body_parentid[body]
-            if body == root and (self.model.geom_contype[g] or self.model.geom_conaffinity[g]):
-                geoms.append(g)
-        return geoms
-
     def _set_hand_friction(self) -> None:
         for g in self._hand_geoms:
             self.model.geom_friction[g, 0] = spec.HAND_PUCK_FRICTION
 
     def _lowest_hand_point(self) -> float:
-        """Lowest z over the hand's collision geoms (boxes exactly, other shapes by bounding box)."""
-        lowest = np.inf
-        for g in self._hand_geoms:
-            center = self.data.geom_xpos[g]
-            rot = self.data.geom_xmat[g].reshape(3, 3)
-            if self.model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
-                half = self.model.geom_size[g]
-                extent = np.abs(rot[2]) @ half
-            else:
-                aabb = self.model.geom_aabb[g]  # local centre (3) then half sizes (3)
-                center = center + rot @ aabb[:3]
-                extent = np.abs(rot[2]) @ aabb[3:]
-            lowest = min(lowest, center[2] - extent)
-        return float(lowest)
+        return lowest_point(self.model, self.data, self._hand_geoms)
 
     def _settle_hand(self, xy, z: float, seconds: float) -> None:
         self.data.mocap_pos[self._mocap] = [xy[0], xy[1], z]
@@ -268,29 +228,6 @@ class MujocoBackend:
         self._settle_hand(centre, z, 1.5)
         self.model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
         return self.data.qpos.copy(), float(z)
-
-    def _renderer(self, width: int, height: int):
-        key = (width, height)
-        if key not in self._renderers:
-            # Offscreen buffer must hold the largest image asked for.
-            self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, width)
-            self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, height)
-            try:
-                renderer = mujoco.Renderer(self.model, height=height, width=width)
-            except Exception as exc:  # GL missing or misconfigured
-                raise BackendUnavailable(
-                    f"MuJoCo cannot render with MUJOCO_GL={os.environ.get('MUJOCO_GL')!r} ({exc}); "
-                    "headless machines need EGL (MUJOCO_GL=egl) or OSMesa (MUJOCO_GL=osmesa, Debian package "
-                    "libosmesa6, PYOPENGL_PLATFORM=osmesa); or build the env with include_image=False"
-                ) from exc
-            global _exit_hook_registered
-            if not _exit_hook_registered:
-                atexit.register(_close_open_backends)
-                _exit_hook_registered = True
-            renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
-            renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
-            self._renderers[key] = renderer
-        return self._renderers[key]
 
     # -- Backend protocol -------------------------------------------------------------------
     def set_layout(self, layout: Layout) -> None:
@@ -335,10 +272,7 @@ class MujocoBackend:
     def render(self, width: int | None = None, height: int | None = None) -> np.ndarray:
         if not self._render_enabled:
             raise RuntimeError("this backend was built with render=False")
-        width, height = require_render_size(width, height)
-        renderer = self._renderer(width, height)
-        renderer.update_scene(self.data, camera="spec_camera", scene_option=self._scene_option)
-        return renderer.render()
+        return self._renderers.render(self.data, width, height)
 
     def describe(self) -> dict:
         return {
@@ -377,7 +311,7 @@ class MujocoBackend:
 
         anchors = {"raw_step": raw_step}
         if self._render_enabled:
-            renderer = self._renderer(spec.CAMERA.width, spec.CAMERA.height)
+            renderer = self._renderers.get(spec.CAMERA.width, spec.CAMERA.height)
 
             def raw_render():
                 renderer.update_scene(self.data, camera="spec_camera")
@@ -389,9 +323,7 @@ class MujocoBackend:
     def close(self) -> None:
         if getattr(self, "_closed", True):
             return
-        for renderer in self._renderers.values():
-            renderer.close()
-        self._renderers.clear()
+        self._renderers.close()
         self._closed = True
 
     def __del__(self):  # pragma: no cover - best effort

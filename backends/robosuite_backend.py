@@ -52,9 +52,23 @@ Control
       default mode re-reads it from the achieved orientation every step, which lets the hand
       turn a little more on each push. With "desired" it stays the fixed pointing-down
       orientation we set at every layout (see GRIPPER_YAW).
-    - ``kp`` OSC_KP (robosuite: 150) with ``damping_ratio`` 1. At 150 the arm's natural frequency
-      is 12 rad/s and a 2 cm step is still 1.3 cm short after 0.1 s; the spec asks for 5 mm
-      (HAND_TRACKING_TOLERANCE). See OSC_KP for the measured margin.
+    - ``uncouple_pos_ori`` False: robosuite's default decouples position and orientation with
+      separate task inertias, which ignores their coupling in the Sawyer's wrist; the arm then
+      answers a position step more slowly than its gains say (kp 1000: 9.5 mm short of a 2 cm
+      step after 0.1 s instead of the 3.5 mm a critically damped kp 1000 gives). With the full
+      operational-space inertia it follows the gains.
+    - ``kp`` OSC_KP = 2000 (robosuite: 150) and ``damping_ratio`` 0.8 (robosuite: 1). At kp 150
+      a 2 cm step is still 1.3 cm short after 0.1 s; the spec asks for 5 mm
+      (HAND_TRACKING_TOLERANCE). Measured over 2 cm moves from rest at a 5 x 5 grid of the
+      workspace in four directions: kp 1000 / 1.0: 6.2 mm worst; 2000 / 1.0: 5.0 mm;
+      2000 / 0.8: 4.4 mm worst, 1.2 mm mean, 0.4 mm after a second step, hand height within
+      1.7 mm; higher kp saturates the joint torque limits (80/40/9 N m) and gains nothing.
+
+    Gripper: robosuite's gripper action ramps by 0.2 per step from open, so a layout starts it
+    at its ramped-closed value and the fingers on their joint limits, where the closing
+    position targets (beyond the limits) hold them. Closed, the RethinkGripper is at puck
+    height a flat bar 39 mm wide and 10 mm deep; we turn it so the bar lies North-South
+    (GRIPPER_YAW).
 
     The hand height is found once at build: the grip-site z that puts the lowest point of the
     closed gripper's collision geoms HAND_CLEARANCE above the table. The state's "hand" is
@@ -71,11 +85,16 @@ Layouts (no hard reset)
     whatever ran before.
 
 Hot path
-    A step runs, per substep, ``mj_step1``, robosuite's ``Robot.control`` (the composite
-    controller: OSC torques and gripper command, clipped to the actuator ranges) and
-    ``mj_step2`` -- exactly the loop of robosuite's ``env.step`` with ``lite_physics`` -- but
-    without robosuite's observables (the env defines none), reward, horizon and camera
-    observation machinery around it.
+    robosuite's ``env.step`` with ``lite_physics`` runs, per substep, ``mj_step1``,
+    ``Robot.control`` (composite controller: OSC torques and the gripper command, clipped to
+    the actuator ranges) and ``mj_step2``, and updates observables, reward and horizon around
+    it. Our step runs the same loop without the observables (the env defines none), reward
+    and horizon, and does once per step what cannot change within one: the goals (robosuite's
+    composite ``set_goal``), the controller origin (a fixed base) and the gripper command (a
+    constant target). robosuite's OSC ``run_controller`` still computes the arm torques every
+    substep; the result is bit-identical to ``Robot.control`` per substep (tested). Profile
+    (cProfile, 100 steps): OSC ``run_controller`` ~65 % of a step, ``mj_step1``/``mj_step2``
+    ~25 %.
 
 Rendering
     One ``mujoco.Renderer`` per image size on robosuite's underlying MjModel, created once;
@@ -85,28 +104,56 @@ Rendering
     landmark are in it) is drawn: robosuite's collision geoms (group 0), its eef-target mocap
     markers (group 2) and all sites stay hidden. ``mujoco.Renderer`` returns rows top-down, so no
     flip is needed (robosuite's own camera observables come upside down).
+
+    On llvmpipe a frame costs about 60 ns per triangle drawn, and robosuite's Sawyer has 290k
+    visual triangles (the table, pucks and landmark alone render in 0.4 ms). So the model draws
+    cheaper visual meshes, changed in the XML before it is compiled (``_edit_visual_meshes``);
+    only visual-only geoms (group 1, contype and conaffinity 0) change, on bodies that carry
+    explicit inertials, so masses, inertias, collision geoms and trajectories are bit-identical
+    to robosuite's model (checked: same model arrays, same 40-step pushing rollout):
+
+    - never visible (NEVER_VISIBLE_BODIES: pedestal, arm base, l0, l1, head): moved to geom
+      group 3, not drawn (tested against the camera's frustum over the workspace).
+    - arm links l2..l6: robosuite's 3-8 textured OBJ parts per link (117k triangles) moved to
+      group 4 (not drawn; robosuite's env looks them up by name) and replaced by one geom per
+      link with the Sawyer STL of that link that robosuite itself ships for its PyBullet URDF
+      (``bullet_data/sawyer_description/meshes``), coloured as metaworld's arm in the MuJoCo
+      backend (rgba 0.5 0.1 0.1): 19k triangles. l2..l5 are byte-identical to metaworld's
+      ``xyz_base/l*.stl`` that the MuJoCo and PyBullet backends draw; robosuite's l6 differs
+      from metaworld's (metaworld's sits 7 mm higher, into the RethinkGripper's mount) and
+      matches robosuite's l6 OBJ's bounds, so robosuite's is used. The link frames coincide:
+      robosuite's MJCF and metaworld's XML give the same link poses for the same joint angles
+      (to 1e-15), and the STLs' bounds in the link frame match those of robosuite's OBJ parts
+      to 3 mm, except at the lower ends of l4 and l5, where the OBJ parts reach 1 cm further.
+    - the RethinkGripper's visual meshes (65k triangles, about 4 ms a frame): decimated at
+      build by vertex clustering on a 3 mm grid (GRIPPER_MESH_CELL; meshes read by MuJoCo, written
+      back inline): 10k triangles, indistinguishable at 240 x 240.
+
+    Measured at 48 x 48 on this 2-core llvmpipe machine, same layout, one run: robosuite's
+    visuals with only pedestal, base, l0 and head hidden (190k triangles drawn) 10.6-11 ms per
+    frame; STL arm with robosuite's
+    gripper (84k) 5.9 ms; STL arm and decimated gripper (29k triangles) 2.0-2.2 ms.
 """
 
 from __future__ import annotations
 
-import atexit
-import copy
+import functools
 import logging
 import os
-import weakref
 from collections import OrderedDict
+from pathlib import Path
 
 import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless by default; a user's choice wins
 
-from backends.base import BackendUnavailable, PhysicalState, require_render_size  # noqa: E402
+from backends.base import BackendUnavailable, PhysicalState  # noqa: E402
+from backends.mujoco_tools import SpecCameraRenderers, collision_geoms_below, lowest_point  # noqa: E402
 from tasks import spec  # noqa: E402
 from tasks.layout import Layout  # noqa: E402
 
 try:
     import mujoco
-    import mujoco.gl_context as mujoco_gl_context
     import robosuite
     import robosuite.macros as robosuite_macros
     from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
@@ -123,7 +170,8 @@ ROBOT = "Sawyer"
 TIMESTEP = float(robosuite_macros.SIMULATION_TIMESTEP)
 CONTROL_FREQ = int(round(1.0 / spec.STEP_SECONDS))
 SUBSTEPS = int(round(spec.STEP_SECONDS / TIMESTEP))
-#: OSC stiffness (robosuite's default: 150) and damping ratio (critical, robosuite's default).
+#: OSC stiffness and damping ratio (robosuite: 150 and 1) and full operational-space
+#: decoupling (robosuite: uncoupled); measured in the module docstring, "Control".
 OSC_KP = 2000.0
 OSC_DAMPING_RATIO = 0.8
 UNCOUPLE_POS_ORI = False
@@ -145,13 +193,30 @@ GRIPPER_CLOSE = 1.0
 #: Table box half thickness (its top is the spec's table top).
 TABLE_HALF_THICKNESS = 0.02
 #: Bodies the spec camera can never see, whose visual meshes are not drawn (geom group 3): the
-#: pedestal (under the table top, behind the table's South edge), the arm base, link l0 and the
-#: head, all within 0.35 m of the base axis at the origin, while the camera's view at their
-#: heights lies North of y = 0.34 (checked in tests/test_robosuite_backend.py). They are a third
-#: of the Sawyer's 290k visual triangles, and llvmpipe pays for every one it is given.
+#: pedestal (under the table top, behind the table's South edge), the arm base, links l0 and l1
+#: and the head, all within 0.35 m of the base axis at the origin, while the camera's view at
+#: their heights lies North of y = 0.34 (checked in tests/test_robosuite_backend.py; l1 stays
+#: at least 16 cm outside the view over an 11 x 11 grid of hand positions). They are a third of
+#: the Sawyer's 290k visual triangles, and llvmpipe pays for every one it is given.
 NEVER_VISIBLE_BODIES = ("fixed_mount0_", "robot0_base", "robot0_right_arm_base_link", "robot0_right_l0",
-                        "robot0_head", "robot0_screen", "robot0_head_camera", "robot0_right_torso_itb")
+                        "robot0_right_l1", "robot0_head", "robot0_screen", "robot0_head_camera",
+                        "robot0_right_torso_itb")
 HIDDEN_GROUP = 3
+#: The visible arm links, drawn with one mesh each: the Sawyer's STL meshes that robosuite ships
+#: with its bullet_data URDF (``sawyer_description/meshes``), in the same link frames as
+#: robosuite's MJCF bodies. l2..l5 are byte-identical to metaworld's STLs that the MuJoCo and
+#: PyBullet backends draw; l6 is robosuite's own version (metaworld's l6 sits 7 mm higher, into
+#: robosuite's gripper mount). 19k triangles instead of the 117k of robosuite's OBJ parts.
+ARM_LINK_MESHES = {f"robot0_right_l{k}": f"l{k}.stl" for k in range(2, 7)}
+#: The arm's colour, as metaworld's Sawyer in the MuJoCo backend.
+ARM_RGBA = (0.5, 0.1, 0.1, 1.0)
+#: Body-name prefix of the gripper, whose visual meshes are drawn decimated by vertex clustering
+#: on a grid of GRIPPER_MESH_CELL (metres): robosuite's RethinkGripper visuals are 65k triangles.
+GRIPPER_BODY_PREFIX = "gripper0_"
+#: Geom group (not drawn) of robosuite's visual geoms that ARM_LINK_MESHES replace; they stay in
+#: the model because robosuite's environment looks its robot's visual geoms up by name.
+REPLACED_GROUP = 4
+GRIPPER_MESH_CELL = 0.003
 #: Damped-least-squares IK: iterations, damping and the nullspace gain toward the rest posture.
 IK_ITERATIONS = 100
 IK_DAMPING = 1e-4
@@ -161,6 +226,51 @@ IK_TOLERANCE = 1e-7
 
 def _rgba(rgb) -> str:
     return array_to_string([*rgb, 1.0])
+
+
+def sawyer_stl_dir() -> Path:
+    """robosuite's copy of the Rethink Sawyer's STL meshes (its bullet_data URDF's)."""
+    return Path(robosuite.__file__).parent / "models/assets/bullet_data/sawyer_description/meshes"
+
+
+def _is_visual(geom) -> bool:
+    """A visual-only geom of robosuite's flattened XML (every attribute is explicit there)."""
+    return geom.get("group") == "1" and geom.get("contype") == "0" and geom.get("conaffinity") == "0"
+
+
+def _decimate(vertices: np.ndarray, faces: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
+    """Vertex clustering: snap vertices to a grid of ``cell``, merge each cell's vertices into
+    their mean, drop the triangles that collapse and the duplicates."""
+    keys = np.floor(vertices / cell).astype(np.int64)
+    _, inverse = np.unique(keys, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    counts = np.bincount(inverse).astype(np.float64)
+    merged = np.stack([np.bincount(inverse, weights=vertices[:, k]) for k in range(3)], axis=1) / counts[:, None]
+    snapped = inverse[faces]
+    keep = (snapped[:, 0] != snapped[:, 1]) & (snapped[:, 1] != snapped[:, 2]) & (snapped[:, 0] != snapped[:, 2])
+    snapped = snapped[keep]
+    _, first = np.unique(np.sort(snapped, axis=1), axis=0, return_index=True)
+    return merged, snapped[np.sort(first)]
+
+
+@functools.lru_cache(maxsize=None)
+def _decimated_mesh(file: str, scale: str | None, cell: float) -> tuple[str, str]:
+    """A mesh file decimated, as the ``vertex`` and ``face`` attributes of an inline MJCF mesh.
+
+    MuJoCo reads the file (OBJ or STL) in a one-mesh model; its compiler moves the vertices to the
+    mesh's inertial frame and records that frame in the geom, which maps them back to the file's
+    frame here, so the inline mesh goes exactly where the file's would.
+    """
+    scale_attr = f' scale="{scale}"' if scale else ""
+    model = mujoco.MjModel.from_xml_string(
+        f'<mujoco><asset><mesh name="m" file="{file}"{scale_attr}/></asset>'
+        '<worldbody><geom type="mesh" mesh="m" contype="0" conaffinity="0"/></worldbody></mujoco>'
+    )
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, model.geom_quat[0])
+    vertices = model.mesh_vert.astype(np.float64) @ rot.reshape(3, 3).T + model.geom_pos[0]
+    vertices, faces = _decimate(vertices, model.mesh_face.astype(np.int64), cell)
+    return " ".join(f"{v:.6g}" for v in vertices.ravel()), " ".join(str(int(i)) for i in faces.ravel())
 
 
 def _controller_config() -> dict:
@@ -306,8 +416,44 @@ class PuckArrangementScene(ManipulationEnv):
             name = body.get("name", "")
             if name.startswith(NEVER_VISIBLE_BODIES) and not name.startswith("robot0_right_l0_"):
                 for geom in body.findall("geom"):  # the body's own geoms, not its children's
-                    if geom.get("group") == "1" and geom.get("contype") == "0":
+                    if _is_visual(geom):
                         geom.set("group", str(HIDDEN_GROUP))
+        self._edit_visual_meshes()
+
+    def _edit_visual_meshes(self) -> None:
+        """Cheaper visual meshes (module docstring, "Rendering"): each visible arm link drawn with
+        the Sawyer's STL of that link instead of robosuite's OBJ parts, the gripper's meshes
+        decimated. Only visual-only geoms change; their bodies carry explicit inertials, so
+        masses, inertias and every collision geom stay as robosuite made them."""
+        root = self.model.root
+        asset = root.find("asset")
+        meshes = {m.get("name"): m for m in asset.findall("mesh")}
+        stl_dir = sawyer_stl_dir()
+        for body in root.iter("body"):
+            name = body.get("name", "")
+            if name in ARM_LINK_MESHES:
+                for geom in body.findall("geom"):
+                    if _is_visual(geom):  # kept, as robosuite's bookkeeping names them, but not drawn
+                        geom.set("group", str(REPLACED_GROUP))
+                mesh_name = f"{name}_stl"
+                asset.append(new_element("mesh", mesh_name, file=str(stl_dir / ARM_LINK_MESHES[name])))
+                body.append(new_element("geom", f"{name}_vis", type="mesh", mesh=mesh_name, rgba=array_to_string(ARM_RGBA),
+                                        contype="0", conaffinity="0", group="1"))
+            elif name.startswith(GRIPPER_BODY_PREFIX):
+                for geom in body.findall("geom"):
+                    if _is_visual(geom) and geom.get("type") == "mesh":
+                        source = meshes[geom.get("mesh")]
+                        decimated = f"{source.get('name')}_decimated"
+                        if decimated not in meshes:
+                            vertex, face = _decimated_mesh(source.get("file"), source.get("scale"), GRIPPER_MESH_CELL)
+                            meshes[decimated] = new_element("mesh", decimated, vertex=vertex, face=face)
+                            asset.append(meshes[decimated])
+                        geom.set("mesh", decimated)
+        # Meshes no geom draws any more: not loaded, not uploaded to the renderer.
+        used = {geom.get("mesh") for geom in root.iter("geom")}
+        for mesh in asset.findall("mesh"):
+            if mesh.get("name") not in used:
+                asset.remove(mesh)
 
     def _setup_observables(self):
         return OrderedDict()  # ground truth is read by the backend; observables cost time every substep
@@ -319,17 +465,6 @@ class PuckArrangementScene(ManipulationEnv):
         return False
 
 
-#: Backends still open, closed before interpreter teardown (see the MuJoCo backend: a GL
-#: context freed after EGL's own teardown raises noisy EGLErrors).
-_OPEN_BACKENDS: "weakref.WeakSet[RobosuiteBackend]" = weakref.WeakSet()
-_exit_hook_registered = False
-
-
-def _close_open_backends() -> None:
-    for backend in list(_OPEN_BACKENDS):
-        backend.close()
-
-
 class RobosuiteBackend:
     """The task's scene in robosuite (see the module docstring for every setting and why)."""
 
@@ -339,11 +474,9 @@ class RobosuiteBackend:
         self.task = task
         self.definition = spec.get_task(task)
         self._closed = True
-        self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
         self.env = PuckArrangementScene(task)
         self.env.reset()  # once: builds robot, controllers and references (hard_reset=False keeps this model)
         self._closed = False
-        _OPEN_BACKENDS.add(self)
         self.sim = self.env.sim
         self.model = self.sim.model._model
         self.data = self.sim.data._data
@@ -370,7 +503,7 @@ class RobosuiteBackend:
         }
         # The hand body that carries the gripper, and every collision geom on it or below it.
         gripper_base = self.model.body(gripper.root_body).id
-        self._hand_geoms = self._collision_geoms_below(int(self.model.body_parentid[gripper_base]))
+        self._hand_geoms = collision_geoms_below(self.model, int(self.model.body_parentid[gripper_base]))
         for g in self._hand_geoms:
             self.model.geom_friction[g, 0] = spec.HAND_PUCK_FRICTION
         # Site orientation that puts the gripper base at GRIPPER_BASE_AXES.
@@ -381,13 +514,14 @@ class RobosuiteBackend:
         self._action = np.zeros(self.robot.action_dim)
         self._action[2] = self.hand_height
         self._action[3] = GRIPPER_CLOSE
-        self._scene_option = mujoco.MjvOption()
-        self._scene_option.geomgroup[:] = 0
-        self._scene_option.geomgroup[1] = 1
-        self._scene_option.sitegroup[:] = 0
+        scene_option = mujoco.MjvOption()
+        scene_option.geomgroup[:] = 0
+        scene_option.geomgroup[1] = 1
+        scene_option.sitegroup[:] = 0
+        self._renderers = SpecCameraRenderers(self.model, "spec_camera", scene_option)
         self._render_enabled = render
         if render:
-            self._renderer(spec.CAMERA.width, spec.CAMERA.height)  # create once, up front
+            self._renderers.get(spec.CAMERA.width, spec.CAMERA.height)  # create once, up front
 
     # -- construction helpers ---------------------------------------------------------------
     def _closed_gripper(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -407,30 +541,8 @@ class RobosuiteBackend:
             closed.append(np.clip(target, *self.model.jnt_range[joint]))
         return closed_action, np.array(qpos_adr), np.array(closed)
 
-    def _collision_geoms_below(self, root: int) -> list[int]:
-        geoms = []
-        for g in range(self.model.ngeom):
-            body = self.model.geom_bodyid[g]
-            while body not in (root, 0):
-                body = self.model.body_parentid[body]
-            if body == root and (self.model.geom_contype[g] or self.model.geom_conaffinity[g]):
-                geoms.append(g)
-        return geoms
-
     def _lowest_hand_point(self, data) -> float:
-        """Lowest z over the hand's collision geoms (boxes exactly, other shapes by bounding box)."""
-        lowest = np.inf
-        for g in self._hand_geoms:
-            center = data.geom_xpos[g]
-            rot = data.geom_xmat[g].reshape(3, 3)
-            if self.model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
-                extent = np.abs(rot[2]) @ self.model.geom_size[g]
-            else:
-                aabb = self.model.geom_aabb[g]  # local centre (3) then half sizes (3)
-                center = center + rot @ aabb[:3]
-                extent = np.abs(rot[2]) @ aabb[3:]
-            lowest = min(lowest, center[2] - extent)
-        return float(lowest)
+        return lowest_point(self.model, data, self._hand_geoms)
 
     def _solve_ik(self, target_pos, start_qpos) -> np.ndarray:
         """Arm joint angles that put the grip site at ``target_pos`` with ``hand_orientation``.
@@ -487,30 +599,6 @@ class RobosuiteBackend:
         self.arm_controller.update_initial_joints(self._rest_qpos)
         self.arm_controller.set_goal_update_mode("desired")
         return self._rest_qpos, float(z)
-
-    def _renderer(self, width: int, height: int):
-        key = (width, height)
-        if key not in self._renderers:
-            self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, width)
-            self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, height)
-            try:
-                renderer = mujoco.Renderer(self.model, height=height, width=width)
-            except Exception as exc:  # GL missing or misconfigured
-                chosen = getattr(mujoco_gl_context, "_MUJOCO_GL", "?") or "glfw"
-                raise BackendUnavailable(
-                    f"robosuite (MuJoCo) cannot render: mujoco uses the {chosen!r} GL backend, chosen from "
-                    f"MUJOCO_GL when mujoco was first imported ({exc}); "
-                    "headless machines need EGL (MUJOCO_GL=egl) or OSMesa (MUJOCO_GL=osmesa, Debian package "
-                    "libosmesa6, PYOPENGL_PLATFORM=osmesa); or build the env with include_image=False"
-                ) from exc
-            global _exit_hook_registered
-            if not _exit_hook_registered:
-                atexit.register(_close_open_backends)
-                _exit_hook_registered = True
-            renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
-            renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
-            self._renderers[key] = renderer
-        return self._renderers[key]
 
     # -- Backend protocol -------------------------------------------------------------------
     def set_layout(self, layout: Layout) -> None:
@@ -573,10 +661,7 @@ class RobosuiteBackend:
     def render(self, width: int | None = None, height: int | None = None) -> np.ndarray:
         if not self._render_enabled:
             raise RuntimeError("this backend was built with render=False")
-        width, height = require_render_size(width, height)
-        renderer = self._renderer(width, height)
-        renderer.update_scene(self.data, camera="spec_camera", scene_option=self._scene_option)
-        return renderer.render()
+        return self._renderers.render(self.data, width, height)
 
     def describe(self) -> dict:
         c = self.arm_controller
@@ -620,15 +705,30 @@ class RobosuiteBackend:
             "render": {"shadowsize": int(self.model.vis.quality.shadowsize),
                        "offsamples": int(self.model.vis.quality.offsamples),
                        "shadows": False, "reflections": False, "geom_groups": [1],
-                       "gl": os.environ.get("MUJOCO_GL")},
+                       "gl": os.environ.get("MUJOCO_GL"),
+                       "meshes": {
+                           "arm": f"Sawyer STL meshes of links l2-l6 from robosuite's bullet_data "
+                                  f"({sawyer_stl_dir()}), one geom per link, rgba {list(ARM_RGBA)}; "
+                                  "l2-l5 byte-identical to metaworld's",
+                           "gripper": f"robosuite's RethinkGripper meshes decimated on a {GRIPPER_MESH_CELL * 1e3:g} mm grid",
+                           "not_drawn": "pedestal, arm base, l0, l1, head (never in view); robosuite's arm OBJ parts",
+                           "why": "llvmpipe pays ~60 ns per triangle: 190k triangles drawn, ~11 ms per 48x48 "
+                                  "frame, down to 29k, ~2 ms (module docstring, Rendering)",
+                       },
+                       "triangles_drawn": self._drawn_triangles()},
         }
+
+    def _drawn_triangles(self) -> int:
+        """Triangles of the mesh geoms in the drawn group (1)."""
+        m = self.model
+        return int(sum(m.mesh_facenum[m.geom_dataid[g]] for g in range(m.ngeom)
+                       if m.geom_group[g] == 1 and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH))
 
     def close(self) -> None:
         if getattr(self, "_closed", True):
             return
-        for renderer in self._renderers.values():
-            renderer.close()
-        self._renderers.clear()
+        if hasattr(self, "_renderers"):
+            self._renderers.close()
         self.env.close()
         self._ik_data = None
         self._closed = True

@@ -9,6 +9,8 @@ into the README's table.
 
 from __future__ import annotations
 
+import backends  # noqa: F401  (sets MUJOCO_GL=egl before any test module imports mujoco)
+
 import os
 import platform
 

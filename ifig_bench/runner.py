@@ -10,6 +10,7 @@ run keeps: after a kill, the time between the last checkpoint and the kill is no
 from __future__ import annotations
 
 import json
+import os
 import platform
 import sys
 import time
@@ -173,8 +174,16 @@ def _row_record(row: dict) -> EpisodeRecord:
                          final_distances=json.loads(row["final_distances"]))
 
 
+#: Torch intra-op threads. One: the networks are small, and on a shared 2-core machine a second
+#: spinning OpenMP thread made VAE updates 20x slower (measured); IFIG_TORCH_THREADS overrides.
+TORCH_THREADS = int(os.environ.get("IFIG_TORCH_THREADS", "1"))
+
+
 def run_one(config: RunConfig, *, resume: bool = False, progress: bool = True, echo=print) -> dict:
     """Train (or resume) and evaluate one run. Returns its metrics; a finished run is not redone."""
+    import torch
+
+    torch.set_num_threads(TORCH_THREADS)
     method = get_method(config.method)
     trainer = method.make_trainer()
     rd = config.run_dir

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import backends  # noqa: F401  (sets MUJOCO_GL=egl before any test module imports mujoco)
+
 import collections
 
 import pytest

@@ -29,7 +29,7 @@ def test_spaces_and_info(env):
     observation, info = env.reset(seed=0)
     assert set(observation) == {"state", "instruction"}  # no image asked, none rendered
     assert observation in env.observation_space
-    assert env.unwrapped.backend._renderers == {}
+    assert env.unwrapped.backend._renderers.sizes == []
     for key in ("success", "is_success", "distances", "goals", "error_cm", "instruction", "physics_fault",
                 "physics_fault_reason", "step"):
         assert key in info

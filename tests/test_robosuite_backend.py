@@ -6,6 +6,7 @@ these tests check the settings this backend chose to get there (see its module d
 
 from __future__ import annotations
 
+import backends  # noqa: F401  (MUJOCO_GL before mujoco)
 import mujoco
 import numpy as np
 import pytest
@@ -139,15 +140,30 @@ def test_hidden_bodies_are_never_in_the_camera_view(backend):
     hidden = [g for g in range(m.ngeom) if m.geom_group[g] == rb.HIDDEN_GROUP]
     assert len(hidden) >= 5
     planes = _frustum_planes()
+    # Everything in view below the table top is behind it: the view's footprint on the table
+    # plane lies inside the table.
+    right, up, forward = spec.camera_axes()
+    eye = np.asarray(spec.CAMERA.eye)
+    tan_h = np.tan(np.radians(spec.CAMERA.fovy_degrees) / 2)
+    tan_w = tan_h * spec.CAMERA.width / spec.CAMERA.height
+    rays = [forward + sx * tan_w * right + sy * tan_h * up for sx in (-1, 1) for sy in (-1, 1)]
+    corners = np.array([eye + (spec.TABLE_TOP_Z - eye[2]) / r[2] * r for r in rays])
+    (tx, ty), (hx, hy) = spec.TABLE_CENTER_XY, spec.TABLE_HALF_SIZE_XY
+    assert np.all(np.abs(corners[:, 0] - tx) < hx) and np.all(np.abs(corners[:, 1] - ty) < hy)
     ws = spec.HAND_WORKSPACE
     for x in np.linspace(ws.x_min, ws.x_max, 4):
         for y in np.linspace(ws.y_min, ws.y_max, 4):
             backend.set_layout(Layout("multi", (float(x), float(y)), FAR_PUCKS))
             for g in hidden:
-                centre = d.geom_xpos[g] + d.geom_xmat[g].reshape(3, 3) @ m.geom_aabb[g, :3]
-                half = np.abs(d.geom_xmat[g].reshape(3, 3)) @ m.geom_aabb[g, 3:]
-                corners = centre + half * np.array(list(np.ndindex(2, 2, 2))) * 2 - half
-                outside = any(np.all(corners @ n + c < 0) for n, c in planes)
+                rot = d.geom_xmat[g].reshape(3, 3)
+                if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:  # the mesh's own vertices
+                    mesh = m.geom_dataid[g]
+                    local = m.mesh_vert[m.mesh_vertadr[mesh] : m.mesh_vertadr[mesh] + m.mesh_vertnum[mesh]]
+                else:  # the corners of its bounding box
+                    local = m.geom_aabb[g, :3] + m.geom_aabb[g, 3:] * (2 * np.array(list(np.ndindex(2, 2, 2))) - 1)
+                points = local @ rot.T + d.geom_xpos[g]
+                points = points[points[:, 2] > spec.TABLE_TOP_Z]  # below it, the table top hides them
+                outside = len(points) == 0 or any(np.all(points @ n + c < 0) for n, c in planes)
                 assert outside, f"{m.geom(g).name} may be in view with the hand at ({x:.2f}, {y:.2f})"
 
 

@@ -78,7 +78,7 @@ def run(args) -> int:
     from ifig_bench.runner import RunConfig, estimate_seconds, measure_env_rates, run_one
     from ifig_bench.tables import table_1
 
-    console = Console(stderr=False)
+    console = Console(soft_wrap=True)
     preset = get_preset(args.preset)
     if args.eval_episodes is not None:
         from tasks.spec import EVAL_SET_SIZE
@@ -106,7 +106,8 @@ def run(args) -> int:
         console.print(f"  estimated total: ~{_duration(sum(estimates.values()))} (rough: +-50 %, more on a busy machine)")
 
     for config in configs:
-        run_one(config, resume=args.resume, progress=not args.no_progress, echo=console.print)
+        run_one(config, resume=args.resume, progress=not args.no_progress,
+                echo=lambda message: console.print(message, markup=False, highlight=False))
 
     table = table_1(runs_dir, args.backend, methods=methods, preset=preset.name)
     if table is not None:

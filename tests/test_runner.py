@@ -1,0 +1,165 @@
+"""The experiment runner end to end on the real engine: a smoke run of IFIG on every registered
+backend, resume after kill -9, and clear errors for bad input."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from backends.registry import available_backends
+from ifig_bench.cli import main
+from ifig_bench.presets import get_preset
+from ifig_bench.runner import RunConfig, run_one
+
+REPO = Path(__file__).resolve().parents[1]
+
+#: The smoke preset shrunk for tests: the controller gets a little more so its learning shows.
+TEST_PRESET = replace(get_preset("smoke"), explore_steps=400, vae_updates=150, controller_steps=1000,
+                      controller_learning_starts=100, skewfit_rounds=2, meta_steps=20, eval_episodes=4, figure_episodes=1)
+
+
+def _rows(path: Path) -> list[dict]:
+    with path.open(newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def _run_cli(args, tmp_path, timeout=600):
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    return subprocess.run([sys.executable, "-m", "ifig_bench", "run", *args], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+#: The other engines' smoke runs take 2-4 minutes each on 2 cores: CI runs them with -m slow.
+BACKEND_PARAMS = [b if b == "mujoco" else pytest.param(b, marks=pytest.mark.slow) for b in available_backends()]
+
+
+@pytest.mark.parametrize("backend", BACKEND_PARAMS)
+def test_ifig_smoke_run_learns_and_writes_a_complete_run(backend, tmp_path):
+    metrics = run_one(RunConfig("single", backend, "ifig", 0, TEST_PRESET, tmp_path), progress=False, echo=lambda *a: None)
+    root = tmp_path / "single" / backend / "ifig" / "seed0"
+
+    config = json.loads((root / "config.json").read_text())
+    assert config["preset"]["eval_episodes"] == 4 and config["hyperparameters"]["controller_net"] == [400, 300]
+    assert {"torch", "stable-baselines3", "gymnasium", "python"} <= set(config["versions"])
+    assert config["backend_describe"]["engine"]
+    assert json.loads((root / "status.json").read_text())["state"] == "done"
+
+    # the VAE learns: reconstruction error on held-out frames falls
+    vae = _rows(root / "curves" / "vae.csv")
+    held = [float(r["held_out_reconstruction"]) for r in vae]
+    assert np.mean(held[-5:]) < 0.7 * np.mean(held[:5]), (held[:5], held[-5:])
+
+    # the controller learns: on fixed (start, goal) pairs it closes more of the latent distance after training
+    probe = _rows(root / "curves" / "controller_probe.csv")
+    assert [int(r["round"]) for r in probe] == [0, 1, 2]
+    ratio = [float(r["final_latent_distance"]) / float(r["initial_latent_distance"]) for r in probe]
+    assert ratio[-1] < ratio[0] - 0.03, ratio
+    paths = _rows(root / "curves" / "controller.csv")
+    assert [int(r["path"]) for r in paths] == list(range(1, 1000 // 25 + 1))
+
+    # evaluation: every episode evaluated has its metrics
+    episodes = _rows(root / "evaluation.csv")
+    assert [int(r["index"]) for r in episodes] == [0, 1, 2, 3]
+    for r in episodes:
+        assert np.isfinite(float(r["error_cm"])) and r["success"] in ("0", "1") and r["instruction"]
+        assert int(r["steps"]) >= 1
+    assert metrics["episodes"] == 4 and np.isfinite(metrics["error_cm"]) and 0 <= metrics["success_rate"] <= 100
+
+    timings = json.loads((root / "timings.json").read_text())
+    assert list(timings) == ["explore", "vae", "skewfit", "meta", "evaluate"]
+    for phase, t in timings.items():
+        assert t["wall_s"] > 0 and t["learning_s"] >= 0
+        assert np.isclose(t["physics_s"] + t["render_s"] + t["learning_s"], t["wall_s"], rtol=1e-6) or t["learning_s"] == 0
+    assert timings["explore"]["env_steps"] == 400 and timings["meta"]["env_steps"] == 20 * 25
+    assert timings["vae"]["env_steps"] == 0 and timings["skewfit"]["env_steps"] >= 1000
+
+    for picture in ("vae_reconstructions.png", "vae_reconstructions_pretrained.png", "imagined_goals.png"):
+        assert (root / "figures" / picture).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    for model in ("skewfit", "meta"):
+        pointer = json.loads((root / "checkpoints" / f"{model}.json").read_text())
+        assert (root / "checkpoints" / pointer["folder"]).is_dir()
+
+    # a finished run is not redone
+    again = run_one(RunConfig("single", backend, "ifig", 0, TEST_PRESET, tmp_path), progress=False, echo=lambda *a: None)
+    assert again == metrics
+
+
+def test_resume_after_kill_mid_phase_loses_and_duplicates_nothing(tmp_path):
+    args = ["--backend", "mujoco", "--method", "ifig", "--task", "single", "--preset", "smoke",
+            "--eval-episodes", "2", "--runs-dir", str(tmp_path / "runs"), "--no-progress"]
+    root = tmp_path / "runs" / "single" / "mujoco" / "ifig" / "seed0"
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    proc = subprocess.Popen([sys.executable, "-m", "ifig_bench", "run", *args], cwd=tmp_path, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 400
+    pointer = root / "checkpoints" / "skewfit.json"
+    while not pointer.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    assert pointer.exists(), "the run never reached its first Skew-Fit checkpoint"
+    proc.send_signal(signal.SIGKILL)  # mid-phase: between the two Skew-Fit rounds' checkpoints
+    proc.wait()
+    status = json.loads((root / "status.json").read_text())
+    assert status["state"] == "running" and status["phase"] == "skewfit"
+
+    refused = _run_cli(args, tmp_path)
+    assert refused.returncode == 2 and "unfinished run" in refused.stderr and "--resume" in refused.stderr
+
+    resumed = _run_cli(args + ["--resume"], tmp_path)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert "[resume]" in resumed.stdout and "Table 1 on mujoco" in resumed.stdout
+    assert json.loads((root / "status.json").read_text())["state"] == "done"
+
+    paths = _rows(root / "curves" / "controller.csv")
+    assert [int(r["path"]) for r in paths] == list(range(1, 500 // 25 + 1))  # none lost, none twice
+    steps = [int(r["env_step"]) for r in paths]
+    assert steps == sorted(steps) and steps[-1] == 500
+    assert [int(r["round"]) for r in _rows(root / "curves" / "controller_probe.csv")] == [0, 1, 2]
+    meta = [int(r["meta_step"]) for r in _rows(root / "curves" / "meta.csv")]
+    assert meta == sorted(set(meta)) and meta[-1] == 20
+    assert [int(r["index"]) for r in _rows(root / "evaluation.csv")] == [0, 1]
+    assert not list(root.rglob(".*")), "temporary files left behind"
+
+
+def _error(capsys, argv) -> str:
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    return capsys.readouterr().err
+
+
+def test_unknown_method_and_preset_are_named_with_the_allowed_ones(capsys, tmp_path):
+    err = _error(capsys, ["run", "--method", "ifig,nope", "--runs-dir", str(tmp_path)])
+    assert "unknown method 'nope'" in err and "ifig, oracle, still" in err
+    err = _error(capsys, ["run", "--preset", "huge", "--runs-dir", str(tmp_path)])
+    assert "unknown preset 'huge'" in err and "smoke, quick, paper" in err
+    err = _error(capsys, ["run", "--task", "triple", "--runs-dir", str(tmp_path)])
+    assert "unknown task 'triple'" in err
+    err = _error(capsys, ["run", "--seeds", "0", "--runs-dir", str(tmp_path)])
+    assert "positive integer" in err
+
+
+def test_unwritable_runs_dir_is_a_clear_error(capsys, tmp_path):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    err = _error(capsys, ["run", "--method", "still", "--runs-dir", str(blocker / "runs")])
+    assert "is not writable" in err and str(blocker / "runs") in err
+
+
+def test_resume_with_another_preset_than_the_stored_one_is_refused(capsys, tmp_path):
+    base = ["run", "--method", "still", "--task", "single", "--runs-dir", str(tmp_path), "--no-progress"]
+    assert main(base + ["--preset", "smoke", "--eval-episodes", "2"]) == 0
+    capsys.readouterr()
+    err = _error(capsys, base + ["--preset", "quick", "--resume"])
+    assert "started with preset 'smoke'" in err and "asked for 'quick'" in err and "--preset smoke" in err
+    assert main(base + ["--preset", "smoke", "--eval-episodes", "2"]) == 0  # same settings: skipped as finished
+    assert "[skip]" in capsys.readouterr().out
