@@ -9,7 +9,7 @@ per phase, for the time estimate), ``hyperparameters()`` (for config.json) and o
 
 The reference rows need no training: ``oracle`` (scripted pusher on ground truth, the task's
 upper bound on that backend) and ``still`` (zero action, the error of doing nothing). The
-baselines of the paper will register as "pixel-flat", "gt-flat", "gt-hier".
+paper's baselines are "pixel-flat", "gt-flat" and "gt-hier" (ifig_bench/agents/).
 """
 
 from __future__ import annotations
@@ -45,6 +45,24 @@ def _ifig():
     return IFIGTrainer()
 
 
+def _pixel_flat():
+    from ifig_bench.agents.pixel_flat import PixelFlatTrainer
+
+    return PixelFlatTrainer()
+
+
+def _gt_flat():
+    from ifig_bench.agents.gt_flat import GTFlatTrainer
+
+    return GTFlatTrainer()
+
+
+def _gt_hier():
+    from ifig_bench.agents.gt_hier import GTHierTrainer
+
+    return GTHierTrainer()
+
+
 @dataclass(frozen=True)
 class Method:
     name: str
@@ -54,7 +72,11 @@ class Method:
     reference: bool = False
 
 
+#: In the paper's Table 1 order (tables.ROW_ORDER): the baselines, IFIG, then the reference rows.
 METHODS: dict[str, Method] = {
+    "pixel-flat": Method("pixel-flat", "Pixel Flat: SAC from [image; instruction] (CNN 32/64/64 + FC 64-64)", _pixel_flat),
+    "gt-flat": Method("gt-flat", "GT Flat: SAC from ground-truth [state; instruction] (MLP 256)", _gt_flat),
+    "gt-hier": Method("gt-hier", "GT Hierarchical: state-goal controller (HER) + high level choosing 6-d goal states", _gt_hier),
     "ifig": Method("ifig", "IFIG: beta-VAE + Skew-Fit goal-reaching controller + meta-controller imagining latent goals", _ifig),
     "oracle": Method("oracle", "scripted pusher on ground truth (upper bound)", lambda: ReferenceTrainer("oracle"), reference=True),
     "still": Method("still", "zero action (the error of doing nothing)", lambda: ReferenceTrainer("still"), reference=True),

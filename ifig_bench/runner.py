@@ -149,7 +149,9 @@ def check_compatible(stored: dict, config: RunConfig, trainer) -> None:
     root = config.run_dir.root
     wanted = config.preset.to_dict()
     have = stored.get("preset", {})
-    diffs = [k for k in wanted if have.get(k) != wanted[k]]
+    # A field the stored run does not have was added to Preset after it started (a new method's
+    # budget): the run cannot have used it, so it is no conflict.
+    diffs = [k for k in wanted if k in have and have[k] != wanted[k]]
     if diffs:
         detail = ", ".join(f"{k}={have.get(k)!r} (asked {wanted[k]!r})" for k in diffs[:4])
         raise ValueError(

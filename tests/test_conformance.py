@@ -254,6 +254,10 @@ def _rss_mb() -> float:
 
 
 def test_make_close_cycles_do_not_leak(backend_name, report):
+    """RSS after each of 20 make/close cycles. A renderer's buffers come and go with the
+    allocator (MuJoCo's RSS steps +-14 MB between cycles without growing), so the floor is
+    compared: a leak raises the lowest RSS of the last cycles above that of the first."""
+
     def cycle():
         env = _make(backend_name, "single", include_image=True)
         env.reset(seed=0)
@@ -262,11 +266,11 @@ def test_make_close_cycles_do_not_leak(backend_name, report):
 
     for _ in range(3):  # warm caches and allocators
         cycle()
-    gc.collect()
-    before = _rss_mb()
+    samples = []
     for _ in range(20):
         cycle()
-    gc.collect()
-    growth = _rss_mb() - before
-    report(backend_name, "RSS growth over 20 make/close (MB)", growth)
-    assert growth < 8.0, f"RSS grew {growth:.1f} MB over 20 make/close cycles"
+        gc.collect()
+        samples.append(_rss_mb())
+    growth = min(samples[-5:]) - min(samples[:5])
+    report(backend_name, "RSS floor growth over 20 make/close (MB)", growth)
+    assert growth < 8.0, f"RSS floor grew {growth:.1f} MB over 20 make/close cycles: {np.round(samples, 1).tolist()}"

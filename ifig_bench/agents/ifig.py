@@ -343,58 +343,27 @@ class IFIGTrainer:
         return vae, controller, np.asarray(extra["low"], np.float32), np.asarray(extra["high"], np.float32)
 
     def _phase_meta(self, ctx) -> None:
+        from ifig_bench.agents.sac_phase import train_sac_phase  # it imports this module
+
         c, p = self.config, ctx.preset
         torch.manual_seed(ctx.seed)
         vae, controller, low, high = self.load_controller(ctx)
         env = MetaControllerEnv(ctx.make_env(include_image=True), vae, controller, low, high,
                                 goal_steps=c.path_length, goals_per_episode=c.goals_per_episode)
         env.reset(seed=int(np.random.default_rng([ctx.seed, 6]).integers(2**31)))
-        resume = ctx.resume_point()
-        if resume is None:
-            model = SAC(
+
+        def build() -> SAC:
+            return SAC(
                 "MlpPolicy", env, learning_rate=c.learning_rate, buffer_size=p.meta_steps + 1,
                 learning_starts=p.meta_learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
                 train_freq=1, gradient_steps=p.meta_updates_per_step,
                 policy_kwargs={"net_arch": list(c.meta_net)}, seed=ctx.seed, device="cpu", verbose=0,
             )
-        else:
-            _, folder, _ = resume
-            model = SAC.load(folder / "meta_controller.zip", env=env, device="cpu")
-            model.load_replay_buffer(folder / "replay_buffer.pkl")
-        curve = ctx.curve("meta", "meta_step")
-        curve.truncate(model.num_timesteps if resume is not None else None)
-        episode = {"return": 0.0}
-        bar = ctx.progress(p.meta_steps, "meta (meta-controller, 25 env steps per goal)", unit="goal", initial=model.num_timesteps)
 
-        def log_episodes(callback):
-            bar.update(1)
-            episode["return"] += float(callback.locals["rewards"][0])
-            if callback.locals["dones"][0]:
-                info = callback.locals["infos"][0]
-                curve.append({"meta_step": callback.model.num_timesteps, "episode_return": episode["return"],
-                              "error_cm": info.get("error_cm"), "success": int(bool(info.get("success"))),
-                              "instruction": info.get("instruction"), **_losses(callback.model)})
-                episode["return"] = 0.0
-                bar.set_postfix(error=f"{info.get('error_cm', float('nan')):.2f}cm")
-
-        guard = NonFiniteGuard(log_episodes)
-        try:
-            while model.num_timesteps < p.meta_steps:
-                chunk = min(p.meta_checkpoint_every, p.meta_steps - model.num_timesteps)
-                model.learn(chunk, reset_num_timesteps=False, callback=guard, progress_bar=False)
-                curve.flush()
-
-                def write(folder):
-                    model.save(folder / "meta_controller.zip")
-                    model.save_replay_buffer(folder / "replay_buffer.pkl")
-
-                ctx.checkpoint(model.num_timesteps, write)
-        except NonFiniteLoss:
-            curve.flush()
-            model.save(ctx.run_dir.path("failed_meta_controller.zip"))
-            raise
-        finally:
-            bar.close()
+        # chunks of meta_checkpoint_every decisions, each a checkpoint; curves/meta.csv per episode
+        train_sac_phase(ctx, env=env, build=build, total_steps=p.meta_steps, checkpoint_every=p.meta_checkpoint_every,
+                        model_file="meta_controller.zip", curve="meta", step_key="meta_step", unit="goal",
+                        loss_every=1, desc="meta (meta-controller, 25 env steps per goal)")
         env.close()
 
     # -- evaluation ---------------------------------------------------------------------------

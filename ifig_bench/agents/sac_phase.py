@@ -1,0 +1,162 @@
+"""One runner phase that trains an SB3 SAC model in checkpointed chunks: the loop every SAC
+phase shares (Pixel Flat, GT Flat, both levels of GT Hierarchical, IFIG's meta-controller).
+
+Hand-written because SB3 has no notion of the runner's checkpoints: SB3's ``learn`` is called in
+chunks of ``checkpoint_every`` env steps (``reset_num_timesteps=False``, so the schedule, the
+counters and the replay buffer carry on), and after each chunk the model and its replay buffer
+are written as one checkpoint of the run directory (atomic, see run_dir.py). A fresh process
+resumes from ``ctx.resume_point()``: the model, its optimiser state and the buffer are loaded
+(SB3 truncates a HER buffer's unfinished trajectory itself), the curves are cut back to the
+checkpoint's step, and the work after it is redone once. The env is reset on resume (SB3 starts
+``learn`` with a reset when it has no last observation), so the episode that was running is
+dropped from the curves, never logged twice.
+
+Written per phase:
+
+* ``curves/<curve>.csv``: one row per finished episode (return, length, the fields the caller
+  reads from the last ``info``, and SAC's latest losses);
+* ``curves/<curve>_losses.csv``: SAC's critic loss, actor loss and entropy coefficient every
+  ``loss_every`` env steps once updates have started;
+* ``probes/<phase>.npz``: fixed observations and the untrained policy's deterministic actions on
+  them, so anyone can check that training changed the policy (tests/test_baselines.py does).
+
+A NaN/inf loss stops the phase (:class:`~ifig_bench.agents.ifig.NonFiniteGuard`): the curves are
+flushed, the model is saved as ``failed_<model file>`` and the error goes to the runner.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+from stable_baselines3 import SAC
+
+from ifig_bench.agents.ifig import NonFiniteGuard, _losses, act_deterministic
+from ifig_bench.agents.vae import NonFiniteLoss
+from ifig_bench.run_dir import atomic_write_via
+
+REPLAY_FILE = "replay_buffer.pkl"
+
+
+def utd_schedule(updates_per_step: float) -> tuple[int, int]:
+    """An update-to-data ratio as SB3's (train_freq, gradient_steps): 0.25 -> one update every
+    4 env steps, 2 -> two updates every step. Only ratios SB3 can realise exactly are allowed."""
+    utd = float(updates_per_step)
+    if utd <= 0:
+        raise ValueError(f"updates per env step must be positive, got {updates_per_step}")
+    if utd >= 1:
+        if utd != int(utd):
+            raise ValueError(f"an update-to-data ratio >= 1 must be a whole number, got {utd}")
+        return 1, int(utd)
+    every = round(1 / utd)
+    if not np.isclose(every * utd, 1.0):
+        raise ValueError(f"an update-to-data ratio < 1 must be 1/k for a whole k, got {utd}")
+    return every, 1
+
+
+def task_episode_fields(info: dict) -> dict:
+    """What a task episode's last ``info`` contributes to its curve row."""
+    return {"error_cm": info.get("error_cm"), "success": int(bool(info.get("success"))),
+            "instruction": info.get("instruction"), "physics_fault": int(bool(info.get("physics_fault")))}
+
+
+def _stack(observations: Sequence) -> dict[str, np.ndarray]:
+    if isinstance(observations[0], dict):
+        return {f"obs_{k}": np.stack([o[k] for o in observations]) for k in observations[0]}
+    return {"obs": np.stack(observations)}
+
+
+def probe_observations(saved) -> list:
+    """The fixed observations of a ``probes/<phase>.npz`` file, one per row, as the policy takes them."""
+    keys = [k for k in saved.files if k.startswith("obs")]
+    n = len(saved[keys[0]])
+    if keys == ["obs"]:
+        return [saved["obs"][i] for i in range(n)]
+    return [{k[len("obs_"):]: saved[k][i] for k in keys} for i in range(n)]
+
+
+def probe_actions(model: SAC, observations: Sequence) -> np.ndarray:
+    return np.stack([act_deterministic(model, o) for o in observations]).astype(np.float32)
+
+
+def train_sac_phase(
+    ctx,
+    *,
+    env,
+    build: Callable[[], SAC],
+    total_steps: int,
+    checkpoint_every: int,
+    model_file: str,
+    curve: str,
+    desc: str,
+    episode_fields: Callable[[dict], dict] = task_episode_fields,
+    probe: Sequence | None = None,
+    loss_every: int = 50,
+    step_key: str = "env_step",
+    unit: str = "step",
+    load_kwargs: dict | None = None,
+) -> SAC:
+    """Train (or resume) ``build()``'s SAC model on ``env`` for ``total_steps`` steps of ``env``
+    (``step_key`` names them in the curves), checkpointing every ``checkpoint_every``; returns the
+    trained model. The final model is
+    ``ctx.output(phase) / model_file``."""
+    if total_steps <= 0 or checkpoint_every <= 0:
+        raise ValueError(f"{ctx.phase}: total_steps and checkpoint_every must be positive")
+    resume = ctx.resume_point()
+    if resume is None:
+        model = build()
+        if probe is not None:
+            saved = {**_stack(list(probe)), "initial_actions": probe_actions(model, probe)}
+            path = ctx.run_dir.path("probes") / f"{ctx.phase}.npz"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write_via(path, lambda tmp: np.savez(tmp, **saved))
+    else:
+        _, folder, _ = resume
+        model = SAC.load(folder / model_file, env=env, device="cpu", **(load_kwargs or {}))
+        model.load_replay_buffer(folder / REPLAY_FILE)
+    start = model.num_timesteps if resume is not None else None
+    episodes, losses = ctx.curve(curve, step_key), ctx.curve(f"{curve}_losses", step_key)
+    episodes.truncate(start)
+    losses.truncate(start)
+    state = {"return": 0.0, "length": 0, "episode": len(episodes.rows)}
+    bar = ctx.progress(total_steps, desc, unit=unit, initial=model.num_timesteps)
+
+    def log(callback) -> None:
+        bar.update(1)
+        step = callback.model.num_timesteps
+        state["return"] += float(callback.locals["rewards"][0])
+        state["length"] += 1
+        if step % loss_every == 0:
+            current = _losses(callback.model)
+            if current:
+                losses.append({step_key: step, **current})
+        if callback.locals["dones"][0]:
+            state["episode"] += 1
+            episodes.append({step_key: step, "episode": state["episode"], "episode_return": state["return"],
+                             "episode_steps": state["length"], **episode_fields(callback.locals["infos"][0]),
+                             **_losses(callback.model)})
+            state["return"], state["length"] = 0.0, 0
+            if state["episode"] % 10 == 0:
+                bar.set_postfix(ret=f"{np.mean([float(r['episode_return']) for r in episodes.rows[-10:]]):.1f}")
+
+    def write(folder: Path) -> None:
+        model.save(folder / model_file)
+        model.save_replay_buffer(folder / REPLAY_FILE)
+
+    guard = NonFiniteGuard(log)
+    try:
+        while model.num_timesteps < total_steps:
+            chunk = min(checkpoint_every, total_steps - model.num_timesteps)
+            model.learn(chunk, reset_num_timesteps=False, callback=guard, progress_bar=False)
+            episodes.flush()
+            losses.flush()
+            ctx.checkpoint(model.num_timesteps, write)
+    except NonFiniteLoss:
+        episodes.flush()
+        losses.flush()
+        model.save(ctx.run_dir.path(f"failed_{model_file}"))
+        raise
+    finally:
+        bar.close()
+    return model

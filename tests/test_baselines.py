@@ -1,0 +1,282 @@
+"""The paper's three baselines (Pixel Flat, GT Flat, GT Hierarchical) end to end on the real
+engines: smoke runs that must show learning, parameter counts against the architecture
+arithmetic, kill -9 and resume, and the small hand-written pieces (UTD schedule, wrappers)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium import spaces
+from stable_baselines3 import SAC
+from stable_baselines3.common.buffers import DictReplayBuffer
+
+from backends.registry import available_backends
+from ifig_bench.agents.gt_hier import StateGoalEnv, state_goal_box
+from ifig_bench.agents.params import count, ifig_counts, sac_counts
+from ifig_bench.agents.pixel_flat import PixelFlatTrainer, policy_observation_space
+from ifig_bench.agents.sac_phase import probe_actions, probe_observations, utd_schedule
+from ifig_bench.env import ENV_ID
+from ifig_bench.methods import available_methods, get_method
+from ifig_bench.presets import PRESETS, get_preset
+from ifig_bench.runner import RunConfig, run_one
+
+REPO = Path(__file__).resolve().parents[1]
+BASELINES = ("pixel-flat", "gt-flat", "gt-hier")
+
+#: The smoke preset shrunk for tests: the fewest steps that still give each SAC a few dozen updates.
+TEST_PRESET = replace(
+    get_preset("smoke"), eval_episodes=2, figure_episodes=0,
+    pixel_flat_steps=400, pixel_flat_learning_starts=100, pixel_flat_utd=0.25, pixel_flat_buffer_size=400,
+    pixel_flat_checkpoint_every=200,
+    gt_flat_steps=600, gt_flat_learning_starts=100, gt_flat_buffer_size=600, gt_flat_checkpoint_every=300,
+    gt_hier_controller_steps=600, gt_hier_controller_learning_starts=100, gt_hier_controller_buffer_size=600,
+    gt_hier_controller_checkpoint_every=300, gt_hier_high_steps=20, gt_hier_high_learning_starts=10,
+    gt_hier_high_checkpoint_every=10,
+)
+#: Pybullet and robosuite render more slowly: Pixel Flat gets fewer steps there.
+OTHER_BACKEND_PRESET = replace(TEST_PRESET, pixel_flat_steps=300, pixel_flat_buffer_size=300, pixel_flat_checkpoint_every=300,
+                               gt_flat_steps=400, gt_flat_checkpoint_every=400, gt_hier_controller_steps=400,
+                               gt_hier_controller_checkpoint_every=400)
+
+#: (phase, model file, curve) per baseline.
+MODELS = {
+    "pixel-flat": [("train", "pixel_flat.zip", "pixel_flat")],
+    "gt-flat": [("train", "gt_flat.zip", "gt_flat")],
+    "gt-hier": [("controller", "controller.zip", "controller"), ("high", "high_level.zip", "high_level")],
+}
+
+
+def _rows(path: Path) -> list[dict]:
+    with path.open(newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def _final_model(root: Path, phase: str, model_file: str) -> SAC:
+    pointer = json.loads((root / "checkpoints" / f"{phase}.json").read_text())
+    custom = {"buffer_size": 1}
+    if model_file == "controller.zip":  # HER's buffer needs an env; acting needs no buffer
+        custom.update(replay_buffer_class=DictReplayBuffer, replay_buffer_kwargs={})
+    return SAC.load(root / "checkpoints" / pointer["folder"] / model_file, device="cpu", custom_objects=custom)
+
+
+def check_baseline_run(root: Path, method: str, preset, metrics: dict) -> None:
+    """Everything a finished baseline run must show: learning, a complete evaluation, well-formed files."""
+    config = json.loads((root / "config.json").read_text())
+    assert json.loads((root / "status.json").read_text())["state"] == "done"
+    assert config["method"] == method and config["preset"]["eval_episodes"] == preset.eval_episodes
+    counts = config["hyperparameters"]["parameter_counts"][config["task"]]
+    trainer = get_method(method).make_trainer()
+
+    for phase, model_file, curve in MODELS[method]:
+        model = _final_model(root, phase, model_file)
+        recorded = counts if len(MODELS[method]) == 1 else counts[{"controller": "controller", "high": "high_level"}[phase]]
+        assert sac_counts(model.policy) == recorded, (phase, recorded)
+
+        # the critic learns: its loss is finite and moves
+        losses = [float(r["critic_loss"]) for r in _rows(root / "curves" / f"{curve}_losses.csv")]
+        assert len(losses) >= 3 and np.all(np.isfinite(losses)), losses
+        assert np.ptp(losses) > 1e-6 * max(1.0, abs(np.mean(losses))), losses
+        # the policy changed: its deterministic actions on fixed observations are not the untrained ones
+        with np.load(root / "probes" / f"{phase}.npz") as saved:
+            observations, initial = probe_observations(saved), saved["initial_actions"]
+        final = probe_actions(model, observations)
+        assert final.shape == initial.shape and np.all(np.isfinite(final))
+        assert np.abs(final - initial).max() > 1e-3, (initial, final)
+        episodes = _rows(root / "curves" / f"{curve}.csv")
+        assert episodes and [int(r["episode"]) for r in episodes] == list(range(1, len(episodes) + 1))
+
+    # evaluation: every episode asked for, in order, with finite metrics
+    rows = _rows(root / "evaluation.csv")
+    assert [int(r["index"]) for r in rows] == list(range(preset.eval_episodes))
+    for r in rows:
+        assert np.isfinite(float(r["error_cm"])) and r["success"] in ("0", "1") and r["instruction"] and int(r["steps"]) >= 1
+    assert metrics["episodes"] == preset.eval_episodes and np.isfinite(metrics["error_cm"])
+    assert 0 <= metrics["success_rate"] <= 100
+
+    timings = json.loads((root / "timings.json").read_text())
+    assert list(timings) == [*trainer.phases, "evaluate"]
+    for t in timings.values():
+        assert t["wall_s"] > 0 and t["learning_s"] >= 0
+    planned = {p["phase"]: p["env_steps"] for p in trainer.plan(preset)}
+    for phase in trainer.phases:
+        assert timings[phase]["env_steps"] >= planned[phase], (phase, timings[phase], planned)
+    rendered = {phase: t["render_s"] > 0 for phase, t in timings.items()}
+    assert all(rendered.values()) if method == "pixel-flat" else not any(rendered.values()), rendered
+    assert not list(root.rglob(".*")), "temporary files left behind"
+
+
+@pytest.mark.parametrize("method", BASELINES)
+def test_baseline_smoke_run_on_mujoco_learns_and_writes_a_complete_run(method, tmp_path):
+    config = RunConfig("single", "mujoco", method, 0, TEST_PRESET, tmp_path)
+    metrics = run_one(config, progress=False, echo=lambda *a: None)
+    check_baseline_run(config.run_dir.root, method, TEST_PRESET, metrics)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", [b for b in available_backends() if b != "mujoco"])
+def test_all_baselines_on_the_other_backends(backend, tmp_path):
+    for method in BASELINES:
+        config = RunConfig("single", backend, method, 0, OTHER_BACKEND_PRESET, tmp_path)
+        metrics = run_one(config, progress=False, echo=lambda *a: None)
+        check_baseline_run(config.run_dir.root, method, OTHER_BACKEND_PRESET, metrics)
+
+
+def test_baselines_are_registered_in_table_order():
+    assert available_methods()[:4] == ["pixel-flat", "gt-flat", "gt-hier", "ifig"]
+    for method in BASELINES:
+        trainer = get_method(method).make_trainer()
+        assert trainer.phases and trainer.plan(get_preset("quick"))
+        json.dumps(trainer.hyperparameters())
+
+
+# -- parameter counts -------------------------------------------------------------------------
+def _mlp(sizes) -> int:
+    return sum(a * b + b for a, b in zip(sizes[:-1], sizes[1:]))
+
+
+def _sac(obs_dim: int, act_dim: int, hidden) -> tuple[int, int]:
+    """(actor, twin critics) of an SB3 SAC MLP: actor = trunk + mean head + log-std head."""
+    hidden = list(hidden)
+    actor = _mlp([obs_dim, *hidden]) + 2 * (hidden[-1] * act_dim + act_dim)
+    critic = 2 * _mlp([obs_dim + act_dim, *hidden, 1])
+    return actor, critic
+
+
+@pytest.mark.parametrize("task,instruction_dim", [("single", 11), ("multi", 12)])
+def test_parameter_counts_match_the_architecture(task, instruction_dim):
+    # Pixel Flat: 48 -> 15 (k5 s3) -> 13 (k3 s1) -> 11 (k3 s1); 64 x 11 x 11 flattened + instruction
+    cnn = (3 * 25 * 32 + 32) + (32 * 9 * 64 + 64) + (64 * 9 * 64 + 64)
+    features = 64 * 11 * 11 + instruction_dim
+    actor, critic = _sac(features, 2, [64, 64])
+    pixel = get_method("pixel-flat").make_trainer().hyperparameters()["parameter_counts"][task]
+    assert pixel == {"actor": actor + cnn, "actor_features_extractor": cnn, "critic": critic + cnn,
+                     "critic_features_extractor": cnn, "critic_target": critic + cnn, "trained_total": actor + critic + 2 * cnn}
+
+    actor, critic = _sac(6 + instruction_dim, 2, [256])
+    flat = get_method("gt-flat").make_trainer().hyperparameters()["parameter_counts"][task]
+    assert flat["actor"] == actor and flat["critic"] == critic and flat["trained_total"] == actor + critic
+
+    hier = get_method("gt-hier").make_trainer().hyperparameters()["parameter_counts"][task]
+    low_actor, low_critic = _sac(18, 2, [128])  # [s; s (achieved); s_g]
+    high_actor, high_critic = _sac(6 + instruction_dim, 6, [256])
+    assert hier["controller"]["actor"] == low_actor and hier["controller"]["critic"] == low_critic
+    assert hier["high_level"]["actor"] == high_actor and hier["high_level"]["critic"] == high_critic
+    assert hier["trained_total"] == low_actor + low_critic + high_actor + high_critic
+
+    ifig = ifig_counts(task)
+    c_actor, c_critic = _sac(18, 2, [400, 300])
+    m_actor, m_critic = _sac(6 + instruction_dim, 6, [128, 128])
+    assert ifig["controller"]["trained_total"] == c_actor + c_critic
+    assert ifig["meta_controller"]["trained_total"] == m_actor + m_critic
+    ratio = ifig["trained_total"] / pixel["trained_total"]
+    print(f"\n{task}: IFIG {ifig['trained_total']:,} trained parameters (VAE {ifig['vae']:,}) vs Pixel Flat "
+          f"{pixel['trained_total']:,}: {ratio:.2f}x (the paper: 0.97x)")
+    assert 0.1 < ratio < 1.0
+
+
+def test_pixel_flat_replay_stores_uint8_images_and_its_paper_size_is_stated():
+    space = policy_observation_space("single")
+    buffer = DictReplayBuffer(10, space, spaces.Box(-1, 1, (2,), np.float32), device="cpu")
+    assert buffer.observations["image"].dtype == np.uint8 and buffer.next_observations["image"].dtype == np.uint8
+    arrays = [*buffer.observations.values(), *buffer.next_observations.values(), buffer.actions, buffer.rewards,
+              buffer.dones, buffer.timeouts]
+    per_transition = sum(a.nbytes for a in arrays) / 10
+    assert per_transition == 2 * (48 * 48 * 3 + 11 * 4) + 2 * 4 + 3 * 4  # 13,932 bytes
+    paper_gb = per_transition * PRESETS["paper"].pixel_flat_buffer_size / 1e9
+    print(f"\nPixel Flat replay: {per_transition:.0f} B per transition; paper preset "
+          f"({PRESETS['paper'].pixel_flat_buffer_size:,} transitions): {paper_gb:.1f} GB")
+    assert 13 < paper_gb < 15
+
+
+# -- small hand-written pieces --------------------------------------------------------------------
+def test_utd_schedule():
+    assert utd_schedule(1) == (1, 1) and utd_schedule(0.25) == (4, 1) and utd_schedule(2) == (1, 2)
+    for bad in (0, -1, 0.3, 1.5):
+        with pytest.raises(ValueError):
+            utd_schedule(bad)
+    for preset in PRESETS.values():  # every preset's ratios are realisable
+        for field in ("pixel_flat_utd", "gt_flat_utd", "gt_hier_controller_utd", "gt_hier_high_utd"):
+            utd_schedule(getattr(preset, field))
+
+
+def test_state_goal_env_rewards_distance_to_the_goal_state_and_resets_every_ten_paths():
+    base = gym.make(ENV_ID, task="multi", backend="mujoco", include_image=False)
+    env = StateGoalEnv(base, seed=0, path_length=5, paths_per_reset=2)
+    low, high = state_goal_box("multi")
+    obs, _ = env.reset()
+    assert np.all(obs["desired_goal"] >= low) and np.all(obs["desired_goal"] <= high)
+    layouts = []
+    for path in range(4):
+        layouts.append(base.unwrapped.layout)
+        for t in range(5):
+            obs, r, terminated, truncated, info = env.step(np.array([0.5, -0.5], np.float32))
+            assert not terminated and truncated == (t == 4)
+            assert np.isclose(r, -np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"]), atol=1e-5)
+        obs, _ = env.reset()
+    assert layouts[0] is layouts[1] and layouts[1] is not layouts[2] and layouts[2] is layouts[3]
+    batch = env.compute_reward(np.zeros((3, 6)), np.ones((3, 6)), [{}] * 3)
+    np.testing.assert_allclose(batch, -np.sqrt(6), rtol=1e-6)
+    env.close()
+
+
+# -- kill -9 and resume -------------------------------------------------------------------------
+def _run_cli(args, cwd, timeout=300):
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    return subprocess.run([sys.executable, "-m", "ifig_bench", "run", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_gt_hier_resume_after_kill_mid_controller_phase_loses_and_duplicates_nothing(tmp_path):
+    """Killed between two checkpoints of the HER controller phase, resumed with --resume: every
+    controller path is logged once, the curves are in order, the run finishes."""
+    args = ["--backend", "mujoco", "--method", "gt-hier", "--task", "single", "--preset", "smoke",
+            "--eval-episodes", "2", "--runs-dir", str(tmp_path / "runs"), "--no-progress"]
+    root = tmp_path / "runs" / "single" / "mujoco" / "gt-hier" / "seed0"
+    smoke = get_preset("smoke")
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    proc = subprocess.Popen([sys.executable, "-m", "ifig_bench", "run", *args], cwd=tmp_path, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    pointer = root / "checkpoints" / "controller.json"
+    deadline = time.time() + 200
+    while not pointer.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    assert pointer.exists(), "the run never reached its first controller checkpoint"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    first = json.loads(pointer.read_text())["step"]
+    before = _rows(root / "curves" / "controller.csv")
+    status = json.loads((root / "status.json").read_text())
+    assert status["state"] == "running" and status["phase"] == "controller"
+    assert first < smoke.gt_hier_controller_steps, "killed too late: the phase had finished"
+
+    resumed = _run_cli(args + ["--resume"], tmp_path)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert "[resume]" in resumed.stdout and "Table 1 on mujoco" in resumed.stdout
+    assert json.loads((root / "status.json").read_text())["state"] == "done"
+
+    paths = _rows(root / "curves" / "controller.csv")
+    episodes = [int(r["episode"]) for r in paths]
+    assert episodes == list(range(1, len(episodes) + 1))  # none twice, none skipped in the numbering
+    steps = [int(r["env_step"]) for r in paths]
+    assert steps == sorted(set(steps)) and steps[-1] == smoke.gt_hier_controller_steps
+    # every path logged before the checkpoint survives unchanged
+    kept = [r for r in before if int(r["env_step"]) <= first]
+    assert kept and paths[: len(kept)] == kept
+    losses = [int(r["env_step"]) for r in _rows(root / "curves" / "controller_losses.csv")]
+    assert losses == sorted(set(losses)) and losses[-1] == smoke.gt_hier_controller_steps
+    high = [int(r["decision"]) for r in _rows(root / "curves" / "high_level.csv")]
+    assert high == sorted(set(high)) and high[-1] == smoke.gt_hier_high_steps
+    assert [int(r["index"]) for r in _rows(root / "evaluation.csv")] == [0, 1]
+    assert json.loads((root / "timings.json").read_text())["controller"]["env_steps"] >= smoke.gt_hier_controller_steps
+    assert not list(root.rglob(".*")), "temporary files left behind"
