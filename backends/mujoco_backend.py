@@ -47,7 +47,7 @@ except ImportError as exc:  # pragma: no cover - mujoco is a dependency
     raise BackendUnavailable(f"the MuJoCo backend needs the 'mujoco' package ({exc})") from exc
 
 from backends.base import BackendUnavailable, PhysicalState
-from backends.mujoco_tools import SpecCameraRenderers, collision_geoms_below, lowest_point
+from backends.mujoco_tools import SpecCameraRenderers, collision_geoms_below, lowest_point, place_objects
 from tasks import spec
 from tasks.layout import Layout
 
@@ -244,13 +244,7 @@ class MujocoBackend:
             self.model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
         self.data.qvel[:] = 0.0
         self.data.qacc_warmstart[:] = 0.0
-        for puck in self.definition.pucks:
-            x, y = layout.position(puck)
-            adr = self._puck_qpos[puck]
-            self.data.qpos[adr : adr + 7] = [x, y, spec.puck_rest_height(), 1.0, 0.0, 0.0, 0.0]
-        for obj, mocap in self._landmark_mocap.items():
-            x, y = layout.position(obj)
-            self.data.mocap_pos[mocap] = [x, y, spec.TABLE_TOP_Z + spec.LANDMARK_THICKNESS / 2]
+        place_objects(self.data, layout, self._puck_qpos, self._landmark_mocap)
         self.data.time = 0.0
         mujoco.mj_forward(self.model, self.data)
 

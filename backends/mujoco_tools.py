@@ -16,6 +16,7 @@ import backends  # noqa: F401  (MUJOCO_GL=egl unless the user chose)
 import mujoco
 
 from backends.base import BackendUnavailable, require_render_size
+from tasks import spec
 
 
 def collision_geoms_below(model, root: int) -> list[int]:
@@ -44,6 +45,17 @@ def lowest_point(model, data, geoms) -> float:
             extent = np.abs(rot[2]) @ aabb[3:]
         lowest = min(lowest, center[2] - extent)
     return float(lowest)
+
+
+def place_objects(data, layout, puck_qpos: dict[str, int], landmark_mocap: dict[str, int]) -> None:
+    """Put each puck upright and at rest on the table, and each landmark flat on it, at the
+    layout's positions (free-joint qpos addresses and mocap ids by object name)."""
+    for puck, adr in puck_qpos.items():
+        x, y = layout.position(puck)
+        data.qpos[adr : adr + 7] = [x, y, spec.puck_rest_height(), 1.0, 0.0, 0.0, 0.0]
+    for obj, mocap in landmark_mocap.items():
+        x, y = layout.position(obj)
+        data.mocap_pos[mocap] = [x, y, spec.TABLE_TOP_Z + spec.LANDMARK_THICKNESS / 2]
 
 
 #: Renderers still open, closed before interpreter teardown: a GL context freed after EGL's

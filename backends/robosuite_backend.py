@@ -148,7 +148,7 @@ import numpy as np
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless by default; a user's choice wins
 
 from backends.base import BackendUnavailable, PhysicalState  # noqa: E402
-from backends.mujoco_tools import SpecCameraRenderers, collision_geoms_below, lowest_point  # noqa: E402
+from backends.mujoco_tools import SpecCameraRenderers, collision_geoms_below, lowest_point, place_objects  # noqa: E402
 from tasks import spec  # noqa: E402
 from tasks.layout import Layout  # noqa: E402
 
@@ -609,13 +609,7 @@ class RobosuiteBackend:
         mujoco.mj_resetData(self.model, self.data)
         self.data.qpos[self._arm_qpos] = arm_qpos
         self.data.qpos[self._finger_qpos] = self._finger_closed
-        for puck in self.definition.pucks:
-            x, y = layout.position(puck)
-            adr = self._puck_qpos[puck]
-            self.data.qpos[adr : adr + 7] = [x, y, spec.puck_rest_height(), 1.0, 0.0, 0.0, 0.0]
-        for obj, mocap in self._landmark_mocap.items():
-            x, y = layout.position(obj)
-            self.data.mocap_pos[mocap] = [x, y, spec.TABLE_TOP_Z + spec.LANDMARK_THICKNESS / 2]
+        place_objects(self.data, layout, self._puck_qpos, self._landmark_mocap)
         mujoco.mj_forward(self.model, self.data)
         # Controller state: goals at the layout, the orientation goal fixed, the gripper closed.
         self.arm_controller.update(force=True)

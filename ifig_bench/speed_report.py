@@ -47,6 +47,15 @@ def _mean(frame: pd.DataFrame, **where) -> float:
     return float(selected["mean_s"].mean()) if len(selected) else float("nan")
 
 
+def _sim_seconds(frame: pd.DataFrame, **where) -> float:
+    """Simulated seconds per call of the matching rows, as the benchmarks recorded them."""
+    mask = np.ones(len(frame), dtype=bool)
+    for column, value in where.items():
+        mask &= (frame[column] == value).to_numpy()
+    selected = frame[mask]
+    return float(selected["sim_seconds_per_call"].mean()) if len(selected) else float("nan")
+
+
 def engine_table(frame: pd.DataFrame) -> pd.DataFrame:
     """Per engine: steps/s with and without images, ms per frame, simulated seconds per wall
     second, and ratios to the raw engine and to the stock env on the same machine and run."""
@@ -60,8 +69,9 @@ def engine_table(frame: pd.DataFrame) -> pd.DataFrame:
         step_image = _mean(ours, engine=engine, operation="step_image")
         raw = _mean(frame, subject="raw", engine=engine, operation="raw_step")
         raw_render = _mean(frame, subject="raw", engine=engine, operation="raw_render")
-        sim_rate = 0.1 / step if step == step else float("nan")
-        sim_rate_image = 0.1 / step_image if step_image == step_image else float("nan")
+        sim_per_step = _sim_seconds(ours, engine=engine, operation="step")
+        sim_rate = sim_per_step / step
+        sim_rate_image = _sim_seconds(ours, engine=engine, operation="step_image") / step_image
         stock = stock_sim_rate.get((engine, "stock_step"), float("nan"))
         stock_image = stock_sim_rate.get((engine, "stock_step_image"), float("nan"))
         rows.append({

@@ -17,9 +17,8 @@ import torch
 from gymnasium import spaces
 from stable_baselines3 import SAC
 
-from ifig_bench.agents.ifig import act_deterministic
 from ifig_bench.agents.params import per_task, sac_counts, sac_policy
-from ifig_bench.agents.sac_phase import train_sac_phase, utd_schedule
+from ifig_bench.agents.sac_phase import FlatSACPolicy, train_sac_phase, utd_schedule
 from ifig_bench.env import STATE_BOUND
 from tasks import spec
 from tasks.instructions import encoding_dim
@@ -68,19 +67,6 @@ class GTFlatConfig:
         return asdict(self)
 
 
-class FlatStatePolicy:
-    """A trained SAC actor on [state; instruction], deterministic."""
-
-    def __init__(self, model: SAC):
-        self.model = model
-
-    def reset(self, observation, info) -> None:
-        pass
-
-    def act(self, observation, info) -> np.ndarray:
-        return act_deterministic(self.model, state_instruction(observation))
-
-
 class GTFlatTrainer:
     name = "gt-flat"
     phases = ("train",)
@@ -123,5 +109,5 @@ class GTFlatTrainer:
     def load_model(self, ctx) -> SAC:
         return SAC.load(ctx.output("train") / self.model_file, device="cpu", custom_objects={"buffer_size": 1})
 
-    def make_policy(self, ctx) -> FlatStatePolicy:
-        return FlatStatePolicy(self.load_model(ctx))
+    def make_policy(self, ctx) -> FlatSACPolicy:
+        return FlatSACPolicy(self.load_model(ctx), state_instruction)

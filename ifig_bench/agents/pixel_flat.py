@@ -21,9 +21,8 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
-from ifig_bench.agents.ifig import act_deterministic
 from ifig_bench.agents.params import per_task, sac_counts, sac_policy
-from ifig_bench.agents.sac_phase import train_sac_phase, utd_schedule
+from ifig_bench.agents.sac_phase import FlatSACPolicy, train_sac_phase, utd_schedule
 from tasks import spec
 from tasks.instructions import encoding_dim
 
@@ -86,17 +85,9 @@ def policy_observation_space(task: str) -> spaces.Dict:
                         "instruction": spaces.Box(0.0, 1.0, (encoding_dim(task),), np.float32)})
 
 
-class PixelFlatPolicy:
-    """The trained actor on the raw env (deterministic: the mean action)."""
-
-    def __init__(self, model: SAC):
-        self.model = model
-
-    def reset(self, observation, info) -> None:
-        pass
-
-    def act(self, observation, info) -> np.ndarray:
-        return act_deterministic(self.model, {k: observation[k] for k in KEYS})
+def image_and_instruction(observation) -> dict:
+    """What Pixel Flat sees of the raw observation."""
+    return {k: observation[k] for k in KEYS}
 
 
 class PixelFlatTrainer:
@@ -148,5 +139,5 @@ class PixelFlatTrainer:
     def load_model(self, ctx) -> SAC:
         return SAC.load(ctx.output("train") / self.model_file, device="cpu", custom_objects={"buffer_size": 1})
 
-    def make_policy(self, ctx) -> PixelFlatPolicy:
-        return PixelFlatPolicy(self.load_model(ctx))
+    def make_policy(self, ctx) -> FlatSACPolicy:
+        return FlatSACPolicy(self.load_model(ctx), image_and_instruction)

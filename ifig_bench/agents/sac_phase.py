@@ -39,6 +39,20 @@ from ifig_bench.run_dir import atomic_write_via
 REPLAY_FILE = "replay_buffer.pkl"
 
 
+class FlatSACPolicy:
+    """A trained SAC actor acting on the raw env's observation, deterministic (the mean action):
+    ``observe`` picks from the raw observation what the model was trained on."""
+
+    def __init__(self, model: SAC, observe: Callable):
+        self.model, self.observe = model, observe
+
+    def reset(self, observation, info) -> None:
+        pass
+
+    def act(self, observation, info) -> np.ndarray:
+        return act_deterministic(self.model, self.observe(observation))
+
+
 def utd_schedule(updates_per_step: float) -> tuple[int, int]:
     """An update-to-data ratio as SB3's (train_freq, gradient_steps): 0.25 -> one update every
     4 env steps, 2 -> two updates every step. Only ratios SB3 can realise exactly are allowed."""
