@@ -1,0 +1,91 @@
+"""Read a runs directory into tables: one row per run (finished, failed or unfinished), one row
+per (run, phase) of timings, and the transfer evaluations. The only reader of run directories
+for ``table``, ``plot`` and ``sweep``: they never parse the files themselves.
+
+Layout (run_dir.py): ``<runs_dir>/<task>/<backend>/<method>/seed<k>/`` with config.json,
+status.json, metrics.json (when finished) and timings.json; transfer evaluations of that run
+on another engine in ``.../seed<k>/transfer/<engine>/metrics.json`` (transfer.py).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+from ifig_bench.run_dir import iter_run_dirs, read_json
+
+#: Columns of :func:`collect_runs`.
+RUN_COLUMNS = ["task", "backend", "method", "seed", "state", "preset", "eval_episodes", "episodes", "error_cm",
+               "success_rate", "physics_faults", "train_wall_s", "total_wall_s", "env_steps", "error", "path"]
+#: Columns of :func:`collect_phase_timings`.
+PHASE_COLUMNS = ["task", "backend", "method", "seed", "phase", "wall_s", "env_steps", "physics_s", "render_s",
+                 "learning_s"]
+#: Columns of :func:`collect_transfers`.
+TRANSFER_COLUMNS = ["task", "trained_on", "evaluated_on", "method", "seed", "preset", "episodes", "error_cm",
+                    "success_rate", "physics_faults", "path"]
+
+
+def _seed_of(folder: Path) -> int:
+    return int(folder.name.removeprefix("seed"))
+
+
+def collect_runs(runs_dir, preset: str | None = None) -> pd.DataFrame:
+    """One row per run directory under ``runs_dir`` (every task, backend, method, seed).
+
+    ``state`` is ``done`` (metrics present), ``failed``, ``running`` (unfinished: killed or in
+    progress) or ``new``; metric columns are NaN unless done. ``error`` is the status's error
+    message, if any. ``preset`` filters by the preset name stored in config.json.
+    """
+    rows = []
+    for folder in iter_run_dirs(runs_dir):
+        config = read_json(folder / "config.json", default={})
+        status = read_json(folder / "status.json", default={})
+        metrics = read_json(folder / "metrics.json")
+        timings = read_json(folder / "timings.json", default={})
+        run_preset = config.get("preset", {}).get("name")
+        if preset is not None and run_preset != preset:
+            continue
+        state = status.get("state", "new")
+        if state == "done" and metrics is None:
+            state = "running"
+        task, backend, method = folder.parts[-4], folder.parts[-3], folder.parts[-2]
+        row = {"task": config.get("task", task), "backend": config.get("backend", backend),
+               "method": config.get("method", method), "seed": config.get("seed", _seed_of(folder)),
+               "state": state, "preset": run_preset, "eval_episodes": config.get("preset", {}).get("eval_episodes"),
+               "error": status.get("error"), "path": str(folder),
+               "env_steps": sum(int(t.get("env_steps", 0)) for k, t in timings.items() if k != "evaluate")}
+        if state == "done":
+            row.update({k: metrics.get(k) for k in ("episodes", "error_cm", "success_rate", "physics_faults",
+                                                     "train_wall_s", "total_wall_s")})
+        rows.append(row)
+    frame = pd.DataFrame(rows, columns=RUN_COLUMNS)
+    for column in ("error_cm", "success_rate", "train_wall_s", "total_wall_s"):
+        frame[column] = frame[column].astype(float)
+    return frame
+
+
+def collect_phase_timings(runs_dir, preset: str | None = None) -> pd.DataFrame:
+    """One row per (finished run, phase), evaluation included as phase ``evaluate``."""
+    rows = []
+    runs = collect_runs(runs_dir, preset)
+    for run in runs[runs["state"] == "done"].itertuples():
+        for phase, timing in read_json(Path(run.path) / "timings.json", default={}).items():
+            rows.append({"task": run.task, "backend": run.backend, "method": run.method, "seed": run.seed,
+                         "phase": phase, **{k: timing.get(k) for k in PHASE_COLUMNS[5:]}})
+    return pd.DataFrame(rows, columns=PHASE_COLUMNS)
+
+
+def collect_transfers(runs_dir, preset: str | None = None) -> pd.DataFrame:
+    """One row per finished transfer evaluation (a policy trained on one engine, evaluated on another)."""
+    rows = []
+    for folder in iter_run_dirs(runs_dir):
+        for metrics_path in sorted((folder / "transfer").glob("*/metrics.json")):
+            m = read_json(metrics_path)
+            if preset is not None and m.get("preset") != preset:
+                continue
+            rows.append({"task": m["task"], "trained_on": m["trained_on"], "evaluated_on": m["evaluated_on"],
+                         "method": m["method"], "seed": m["seed"], "preset": m.get("preset"),
+                         "episodes": m["episodes"], "error_cm": m["error_cm"], "success_rate": m["success_rate"],
+                         "physics_faults": m.get("physics_faults", 0), "path": str(metrics_path.parent)})
+    return pd.DataFrame(rows, columns=TRANSFER_COLUMNS)
