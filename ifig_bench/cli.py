@@ -11,7 +11,7 @@ import importlib
 import sys
 
 #: Command modules, in the order ``--help`` lists them.
-COMMANDS = ("evaluate", "render", "speed", "run")
+COMMANDS = ("evaluate", "render", "speed", "run", "sweep", "plot", "transfer", "table")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -89,3 +89,32 @@ def collect_transfers(runs_dir, preset: str | None = None) -> pd.DataFrame:
                          "episodes": m["episodes"], "error_cm": m["error_cm"], "success_rate": m["success_rate"],
                          "physics_faults": m.get("physics_faults", 0), "path": str(metrics_path.parent)})
     return pd.DataFrame(rows, columns=TRANSFER_COLUMNS)
+
+
+def read_curve(run_path, name: str) -> pd.DataFrame:
+    """A run's learning curve ``curves/<name>.csv`` (one row per update or episode, run_dir.py),
+    as written; an empty frame when the file is missing or empty (a run that has not logged yet)."""
+    path = Path(run_path) / "curves" / f"{name}.csv"
+    if not path.exists() or path.stat().st_size == 0:
+        return pd.DataFrame()
+    return pd.read_csv(path)
+
+
+#: Columns of :func:`collect_image_agreement`.
+IMAGE_AGREEMENT_COLUMNS = ["from_engine", "to_engine", "task", "layouts", "max_centroid_gap_px",
+                           "mean_abs_pixel_difference", "centroid_gap_px", "path"]
+
+
+def collect_image_agreement(runs_dir) -> pd.DataFrame:
+    """One row per (engine pair, task) of ``<runs_dir>/transfer_images/<from>_to_<to>.json``: how
+    much the 48x48 pictures of the same layouts differ between two engines (``centroid_gap_px``
+    is the per-object mean centroid gap, a dict)."""
+    rows = []
+    for path in sorted((Path(runs_dir) / "transfer_images").glob("*_to_*.json")):
+        payload = read_json(path)
+        for task, figures in sorted(payload.get("tasks", {}).items()):
+            rows.append({"from_engine": payload["from"], "to_engine": payload["to"], "task": task,
+                         "layouts": figures.get("layouts"), "max_centroid_gap_px": figures.get("max_centroid_gap_px"),
+                         "mean_abs_pixel_difference": figures.get("mean_abs_pixel_difference"),
+                         "centroid_gap_px": dict(figures.get("centroid_gap_px", {})), "path": str(path)})
+    return pd.DataFrame(rows, columns=IMAGE_AGREEMENT_COLUMNS)

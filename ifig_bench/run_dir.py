@@ -22,11 +22,13 @@ Layout::
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
 import math
 import os
+import platform
 import shutil
 import tempfile
 import time
@@ -41,6 +43,12 @@ def _tmp_path(path: Path) -> Path:
     return Path(name)
 
 
+#: The process's umask, read once: mkstemp makes files 0600, and a results file should get the
+#: permissions a plain open() would give it (shared runs directories, committed results).
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
+
 def atomic_write_via(path, write: Callable[[Path], None]) -> None:
     """Call ``write(temp_path)``, then move the temp file onto ``path``."""
     path = Path(path)
@@ -48,6 +56,7 @@ def atomic_write_via(path, write: Callable[[Path], None]) -> None:
     tmp = _tmp_path(path)
     try:
         write(tmp)
+        os.chmod(tmp, 0o666 & ~_UMASK)
         os.replace(tmp, path)
     finally:
         if tmp.exists():
@@ -112,6 +121,14 @@ def read_csv(path) -> list[dict]:
         return []
     with path.open(newline="") as handle:
         return list(csv.DictReader(handle))
+
+
+#: The lock file of a run (no leading dot: clean_staging removes dot files on resume).
+LOCK_NAME = "run.lock"
+
+
+class RunBusy(ValueError):
+    """The run directory is in use by another process."""
 
 
 class CurveLog:
@@ -203,6 +220,32 @@ class RunDir:
 
     def is_done(self) -> bool:
         return self.status().get("state") == "done" and self.metrics_path.exists()
+
+    # -- exclusive use -----------------------------------------------------------------------------
+    @contextlib.contextmanager
+    def lock(self):
+        """Hold an exclusive lock on this run for the block; :class:`RunBusy` if another process
+        holds it. ``flock`` is released by the kernel when its holder dies, even by kill -9,
+        so a killed run never leaves a stale lock behind."""
+        import fcntl
+
+        self.root.mkdir(parents=True, exist_ok=True)
+        with open(self.root / LOCK_NAME, "a+") as handle:
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                handle.seek(0)
+                holder = handle.read().strip() or "another process"
+                raise RunBusy(f"{self.root} is in use by {holder}; wait for it to finish or stop it, "
+                              f"then run again (finished runs are skipped, unfinished ones resume)") from None
+            handle.seek(0)
+            handle.truncate()
+            handle.write(f"pid {os.getpid()} on {platform.node()} since {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
+            handle.flush()
+            try:
+                yield
+            finally:
+                fcntl.flock(handle, fcntl.LOCK_UN)
 
     # -- checkpoints -----------------------------------------------------------------------------
     def save_checkpoint(self, phase: str, step: int, write: Callable[[Path], None], extra: dict | None = None) -> Path:

@@ -76,11 +76,17 @@ def make_env(task: str, backend: str, include_image: bool):
 
 class PhaseContext:
     """What a trainer's phase may use: the env factory (tracked for timing), curves,
-    checkpoints, outputs of earlier phases, progress bars, pictures."""
+    checkpoints, outputs of earlier phases, progress bars, pictures.
 
-    def __init__(self, config: RunConfig, phase: str, progress: bool):
+    Models and checkpoints are read from the run's directory (``config.run_dir``); envs are made
+    on ``env_backend``, the run's own engine unless given (a transfer evaluates a run's policy
+    on another engine).
+    """
+
+    def __init__(self, config: RunConfig, phase: str, progress: bool, env_backend: str | None = None):
         self.config, self.phase, self.show_progress = config, phase, progress
-        self.task, self.backend, self.seed, self.preset = config.task, config.backend, config.seed, config.preset
+        self.task, self.seed, self.preset = config.task, config.seed, config.preset
+        self.backend = env_backend or config.backend
         self.run_dir = config.run_dir
         self._envs: list = []
         self._started = time.perf_counter()
@@ -158,8 +164,14 @@ def check_compatible(stored: dict, config: RunConfig, trainer) -> None:
             f"{root} was started with preset {have.get('name')!r} and you asked for {wanted['name']!r} "
             f"(differs in {detail}); rerun with --preset {have.get('name')} (and the same --eval-episodes), "
             f"or choose another --runs-dir")
-    if json.loads(json.dumps(trainer.hyperparameters())) != stored.get("hyperparameters"):
+    if not same_hyperparameters(stored, trainer):
         raise ValueError(f"{root} was started with other {config.method} hyperparameters; choose another --runs-dir")
+
+
+def same_hyperparameters(stored: dict, trainer) -> bool:
+    """Whether a stored run's config.json has this code's settings for its method (as JSON
+    stores them: tuples become lists)."""
+    return json.loads(json.dumps(trainer.hyperparameters())) == stored.get("hyperparameters")
 
 
 def _record_row(record: EpisodeRecord) -> dict:
@@ -182,7 +194,18 @@ TORCH_THREADS = int(os.environ.get("IFIG_TORCH_THREADS", "1"))
 
 
 def run_one(config: RunConfig, *, resume: bool = False, progress: bool = True, echo=print) -> dict:
-    """Train (or resume) and evaluate one run. Returns its metrics; a finished run is not redone."""
+    """Train (or resume) and evaluate one run. Returns its metrics; a finished run is not redone.
+
+    The run directory is locked for the duration (``RunDir.lock``): a second process asked for
+    the same run (two sweeps over overlapping grids, a ``run`` beside a sweep) is refused with
+    a clear error instead of interleaving checkpoints with the first.
+    """
+    config.run_dir.root.mkdir(parents=True, exist_ok=True)
+    with config.run_dir.lock():
+        return _run_one_locked(config, resume=resume, progress=progress, echo=echo)
+
+
+def _run_one_locked(config: RunConfig, *, resume: bool, progress: bool, echo) -> dict:
     import torch
 
     torch.set_num_threads(TORCH_THREADS)
@@ -227,7 +250,8 @@ def run_one(config: RunConfig, *, resume: bool = False, progress: bool = True, e
             completed.append(phase)
             rd.write_status(completed_phases=completed)
         rd.write_status(state="running", phase="evaluate", error=None)
-        result, eval_timing = _evaluate(config, trainer, progress)
+        result, eval_timing = evaluate_run_policy(config, trainer, backend=config.backend, out_dir=rd.root,
+                                                  timing_name="evaluation_timing.json", progress=progress)
     except Exception as exc:
         from ifig_bench.agents.vae import NonFiniteLoss
 
@@ -249,35 +273,46 @@ def run_one(config: RunConfig, *, resume: bool = False, progress: bool = True, e
     return metrics
 
 
-def _evaluate(config: RunConfig, trainer, progress: bool):
-    """The fixed evaluation set's first ``eval_episodes`` episodes, resumable episode by episode
-    (evaluation.csv is rewritten atomically after each)."""
-    rd = config.run_dir
-    ctx = PhaseContext(config, "", progress)
-    ctx._offset.update(read_json(rd.path("evaluation_timing.json"), default={}))
+def evaluate_run_policy(config: RunConfig, trainer, *, backend: str, out_dir: Path, timing_name: str,
+                        progress: bool, figures: bool = True) -> tuple[EvaluationResult, dict]:
+    """Evaluate the policy of run ``config`` (loaded from its run directory by
+    ``trainer.make_policy``) on ``backend``: the task's fixed evaluation set's first
+    ``config.preset.eval_episodes`` episodes, resumable episode by episode.
+
+    ``out_dir/evaluation.csv`` is rewritten atomically after each episode, with the timing so
+    far in ``out_dir/<timing_name>``; the rows already there that match the set's order are
+    kept, so a killed evaluation continues where it stopped. ``figures``: let the trainer draw
+    its evaluation pictures (into the run's figures/). Returns the result and the timing.
+    """
+    evaluation_path, timing_path = Path(out_dir) / "evaluation.csv", Path(out_dir) / timing_name
+    ctx = PhaseContext(config, "", progress, env_backend=backend)
+    ctx._offset.update(read_json(timing_path, default={}))
     episodes = evaluation_set(config.task)[: config.preset.eval_episodes]
-    rows = [r for r in read_csv(rd.evaluation_path)]
-    rows = [r for k, r in enumerate(rows) if k < len(episodes) and int(r["index"]) == episodes[k].index]
+    stored_rows = read_csv(evaluation_path)
+    rows = [r for k, r in enumerate(stored_rows) if k < len(episodes) and int(r["index"]) == episodes[k].index]
+    # rows past the kept prefix (an evaluation over more episodes) are dropped from the file too
+    dropped_rows = len(rows) < len(stored_rows)
     env = ctx.make_env(include_image=trainer.needs_images)
     try:
         policy = trainer.make_policy(ctx)
-        result = EvaluationResult(task=config.task, backend=config.backend, method=config.method,
+        result = EvaluationResult(task=config.task, backend=backend, method=config.method,
                                   episodes=[_row_record(r) for r in rows])
-        bar = ctx.progress(len(episodes), f"evaluate {config.method} (fixed set)", unit="ep", initial=len(rows))
+        where = "" if backend == config.backend else f" on {backend}"
+        bar = ctx.progress(len(episodes), f"evaluate {config.method}{where} (fixed set)", unit="ep", initial=len(rows))
         for episode in episodes[len(rows):]:
             record = run_episode(env, policy, episode)
             result.episodes.append(record)
             rows.append(_record_row(record))
-            atomic_write_csv(rd.evaluation_path, rows)
-            atomic_write_json(rd.path("evaluation_timing.json"), {k: v for k, v in ctx.timing().items() if k != "learning_s"})
+            atomic_write_csv(evaluation_path, rows)
+            atomic_write_json(timing_path, {k: v for k, v in ctx.timing().items() if k != "learning_s"})
             bar.update(1)
             bar.set_postfix(error=f"{result.error_cm:.2f}cm", success=f"{result.success_rate:.0f}%")
         bar.close()
-        if not rows:
-            atomic_write_csv(rd.evaluation_path, rows)
-        figures = getattr(trainer, "figures", None)
-        if figures is not None and config.preset.figure_episodes > 0:
-            figures(ctx, env, policy, episodes[: config.preset.figure_episodes])
+        if not rows or dropped_rows:
+            atomic_write_csv(evaluation_path, rows)
+        draw = getattr(trainer, "figures", None)
+        if figures and draw is not None and config.preset.figure_episodes > 0:
+            draw(ctx, env, policy, episodes[: config.preset.figure_episodes])
     finally:
         env.close()
     return result, ctx.timing()

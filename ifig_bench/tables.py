@@ -1,100 +1,368 @@
-"""Table 1 of the paper, for one backend, from run directories only (metrics.json files).
+"""The tables of ``run`` and ``table``, from run directories only (via :mod:`ifig_bench.results`),
+with the numbers of :mod:`ifig_bench.cross_engine`.
 
-Per (task, method): mean +- std over seeds of the final error (cm) and the success rate (%),
-with a 95 % bootstrap interval of the mean over seeds when there are at least 3 seeds.
+- :func:`table_1`: the paper's Table 1 for one backend as a rich Table (``run`` prints it).
+- :func:`build_report`: everything ``table`` prints (Table 1 per engine, timings, the
+  cross-engine verdict, rank agreement, transfer matrices), as a :class:`Report` of sections;
+  :func:`render` writes it as markdown, csv or LaTeX.
+
+Each :class:`Section` keeps two frames: ``display`` (formatted cells, "12.39 +- 0.05 [12.3,
+12.5]", for people: md and latex) and ``data`` (plain numbers, for machines: csv).
 """
 
 from __future__ import annotations
 
-import json
+import io
+import math
+from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 from rich.table import Table
 
-from ifig_bench.run_dir import iter_run_dirs
+from ifig_bench import cross_engine
+from ifig_bench.results import collect_image_agreement, collect_phase_timings, collect_runs, collect_transfers
 
 #: Row order: the paper's models first, then the reference rows.
 ROW_ORDER = ("pixel-flat", "gt-flat", "gt-hier", "ifig", "oracle", "still")
+#: Column order of the tasks.
+TASK_ORDER = ("single", "multi")
+#: Output formats of :func:`render`.
+FORMATS = ("md", "csv", "latex")
 
 
-def collect(runs_dir, backend: str, methods=None, preset: str | None = None) -> pd.DataFrame:
-    rows = []
-    for folder in iter_run_dirs(runs_dir, backend=backend):
-        metrics_path = folder / "metrics.json"
-        if not metrics_path.exists():
-            continue
-        m = json.loads(metrics_path.read_text())
-        if methods is not None and m["method"] not in methods:
-            continue
-        if preset is not None and m.get("preset") != preset:
-            continue
-        rows.append({k: m.get(k) for k in ("task", "backend", "method", "seed", "preset", "episodes", "error_cm",
-                                            "success_rate", "physics_faults", "total_wall_s")})
-    return pd.DataFrame(rows, columns=["task", "backend", "method", "seed", "preset", "episodes", "error_cm",
-                                       "success_rate", "physics_faults", "total_wall_s"])
+def _ordered(names, order=ROW_ORDER) -> list[str]:
+    names = list(dict.fromkeys(names))
+    return [n for n in order if n in names] + sorted(n for n in names if n not in order)
 
 
-def bootstrap_interval(values, rng_seed: int = 0, samples: int = 2000) -> tuple[float, float] | None:
-    values = np.asarray(values, dtype=np.float64)
-    if len(values) < 3:
-        return None
-    rng = np.random.default_rng(rng_seed)
-    means = rng.choice(values, size=(samples, len(values)), replace=True).mean(axis=1)
-    return float(np.quantile(means, 0.025)), float(np.quantile(means, 0.975))
+# -- cells -------------------------------------------------------------------------------------
+
+def _number(value: float, metric: str) -> str:
+    return f"{value:.2f}" if metric == "error_cm" else f"{value:.1f}"
 
 
-def summarise(frame: pd.DataFrame) -> pd.DataFrame:
-    """One row per (task, method): seeds, episodes, mean/std/CI of error and success."""
-    out = []
-    for (task, method), group in frame.groupby(["task", "method"]):
-        row = {"task": task, "method": method, "seeds": len(group), "episodes": int(group["episodes"].min())}
-        for column in ("error_cm", "success_rate"):
-            values = group[column].astype(float).to_numpy()
-            row[f"{column}_mean"] = float(values.mean())
-            row[f"{column}_std"] = float(values.std(ddof=0)) if len(values) > 1 else 0.0
-            row[f"{column}_ci"] = bootstrap_interval(values)
-        out.append(row)
-    return pd.DataFrame(out)
-
-
-def _cell(row, column: str) -> str:
+def metric_cell(row, metric: str) -> str:
+    """"mean", "+- std" when more than one seed, "[CI]" when there is one; "-" without a row."""
     if row is None:
         return "-"
-    text = f"{row[f'{column}_mean']:.2f}" if column == "error_cm" else f"{row[f'{column}_mean']:.1f}"
-    if row["seeds"] > 1:
-        text += f" +- {row[f'{column}_std']:.2f}"
-    ci = row[f"{column}_ci"]
-    if ci is not None:
-        text += f" [{ci[0]:.2f}, {ci[1]:.2f}]"
+    text = _number(row[f"{metric}_mean"], metric)
+    if row["n"] > 1:
+        text += f" +- {row[f'{metric}_std']:.2f}"
+    interval = row[f"{metric}_ci"]
+    if interval is not None:
+        text += f" [{_number(interval[0], metric)}, {_number(interval[1], metric)}]"
     return text
+
+
+def _duration(seconds: float) -> str:
+    if seconds is None or not math.isfinite(seconds):
+        return "-"
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.1f} min"
+    return f"{seconds / 3600:.2f} h"
+
+
+def _float(value, digits: int = 2) -> str:
+    return "-" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:.{digits}f}"
+
+
+# -- Table 1 -----------------------------------------------------------------------------------
+
+TABLE_1_CAPTION = ("mean over seeds, +- sample std (ddof=1) when more than one seed, "
+                   "[95 % bootstrap interval of the mean (scipy, BCa)] when at least 3 seeds")
+
+
+def _summary_row(summary: pd.DataFrame, backend: str, task: str, method: str):
+    match = summary[(summary["backend"] == backend) & (summary["task"] == task) & (summary["method"] == method)]
+    return None if match.empty else match.iloc[0]
+
+
+def table_1_frame(summary: pd.DataFrame, backend: str) -> pd.DataFrame:
+    """The paper's Table 1 shape for ``backend``: one row per method, error and success per task."""
+    per_engine = summary[summary["backend"] == backend]
+    rows = []
+    for method in _ordered(per_engine["method"]):
+        row = {"model": method}
+        seeds = set()
+        for task in TASK_ORDER:
+            cell = _summary_row(per_engine, backend, task, method)
+            if cell is not None:
+                seeds.add(int(cell["n"]))
+            row[f"{task}: error cm"] = metric_cell(cell, "error_cm")
+            row[f"{task}: success %"] = metric_cell(cell, "success_rate")
+        row["seeds"] = "/".join(map(str, sorted(seeds)))
+        rows.append(row)
+    return pd.DataFrame(rows)
 
 
 def table_1(runs_dir, backend: str, methods=None, preset: str | None = None) -> Table | None:
     """A rich Table in the paper's Table 1 shape for ``backend`` (None when there are no results)."""
-    summary = summarise(collect(runs_dir, backend, methods, preset))
+    runs = collect_runs(runs_dir, preset)
+    runs = runs[runs["backend"] == backend]
+    if methods is not None:
+        runs = runs[runs["method"].isin(list(methods))]
+    summary = cross_engine.summarise(runs)
     if summary.empty:
         return None
-    present = list(dict.fromkeys(summary["method"]))
-    order = [m for m in ROW_ORDER if m in present] + [m for m in present if m not in ROW_ORDER]
-    episodes = sorted(set(summary["episodes"]))
-    caption = f"mean over seeds (+- std when >1 seed; [95% bootstrap CI] when >=3) of {', '.join(map(str, episodes))} evaluation episodes"
-    if max(episodes) < 100:
+    episodes = sorted({e for listed in summary["episodes"] for e in listed})
+    caption = f"{TABLE_1_CAPTION}; {', '.join(map(str, episodes))} evaluation episodes"
+    if episodes and max(episodes) < 100:
         caption += " (a subset of the 100 fixed ones: not comparable to the paper)"
     table = Table(title=f"Table 1 on {backend}" + (f" (preset {preset})" if preset else ""), caption=caption)
-    table.add_column("model")
-    for task in ("single", "multi"):
-        table.add_column(f"{task}: error cm", justify="right")
-        table.add_column(f"{task}: success %", justify="right")
-    table.add_column("seeds", justify="right")
-    for method in order:
-        cells, seeds = [], set()
-        for task in ("single", "multi"):
-            match = summary[(summary["task"] == task) & (summary["method"] == method)]
-            row = None if match.empty else match.iloc[0]
-            if row is not None:
-                seeds.add(int(row["seeds"]))
-            cells += [_cell(row, "error_cm"), _cell(row, "success_rate")]
-        table.add_row(method, *cells, "/".join(map(str, sorted(seeds))))
+    frame = table_1_frame(summary, backend)
+    for column in frame.columns:
+        table.add_column(column, justify="left" if column == "model" else "right")
+    for values in frame.itertuples(index=False):
+        table.add_row(*map(str, values))
     return table
+
+
+# -- the report of ``table`` -------------------------------------------------------------------
+
+@dataclass
+class Section:
+    title: str
+    display: pd.DataFrame
+    data: pd.DataFrame
+    note: str = ""
+
+
+@dataclass
+class Report:
+    header: list[str]
+    sections: list[Section] = field(default_factory=list)
+
+
+def _csv_ready(frame: pd.DataFrame) -> pd.DataFrame:
+    """Lists become "0;1;2", (low, high) intervals become two columns."""
+    out = frame.copy()
+    for column in list(out.columns):
+        if column.endswith("_ci"):
+            position = out.columns.get_loc(column)
+            low = out[column].map(lambda ci: ci[0] if ci is not None else float("nan"))
+            high = out[column].map(lambda ci: ci[1] if ci is not None else float("nan"))
+            out = out.drop(columns=column)
+            out.insert(position, f"{column}_high", high)
+            out.insert(position, f"{column}_low", low)
+        elif out[column].map(lambda v: isinstance(v, (list, tuple, dict))).any():
+            out[column] = out[column].map(
+                lambda v: ";".join(f"{k}={x}" for k, x in v.items()) if isinstance(v, dict)
+                else ";".join(map(str, v)) if isinstance(v, (list, tuple)) else v)
+    return out
+
+
+def _table_1_sections(summary: pd.DataFrame) -> list[Section]:
+    sections = []
+    for backend in sorted(summary["backend"].unique()):
+        data = summary[summary["backend"] == backend]
+        episodes = sorted({e for listed in data["episodes"] for e in listed})
+        note = f"{TABLE_1_CAPTION}; {', '.join(map(str, episodes))} evaluation episodes."
+        sections.append(Section(f"Table 1 on {backend}", table_1_frame(summary, backend), data, note))
+    return sections
+
+
+def _timing_sections(runs: pd.DataFrame, phases: pd.DataFrame) -> list[Section]:
+    per_method = cross_engine.timing_per_method(runs)
+    engines = sorted(per_method["backend"].unique())
+    rows = []
+    for task in _ordered(per_method["task"], TASK_ORDER):
+        for method in _ordered(per_method.loc[per_method["task"] == task, "method"]):
+            row = {"task": task, "method": method}
+            for engine in engines:
+                match = per_method[(per_method["task"] == task) & (per_method["method"] == method)
+                                   & (per_method["backend"] == engine)]
+                if match.empty:
+                    row[engine] = "-"
+                else:
+                    m = match.iloc[0]
+                    row[engine] = (f"{_duration(m.total_wall_s)} (train {_duration(m.train_wall_s)}, "
+                                   f"eval {_duration(m.eval_wall_s)})")
+            rows.append(row)
+    sections = [Section("Wall-clock per method (mean over seeds)", pd.DataFrame(rows), per_method,
+                        "total = training + evaluation, mean over the finished seeds of each engine.")]
+    per_phase = cross_engine.timing_per_phase(phases).sort_values(["task"], key=_task_method_key, kind="stable")
+    display = per_phase.copy()
+    for engine in [c for c in display.columns if c not in ("task", "method", "phase")]:
+        display[engine] = display[engine].map(_duration)
+    sections.append(Section("Wall-clock per phase (mean over seeds)", display, per_phase,
+                            "phases from timings.json; evaluate is the evaluation on the fixed set."))
+    return sections
+
+
+def _verdict_section(summary: pd.DataFrame) -> Section:
+    data = cross_engine.verdicts(summary)
+    rows = []
+    for v in data.itertuples():
+        row = {"task": v.task, "method": v.method, "engines (seeds)": v.engines, "verdict": v.verdict}
+        for metric, unit in (("error_cm", "cm"), ("success_rate", "pp")):
+            row[f"{metric.split('_')[0]} {unit}: engines / seeds / threshold"] = " / ".join(
+                _float(getattr(v, f"{metric}_{k}")) for k in ("engine_spread", "seed_spread", "threshold"))
+        row["reason"] = v.reason
+        rows.append(row)
+    display = pd.DataFrame(rows).sort_values(["task", "method"], key=_task_method_key) if rows else pd.DataFrame(rows)
+    return Section("Cross-engine verdict", display, data, cross_engine.criterion_sentence())
+
+
+def _task_method_key(column: pd.Series) -> pd.Series:
+    order = {name: i for i, name in enumerate(TASK_ORDER + ROW_ORDER)}
+    return column.map(lambda v: order.get(v, len(order)))
+
+
+def _rank_section(summary: pd.DataFrame) -> Section:
+    data = cross_engine.rank_agreement(summary).sort_values(["task"], key=_task_method_key, kind="stable")
+    display = pd.DataFrame({
+        "task": data["task"], "engines": data["engines"], "ordered by": data["metric"].map(
+            {"error_cm": "mean error", "success_rate": "mean success"}),
+        "tau (all methods)": [f"{_float(t)} (n={n})" for t, n in zip(data["tau_all"], data["n_all"])],
+        "tau (trained methods)": [f"{_float(t)} (n={n})" for t, n in zip(data["tau_trained"], data["n_trained"])],
+    })
+    note = ("Kendall's tau-b (scipy.stats.kendalltau) of the methods' ordering between two engines, over the methods "
+            "both have (n); 1 = same order, -1 = reversed; '-' with fewer than 2 common methods or when tau is "
+            "undefined (all tied).")
+    return Section("Rank agreement between engines", display, data, note)
+
+
+def _transfer_sections(summary: pd.DataFrame, transfers: pd.DataFrame, images: pd.DataFrame) -> list[Section]:
+    matrix = cross_engine.transfer_matrix(summary, transfers)
+    sections = []
+    for task in _ordered(matrix["task"], TASK_ORDER):
+        for method in _ordered(matrix.loc[matrix["task"] == task, "method"]):
+            cells = matrix[(matrix["task"] == task) & (matrix["method"] == method)]
+            engines = sorted(set(cells["trained_on"]) | set(cells["evaluated_on"]))
+            display = pd.DataFrame({"trained on \\ evaluated on": engines})
+            for target in engines:
+                column = []
+                for source in engines:
+                    cell = cells[(cells["trained_on"] == source) & (cells["evaluated_on"] == target)]
+                    column.append("-" if cell.empty else
+                                  f"{cell.iloc[0].error_cm:.2f} cm / {cell.iloc[0].success_rate:.1f} % (n={cell.iloc[0].n})")
+                display[target] = column
+            sections.append(Section(f"Transfer, {task}, {method}", display, cells,
+                                    "error / success, mean over seeds; diagonal: the ordinary runs."))
+        pictures = images[images["task"] == task]
+        if not pictures.empty:
+            display = pd.DataFrame({
+                "from": pictures["from_engine"], "to": pictures["to_engine"], "layouts": pictures["layouts"],
+                "centroid gap px (mean per object)": pictures["centroid_gap_px"].map(
+                    lambda gaps: ", ".join(f"{k} {v:.2f}" for k, v in sorted(gaps.items()))),
+                "max centroid gap px": pictures["max_centroid_gap_px"].map(_float),
+                "mean abs pixel difference": pictures["mean_abs_pixel_difference"].map(_float),
+            })
+            sections.append(Section(f"Pictures, {task}: how much the engines' images differ", display,
+                                    pictures.drop(columns="path"), "the same layouts rendered 48x48 on both engines."))
+        elif not matrix[matrix["task"] == task].empty:
+            sections[-1].note += " No picture comparison (transfer_images/) for this task yet."
+    return sections
+
+
+def _header(runs: pd.DataFrame, preset: str, runs_dir) -> list[str]:
+    done = cross_engine.finished(runs)
+    episodes = sorted({int(e) for e in done["episodes"].dropna()})
+    budget = "; ".join(f"{m} {steps}" for m, steps in cross_engine.budgets(runs).items())
+    counts = runs["state"].value_counts()
+    lines = [f"made from: {runs_dir}, preset {preset}",
+             f"seeds present: {','.join(map(str, sorted(set(done['seed'].astype(int))))) or 'none'}",
+             f"evaluation episodes: {', '.join(map(str, episodes)) or 'none'}"
+             + (" (mixed: runs with different counts)" if len(episodes) > 1 else ""),
+             f"training env steps per method: {budget or 'none'}",
+             "runs: " + ", ".join(f"{counts.get(s, 0)} {s}" for s in ("done", "failed", "running", "new") if counts.get(s, 0))]
+    gaps = cross_engine.grid_gaps(runs, TASK_ORDER)
+    if gaps:
+        lines.append("missing, failed or unfinished (not averaged):")
+        lines += [f"  {gap}" for gap in gaps]
+    return lines
+
+
+def build_report(runs_dir, preset: str | None = None) -> list[Report]:
+    """One :class:`Report` per preset present (or just ``preset``): runs of different presets are
+    never averaged together. Raises ValueError for a missing or empty runs directory, or a
+    preset without runs."""
+    runs_dir = Path(runs_dir)
+    if not runs_dir.is_dir():
+        raise ValueError(f"runs directory {str(runs_dir)!r} does not exist; pass --runs-dir with the folder `run` wrote")
+    every_run = collect_runs(runs_dir)
+    if every_run.empty:
+        raise ValueError(f"no run directories in {str(runs_dir)!r} (expected <task>/<backend>/<method>/seed<k>/config.json)")
+    present = sorted({str(p) for p in every_run["preset"].dropna()})
+    if preset is not None and preset not in present:
+        raise ValueError(f"no runs of preset {preset!r} in {str(runs_dir)!r}; presets present: {', '.join(present) or 'none'}")
+    chosen = [preset] if preset is not None else present
+    reports = []
+    for name in chosen:
+        runs = collect_runs(runs_dir, name)
+        summary = cross_engine.summarise(runs)
+        header = _header(runs, name, runs_dir)
+        if preset is None and len(present) > 1:
+            header.insert(0, f"several presets present ({', '.join(present)}): one report each, never averaged "
+                             f"together; pick one with --preset")
+        report = Report(header)
+        if not summary.empty:
+            report.sections += _table_1_sections(summary)
+            report.sections.append(_verdict_section(summary))
+            report.sections.append(_rank_section(summary))
+            report.sections += _timing_sections(runs, collect_phase_timings(runs_dir, name))
+            report.sections += _transfer_sections(summary, collect_transfers(runs_dir, name),
+                                                  collect_image_agreement(runs_dir))
+        reports.append(report)
+    return reports
+
+
+# -- renderers ---------------------------------------------------------------------------------
+
+def render(reports: list[Report], fmt: str) -> str:
+    """The reports as ``md`` (pandas to_markdown), ``csv`` (see :func:`read_csv_sections`) or
+    ``latex`` (pandas to_latex, booktabs rules)."""
+    renderers = {"md": _render_md, "csv": _render_csv, "latex": _render_latex}
+    if fmt not in renderers:
+        raise ValueError(f"unknown format {fmt!r}; allowed: {', '.join(FORMATS)}")
+    return "\n".join(renderers[fmt](report) for report in reports)
+
+
+def _render_md(report: Report) -> str:
+    parts = ["# ifig_bench cross-engine tables", "\n".join(f"- {line}" if not line.startswith("  ") else f"  - {line.strip()}"
+                                                           for line in report.header)]
+    for section in report.sections:
+        table = section.display.to_markdown(index=False, disable_numparse=True) if not section.display.empty else "(no rows)"
+        parts += [f"## {section.title}", table] + ([section.note] if section.note else [])
+    return "\n\n".join(parts) + "\n"
+
+
+def _render_csv(report: Report) -> str:
+    """Header lines as ``# `` comments, then one block per section: a ``## title`` line and the
+    section's numbers as csv, blocks separated by a blank line."""
+    blocks = ["\n".join(f"# {line}" for line in report.header)]
+    for section in report.sections:
+        blocks.append(f"## {section.title}\n" + _csv_ready(section.data).to_csv(index=False).rstrip("\n"))
+    return "\n\n".join(blocks) + "\n"
+
+
+def read_csv_sections(text: str) -> dict[str, pd.DataFrame]:
+    """Parse :func:`render`'s csv back: ``{section title: DataFrame}``."""
+    sections = {}
+    for block in text.strip().split("\n\n"):
+        title, _, body = block.partition("\n")
+        if title.startswith("## "):
+            sections[title[3:]] = pd.read_csv(io.StringIO(body))
+    return sections
+
+
+def latex_escape(text: str) -> str:
+    replacements = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
+                    "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}"}
+    return "".join(replacements.get(ch, ch) for ch in str(text))
+
+
+def _render_latex(report: Report) -> str:
+    parts = ["% ifig_bench cross-engine tables (needs \\usepackage{booktabs})",
+             "\\noindent " + " \\\\\n".join(latex_escape(line) for line in report.header)]
+    for section in report.sections:
+        if section.display.empty:
+            continue
+        table = section.display.to_latex(index=False, escape=True, caption=latex_escape(section.title), position="htbp")
+        parts.append(table.replace(" +- ", " $\\pm$ ").rstrip("\n"))
+        if section.note:
+            parts.append(latex_escape(section.note))
+    return "\n\n".join(parts) + "\n"

@@ -15,12 +15,12 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
-from scipy import ndimage
 
 import ifig_bench  # noqa: F401  (registers the env)
 from backends.registry import available_backends, make_backend
 from ifig_bench.env import ENV_ID
 from ifig_bench.evaluation import evaluate
+from ifig_bench.image_agreement import object_centroids
 from ifig_bench.reference_policies import make_reference_policy
 from tasks import spec
 from tasks.evaluation_set import evaluation_set
@@ -138,35 +138,6 @@ def test_straight_push_moves_the_puck_like_the_reference(backend_name, reference
     assert abs(displacement[0] - reference_push[0]) < 0.02
 
 
-def _centroids(image: np.ndarray, layout: Layout) -> dict[str, np.ndarray]:
-    """Centroid (column, row) of each object's colour region in the image.
-
-    Of the pixels of an object's colour, the connected region nearest the object's projected
-    position counts: the arm's darkest shading is as black as the landmark, so a plain mask
-    would mix the two.
-    """
-    pixels = image.astype(int)
-    r, g, b = pixels[..., 0], pixels[..., 1], pixels[..., 2]
-    masks = {
-        "blue": (b > 120) & (r < 80) & (g < 80),
-        "green": (g > 120) & (r < 80) & (b < 80),
-        "landmark": (r < 40) & (g < 40) & (b < 40),
-    }
-    centroids = {}
-    for name in spec.get_task(layout.task).objects:
-        regions, count = ndimage.label(masks[name])
-        if count == 0:
-            continue
-        top = spec.PUCK_HEIGHT if name in spec.PUCKS else spec.LANDMARK_THICKNESS
-        projected = spec.project_to_pixels([[*layout.position(name), top]])[0]
-        candidates = [np.array(c)[::-1] + 0.5 for c in ndimage.center_of_mass(masks[name], regions, range(1, count + 1))]
-        sizes = ndimage.sum(masks[name], regions, range(1, count + 1))
-        best = min(range(count), key=lambda k: np.linalg.norm(candidates[k] - projected))
-        if sizes[best] >= 5:
-            centroids[name] = candidates[best]
-    return centroids
-
-
 @pytest.fixture(scope="module")
 def reference_images():
     images = {}
@@ -190,7 +161,7 @@ def test_same_layout_renders_the_same_picture(backend_name, task, reference_imag
     finally:
         backend.close()
     assert image.shape == (spec.CAMERA.height, spec.CAMERA.width, 3) and image.dtype == np.uint8
-    ours, reference = _centroids(image, layout), _centroids(reference_images[task], layout)
+    ours, reference = object_centroids(image, layout), object_centroids(reference_images[task], layout)
     for obj in spec.get_task(task).objects:
         assert obj in ours, f"{obj} not visible in the {backend_name} image"
         gap = float(np.linalg.norm(ours[obj] - reference[obj]))

@@ -8,7 +8,8 @@ from backends.registry import available_backends
 from tasks.spec import TASKS
 
 
-def _choice(kind: str, allowed: list[str], allow_all: bool):
+def choice(kind: str, allowed, allow_all: bool = False):
+    """One of ``allowed`` (with ``allow_all``, "all" gives the whole list and one name a list of one)."""
     def parse(value: str):
         if allow_all and value == "all":
             return list(allowed)
@@ -24,7 +25,7 @@ def _choice(kind: str, allowed: list[str], allow_all: bool):
 def add_backend_argument(parser: argparse.ArgumentParser, allow_all: bool = False, default: str = "mujoco") -> None:
     choices = ", ".join(available_backends()) + (", all" if allow_all else "")
     parser.add_argument(
-        "--backend", type=_choice("backend", available_backends(), allow_all), default=default,
+        "--backend", type=choice("backend", available_backends(), allow_all), default=default,
         help=f"physics engine ({choices}; default {default})",
     )
 
@@ -45,3 +46,69 @@ def add_task_argument(parser: argparse.ArgumentParser, allow_both: bool = False,
         "--task", type=parse, default=default,
         help=f"task ({', '.join(tasks)}{', both' if allow_both else ''}; default {default})",
     )
+
+
+def name_list(kind: str, allowed, everything: str = "all"):
+    """Comma-separated names from ``allowed`` (a list, or a function returning it, for registries
+    filled at import time); ``everything`` means all of them. Order kept, duplicates dropped."""
+
+    def parse(value: str) -> list[str]:
+        names_allowed = list(allowed() if callable(allowed) else allowed)
+        names = names_allowed if value == everything else [v.strip() for v in value.split(",") if v.strip()]
+        bad = [n for n in names if n not in names_allowed]
+        if bad or not names:
+            raise argparse.ArgumentTypeError(f"unknown {kind} {', '.join(map(repr, bad)) or repr(value)}; "
+                                             f"allowed: {', '.join(names_allowed)}, {everything}")
+        return list(dict.fromkeys(names))
+
+    parse.__name__ = kind
+    return parse
+
+
+def _methods() -> list[str]:
+    from ifig_bench.methods import available_methods
+
+    return available_methods()
+
+
+#: ``--method(s)``: comma-separated method names or "all".
+method_list = name_list("method", _methods)
+
+
+def _presets() -> list[str]:
+    from ifig_bench.presets import PRESETS
+
+    return list(PRESETS)
+
+
+def preset_name(value: str) -> str:
+    return choice("preset", _presets())(value)
+
+
+preset_name.__name__ = "preset"
+
+
+def positive_int(value: str) -> int:
+    try:
+        number = int(value)
+    except ValueError:
+        number = 0
+    if number <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value!r}")
+    return number
+
+
+positive_int.__name__ = "positive integer"
+
+
+def non_negative_float(value: str) -> float:
+    try:
+        number = float(value)
+    except ValueError:
+        number = -1.0
+    if not number >= 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative number, got {value!r}")
+    return number
+
+
+non_negative_float.__name__ = "number"

@@ -9,7 +9,7 @@ import gymnasium as gym
 from rich.console import Console
 from rich.table import Table
 
-from ifig_bench.commands.common import add_backend_argument, add_task_argument
+from ifig_bench.commands.common import add_backend_argument, add_task_argument, positive_int
 from ifig_bench.env import ENV_ID
 from ifig_bench.evaluation import evaluate
 from ifig_bench.reference_policies import make_reference_policy
@@ -27,20 +27,10 @@ def register(subparsers) -> None:
     add_backend_argument(parser, allow_all=True)
     add_task_argument(parser, allow_both=True, default="both")
     parser.add_argument("--method", choices=REFERENCE_METHODS, default="oracle", help="policy (default oracle)")
-    parser.add_argument("--episodes", type=_positive_int, default=None, help="only the first N episodes (default: all 100)")
+    parser.add_argument("--episodes", type=positive_int, default=None, help="only the first N episodes (default: all 100)")
     parser.add_argument("--json", action="store_true", help="print JSON (error_cm, success_rate, per-episode records)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.set_defaults(func=run)
-
-
-def _positive_int(value: str) -> int:
-    try:
-        number = int(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value!r}") from None
-    if number <= 0:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value!r}")
-    return number
 
 
 def run(args) -> int:

@@ -7,40 +7,9 @@ from pathlib import Path
 
 from rich.console import Console
 
-from ifig_bench.commands.common import add_backend_argument, add_task_argument
+from ifig_bench.commands.common import add_backend_argument, add_task_argument, method_list, positive_int, preset_name
 from ifig_bench.methods import available_methods
 from ifig_bench.presets import DEFAULT_PRESET, PRESETS
-
-
-def _method_list(value: str) -> list[str]:
-    allowed = available_methods()
-    names = allowed if value == "all" else [v.strip() for v in value.split(",") if v.strip()]
-    bad = [n for n in names if n not in allowed]
-    if bad or not names:
-        raise argparse.ArgumentTypeError(f"unknown method {', '.join(map(repr, bad)) or repr(value)}; allowed: {', '.join(allowed)}, all")
-    return list(dict.fromkeys(names))
-
-
-_method_list.__name__ = "method"
-
-
-def _preset(value: str) -> str:
-    if value not in PRESETS:
-        raise argparse.ArgumentTypeError(f"unknown preset {value!r}; allowed: {', '.join(PRESETS)}")
-    return value
-
-
-_preset.__name__ = "preset"
-
-
-def _positive(value: str) -> int:
-    try:
-        number = int(value)
-    except ValueError:
-        number = 0
-    if number <= 0:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value!r}")
-    return number
 
 
 def register(subparsers) -> None:
@@ -54,16 +23,16 @@ def register(subparsers) -> None:
     )
     add_backend_argument(parser)
     add_task_argument(parser, allow_both=True, default="both")
-    parser.add_argument("--method", type=_method_list, default=None,
+    parser.add_argument("--method", type=method_list, default=None,
                         help=f"comma-separated methods ({', '.join(available_methods())}, all; default all)")
-    parser.add_argument("--preset", type=_preset, default=DEFAULT_PRESET,
+    parser.add_argument("--preset", type=preset_name, default=DEFAULT_PRESET,
                         help=f"experiment scale ({', '.join(PRESETS)}; default {DEFAULT_PRESET})")
-    parser.add_argument("--seeds", type=_positive, default=None,
+    parser.add_argument("--seeds", type=positive_int, default=None,
                         help="number of training seeds 0..N-1 (default: 1 for smoke and quick, 3 for paper)")
     parser.add_argument("--runs-dir", type=Path, default=Path("runs"), help="where run directories go (default runs/)")
     parser.add_argument("--resume", action="store_true",
                         help="continue unfinished runs from their last checkpoint (finished runs are always skipped)")
-    parser.add_argument("--eval-episodes", type=_positive, default=None,
+    parser.add_argument("--eval-episodes", type=positive_int, default=None,
                         help="evaluate on the first N of the 100 fixed episodes (default: the preset's); for tests")
     parser.add_argument("--no-progress", action="store_true", help="hide progress bars")
     parser.add_argument("--yes", "-y", action="store_true", help=argparse.SUPPRESS)  # reserved; runs never prompt

@@ -1,0 +1,43 @@
+"""``table``: the paper's Table 1 per engine, timings, the cross-engine verdict, rank agreement
+and transfer matrices, from a runs directory (ifig_bench.tables, ifig_bench.cross_engine)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from ifig_bench.commands.common import choice
+from ifig_bench.presets import PRESETS
+from ifig_bench.tables import FORMATS
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "table",
+        help="Table 1 per engine, timings, and whether each method's result holds across engines",
+        description="Read a runs directory and print the paper's Table 1 per engine (error cm, success %%: mean +- std "
+        "over seeds, 95 %% bootstrap intervals), the wall-clock per method and per phase, the cross-engine verdict "
+        "per method (holds / differs, criterion stated under the table), Kendall's tau of the methods' ordering "
+        "between engines, and the train-on-A / evaluate-on-B matrices. Presets are never averaged together.",
+    )
+    parser.add_argument("--runs-dir", type=Path, default=Path("runs"), help="the runs directory `run` wrote (default runs/)")
+    parser.add_argument("--format", type=choice("format", FORMATS), default="md",
+                        help=f"output format ({', '.join(FORMATS)}; default md)")
+    parser.add_argument("--preset", type=choice("preset", list(PRESETS)), default=None,
+                        help=f"only runs of this preset ({', '.join(PRESETS)}; default: every preset present, one report each)")
+    parser.add_argument("--output", type=Path, default=None, help="write to this file (atomically) instead of stdout")
+    parser.set_defaults(func=table)
+
+
+def table(args) -> int:
+    from ifig_bench.run_dir import atomic_write_text
+    from ifig_bench.tables import build_report, render
+
+    text = render(build_report(args.runs_dir, args.preset), args.format)
+    if args.output is None:
+        sys.stdout.write(text)
+    else:
+        atomic_write_text(args.output, text)
+        print(f"wrote {args.output}")
+    return 0

@@ -1,0 +1,323 @@
+"""Do the results hold across engines? The analysis behind ``table``, on the DataFrames of
+:mod:`ifig_bench.results` (this module never reads run directories itself).
+
+- :func:`summarise`: Table 1's numbers per (backend, task, method): mean, std and a 95 %
+  bootstrap interval over seeds of the final error (cm) and the success rate (%).
+- :func:`verdicts`: per (task, method), whether the result "holds" across engines or "differs",
+  by the criterion of the ``VERDICT_*`` constants (stated in words by :func:`criterion_sentence`).
+- :func:`rank_agreement`: Kendall's tau of the methods' ordering between each pair of engines.
+- :func:`timing_per_method`, :func:`timing_per_phase`: wall-clock per method and per phase.
+- :func:`transfer_matrix`: train on engine A, evaluate on engine B.
+- :func:`grid_gaps`, :func:`budgets`: what the tables were made from and what is missing.
+
+Every function takes the rows of ONE preset: results from different presets are never averaged
+(:func:`summarise` refuses a frame with several).
+"""
+
+from __future__ import annotations
+
+import itertools
+import warnings
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from ifig_bench.methods import METHODS
+
+#: The two Table 1 metrics, with their units in the tables.
+METRICS = {"error_cm": "cm", "success_rate": "%"}
+
+#: Bootstrap of the mean over seeds (scipy.stats.bootstrap, BCa): confidence level, resamples,
+#: and the fixed seed of its random generator, so the same runs always give the same interval.
+BOOTSTRAP_CONFIDENCE = 0.95
+BOOTSTRAP_RESAMPLES = 9999
+BOOTSTRAP_RNG_SEED = 0
+#: Fewer seeds than this: no interval (with 2 values a bootstrap has 3 distinct resamples).
+BOOTSTRAP_MIN_SEEDS = 3
+
+#: The cross-engine criterion, all its numbers in one place. A method's result "holds" when, for
+#: the error and for the success rate, the spread between engines (max - min of the engines'
+#: means over seeds) is at most ``max(VERDICT_SEED_FACTOR x seed spread, floor)``. The seed spread
+#: is the pooled within-engine standard deviation over seeds (ddof=1): how much the result moves
+#: when only the training seed changes. It is an effect-size rule (does changing the engine
+#: matter more than changing the seed?), not a significance test, so it does not get stricter as
+#: seeds are added. The floors are the smallest differences that matter; they decide for methods
+#: whose seed spread is (near) zero, e.g. oracle and still, which need no training.
+VERDICT_SEED_FACTOR = 2.0
+VERDICT_FLOORS = {"error_cm": 0.5, "success_rate": 5.0}
+#: Seeds a trained method needs on every engine to estimate its seed spread (reference methods,
+#: ``METHODS[name].reference``, need 1: their seed spread is 0 by construction).
+VERDICT_MIN_SEEDS_TRAINED = 2
+#: Engines with results a verdict needs.
+VERDICT_MIN_ENGINES = 2
+
+
+def criterion_sentence() -> str:
+    """The criterion of :func:`verdicts` in words, from the ``VERDICT_*`` constants."""
+    reference = ", ".join(name for name, method in METHODS.items() if method.reference)
+    return (
+        f"Criterion: a method's result holds across engines when, for the final error and for the success rate, "
+        f"the spread between engines (max - min of the engines' means over seeds) is at most "
+        f"max({VERDICT_SEED_FACTOR:g} x the seed spread, floor); the seed spread is the pooled within-engine "
+        f"standard deviation over seeds (ddof=1), the floors are {VERDICT_FLOORS['error_cm']:g} cm of error and "
+        f"{VERDICT_FLOORS['success_rate']:g} percentage points of success. Otherwise it differs. "
+        f"n/a: results on fewer than {VERDICT_MIN_ENGINES} engines, a trained method with fewer than "
+        f"{VERDICT_MIN_SEEDS_TRAINED} seeds on an engine ({reference}: no training, 1 seed is enough), "
+        f"or engines evaluated on different numbers of episodes."
+    )
+
+
+# -- Table 1 -----------------------------------------------------------------------------------
+
+def finished(runs: pd.DataFrame) -> pd.DataFrame:
+    """The runs with metrics (state ``done``): the only ones averaged."""
+    return runs[runs["state"] == "done"]
+
+
+def check_single_preset(frame: pd.DataFrame) -> None:
+    presets = sorted({str(p) for p in frame["preset"].dropna().unique()})
+    if len(presets) > 1:
+        raise ValueError(f"runs of several presets ({', '.join(presets)}) are never averaged together; pick one preset")
+
+
+def bootstrap_interval(values) -> tuple[float, float] | None:
+    """95 % bootstrap interval of the mean (scipy, BCa, fixed rng seed); None below 3 values.
+
+    Identical values give the degenerate interval (v, v) (BCa is undefined there).
+    """
+    values = np.asarray(values, dtype=np.float64)
+    if len(values) < BOOTSTRAP_MIN_SEEDS:
+        return None
+    if np.all(values == values[0]):
+        return float(values[0]), float(values[0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        result = stats.bootstrap((values,), np.mean, n_resamples=BOOTSTRAP_RESAMPLES,
+                                 confidence_level=BOOTSTRAP_CONFIDENCE, method="BCa",
+                                 rng=np.random.default_rng(BOOTSTRAP_RNG_SEED))
+    return float(result.confidence_interval.low), float(result.confidence_interval.high)
+
+
+def _seed_std(values: np.ndarray) -> float:
+    return float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
+
+
+def summarise(runs: pd.DataFrame) -> pd.DataFrame:
+    """One row per (backend, task, method) over the finished runs of ``runs`` (collect_runs).
+
+    Columns: backend, task, method, preset, seeds (sorted list), n, episodes (sorted list of the
+    evaluation episode counts), and per metric (error_cm, success_rate) ``<metric>_mean``,
+    ``<metric>_std`` (sample std over seeds, ddof=1; 0.0 for a single seed) and ``<metric>_ci``
+    (95 % bootstrap interval of the mean, a (low, high) tuple, None below 3 seeds); then the
+    means over seeds of total_wall_s, train_wall_s and env_steps. Failed and unfinished runs are
+    left out (see :func:`grid_gaps`).
+    """
+    check_single_preset(runs)
+    rows = []
+    for (backend, task, method), group in finished(runs).groupby(["backend", "task", "method"], sort=True):
+        row = {"backend": backend, "task": task, "method": method,
+               "preset": group["preset"].iloc[0], "seeds": sorted(int(s) for s in group["seed"]), "n": len(group),
+               "episodes": sorted({int(e) for e in group["episodes"].dropna()})}
+        for metric in METRICS:
+            values = group[metric].to_numpy(dtype=np.float64)
+            row[f"{metric}_mean"] = float(values.mean())
+            row[f"{metric}_std"] = _seed_std(values)
+            row[f"{metric}_ci"] = bootstrap_interval(values)
+        for column in ("total_wall_s", "train_wall_s", "env_steps"):
+            row[f"{column}_mean"] = float(group[column].astype(float).mean())
+        rows.append(row)
+    columns = ["backend", "task", "method", "preset", "seeds", "n", "episodes"]
+    columns += [f"{m}_{s}" for m in METRICS for s in ("mean", "std", "ci")]
+    columns += ["total_wall_s_mean", "train_wall_s_mean", "env_steps_mean"]
+    return pd.DataFrame(rows, columns=columns)
+
+
+# -- cross-engine verdict ----------------------------------------------------------------------
+
+def pooled_seed_std(group: pd.DataFrame, metric: str) -> float:
+    """Pooled within-engine std over seeds: sqrt(sum (n_i - 1) s_i^2 / sum (n_i - 1)); 0 with no
+    degrees of freedom (every engine with 1 seed, only allowed for reference methods)."""
+    dof = (group["n"] - 1).clip(lower=0)
+    if dof.sum() == 0:
+        return 0.0
+    return float(np.sqrt((dof * group[f"{metric}_std"] ** 2).sum() / dof.sum()))
+
+
+def _not_applicable(group: pd.DataFrame, method: str) -> str | None:
+    if len(group) < VERDICT_MIN_ENGINES:
+        engines = ", ".join(group["backend"]) or "no engine"
+        return f"results on {engines} only"
+    if not METHODS.get(method) or not METHODS[method].reference:
+        few = group[group["n"] < VERDICT_MIN_SEEDS_TRAINED]
+        if not few.empty:
+            listed = ", ".join(f"{r.backend} {r.n}" for r in few.itertuples())
+            return f"seeds on {listed}; a trained method needs >= {VERDICT_MIN_SEEDS_TRAINED}"
+    if len({tuple(e) for e in group["episodes"]}) > 1:
+        return "engines evaluated on different numbers of episodes"
+    return None
+
+
+VERDICT_COLUMNS = ["task", "method", "engines", "verdict"] + [
+    f"{m}_{k}" for m in METRICS for k in ("engine_spread", "seed_spread", "threshold")] + ["reason"]
+
+
+def verdicts(summary: pd.DataFrame) -> pd.DataFrame:
+    """One row per (task, method) of ``summary``: verdict ("holds", "differs", "n/a"), the numbers
+    it used per metric (``<metric>_engine_spread``, ``_seed_spread``, ``_threshold``; NaN for
+    n/a) and the reason (which metric differs, or why n/a). See :data:`VERDICT_SEED_FACTOR`."""
+    rows = []
+    for (task, method), group in summary.groupby(["task", "method"], sort=True):
+        row = {"task": task, "method": method,
+               "engines": ", ".join(f"{r.backend} ({r.n})" for r in group.itertuples())}
+        reason = _not_applicable(group, method)
+        if reason is not None:
+            rows.append({**row, "verdict": "n/a", "reason": reason})
+            continue
+        exceeded = []
+        for metric in METRICS:
+            engine_spread = float(group[f"{metric}_mean"].max() - group[f"{metric}_mean"].min())
+            seed_spread = pooled_seed_std(group, metric)
+            threshold = max(VERDICT_SEED_FACTOR * seed_spread, VERDICT_FLOORS[metric])
+            row.update({f"{metric}_engine_spread": engine_spread, f"{metric}_seed_spread": seed_spread,
+                        f"{metric}_threshold": threshold})
+            if engine_spread > threshold:
+                exceeded.append(metric)
+        rows.append({**row, "verdict": "differs" if exceeded else "holds",
+                     "reason": ("spread > threshold: " + ", ".join(exceeded)) if exceeded else ""})
+    return pd.DataFrame(rows, columns=VERDICT_COLUMNS)
+
+
+def _kendall(a: pd.Series, b: pd.Series) -> float:
+    if len(a) < 2:
+        return float("nan")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # constant input: tau undefined, NaN
+        return float(stats.kendalltau(a.to_numpy(), b.to_numpy()).statistic)
+
+
+def rank_agreement(summary: pd.DataFrame) -> pd.DataFrame:
+    """Kendall's tau (tau-b, scipy) of the methods' ordering between each pair of engines, per task
+    and metric, over the methods both engines have: all of them (``tau_all``, ``n_all``) and the
+    trained ones only (``tau_trained``, ``n_trained``; oracle and still order the same on any
+    sane engine and lift tau). NaN when fewer than 2 common methods or tau is undefined (ties)."""
+    rows = []
+    engines = sorted(summary["backend"].unique())
+    for task in sorted(summary["task"].unique()):
+        per_task = summary[summary["task"] == task]
+        for first, second in itertools.combinations(engines, 2):
+            a = per_task[per_task["backend"] == first].set_index("method")
+            b = per_task[per_task["backend"] == second].set_index("method")
+            common = sorted(set(a.index) & set(b.index))
+            trained = [m for m in common if not (m in METHODS and METHODS[m].reference)]
+            for metric in METRICS:
+                column = f"{metric}_mean"
+                rows.append({"task": task, "engines": f"{first} vs {second}", "metric": metric,
+                             "tau_all": _kendall(a.loc[common, column], b.loc[common, column]), "n_all": len(common),
+                             "tau_trained": _kendall(a.loc[trained, column], b.loc[trained, column]),
+                             "n_trained": len(trained), "methods": ", ".join(common)})
+    return pd.DataFrame(rows, columns=["task", "engines", "metric", "tau_all", "n_all", "tau_trained", "n_trained",
+                                       "methods"])
+
+
+# -- timings -------------------------------------------------------------------------------------
+
+def timing_per_method(runs: pd.DataFrame) -> pd.DataFrame:
+    """Per (task, method, backend), means over finished seeds: total wall-clock, training and
+    evaluation (total - training) seconds."""
+    done = finished(runs).assign(eval_wall_s=lambda f: f["total_wall_s"] - f["train_wall_s"])
+    grouped = done.groupby(["task", "method", "backend"], sort=True)
+    out = grouped[["total_wall_s", "train_wall_s", "eval_wall_s"]].mean()
+    out["n"] = grouped.size()
+    return out.reset_index()
+
+
+def timing_per_phase(phases: pd.DataFrame) -> pd.DataFrame:
+    """Per (task, method, phase), the phase's wall-clock seconds (mean over seeds), engines as
+    columns (NaN where an engine has no such run). ``phases`` is collect_phase_timings'."""
+    if phases.empty:
+        return pd.DataFrame(columns=["task", "method", "phase"])
+    # the runs' phase order (timings.json), evaluation last
+    order = {phase: i for i, phase in enumerate(p for p in dict.fromkeys(phases["phase"]) if p != "evaluate")}
+    order["evaluate"] = len(order)
+    table = phases.pivot_table(index=["task", "method", "phase"], columns="backend", values="wall_s", aggfunc="mean")
+    table = table.reset_index()
+    table["_order"] = table["phase"].map(order)
+    table = table.sort_values(["task", "method", "_order"]).drop(columns="_order")
+    table.columns.name = None
+    return table.reset_index(drop=True)
+
+
+# -- transfer ------------------------------------------------------------------------------------
+
+TRANSFER_COLUMNS = ["task", "method", "trained_on", "evaluated_on", "source", "n", "seeds", "error_cm",
+                    "success_rate"]
+
+
+def transfer_matrix(summary: pd.DataFrame, transfers: pd.DataFrame) -> pd.DataFrame:
+    """Long form of the train-on-A / evaluate-on-B matrices: one row per (task, method,
+    trained_on, evaluated_on) with means over seeds. The diagonal (source "run") is the ordinary
+    runs of ``summary``; off-diagonal cells (source "transfer") come from ``transfers``
+    (collect_transfers). Only (task, method) pairs with at least one transfer are included."""
+    rows = []
+    off_diagonal = transfers[transfers["trained_on"] != transfers["evaluated_on"]]
+    for (task, method, source, target), group in off_diagonal.groupby(
+            ["task", "method", "trained_on", "evaluated_on"], sort=True):
+        rows.append({"task": task, "method": method, "trained_on": source, "evaluated_on": target,
+                     "source": "transfer", "n": len(group), "seeds": sorted(int(s) for s in group["seed"]),
+                     "error_cm": float(group["error_cm"].mean()), "success_rate": float(group["success_rate"].mean())})
+    with_transfers = {(r["task"], r["method"]) for r in rows}
+    for r in summary.itertuples():
+        if (r.task, r.method) in with_transfers:
+            rows.append({"task": r.task, "method": r.method, "trained_on": r.backend, "evaluated_on": r.backend,
+                         "source": "run", "n": r.n, "seeds": r.seeds, "error_cm": r.error_cm_mean,
+                         "success_rate": r.success_rate_mean})
+    frame = pd.DataFrame(rows, columns=TRANSFER_COLUMNS)
+    return frame.sort_values(["task", "method", "trained_on", "evaluated_on"]).reset_index(drop=True)
+
+
+# -- what the tables were made from -----------------------------------------------------------
+
+def _seed_list(seeds) -> str:
+    return ",".join(str(s) for s in sorted(seeds)) or "none"
+
+
+def grid_gaps(runs: pd.DataFrame, task_order=("single", "multi")) -> list[str]:
+    """Lines naming what is missing from the grid (tasks x engines x methods present), with its
+    failed and unfinished runs and their error. A method's expected seeds are all the seeds it has
+    anywhere (any task, any engine), so one seed missing on one engine shows, e.g.
+    ``gt-flat single pybullet: seeds 0,1 of 0,1,2; seed2 failed: RuntimeError ...``."""
+    lines = []
+    tasks = [t for t in task_order if t in set(runs["task"])] + sorted(set(runs["task"]) - set(task_order))
+    engines = sorted(runs["backend"].unique())
+    methods = [m for m in METHODS if m in set(runs["method"])] + sorted(set(runs["method"]) - set(METHODS))
+    states = {"failed": "failed", "running": "unfinished (running or killed)", "new": "not started"}
+    for task, engine in itertools.product(tasks, engines):
+        cell_runs = runs[(runs["task"] == task) & (runs["backend"] == engine)]
+        if cell_runs.empty:
+            lines.append(f"{task} {engine}: no runs")
+            continue
+        for method in methods:
+            expected = set(runs.loc[runs["method"] == method, "seed"].astype(int))
+            cell = cell_runs[cell_runs["method"] == method]
+            have = set(finished(cell)["seed"].astype(int))
+            if have == expected:
+                continue
+            line = f"{method} {task} {engine}: seeds {_seed_list(have)} of {_seed_list(expected)}"
+            for run in cell[cell["state"] != "done"].sort_values("seed").itertuples():
+                error = f": {run.error}" if isinstance(run.error, str) and run.error else ""
+                line += f"; seed{run.seed} {states.get(run.state, run.state)}{error}"
+            lines.append(line)
+    return lines
+
+
+def budgets(runs: pd.DataFrame) -> dict[str, str]:
+    """Per method, the training env steps the finished runs actually used (from timings.json):
+    one number, or "min-max" when the runs differ."""
+    out = {}
+    done = finished(runs)
+    for method in [m for m in METHODS if m in set(done["method"])] + sorted(set(done["method"]) - set(METHODS)):
+        steps = done.loc[done["method"] == method, "env_steps"].astype(int)
+        low, high = int(steps.min()), int(steps.max())
+        out[method] = f"{low:,}" if low == high else f"{low:,}-{high:,}"
+    return out

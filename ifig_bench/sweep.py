@@ -1,0 +1,292 @@
+"""A grid of runs (backends x tasks x methods x seeds) on a local process pool or a Ray cluster.
+
+Every run of the grid is one :func:`ifig_bench.runner.run_one` call with ``resume=True``, so a
+sweep is idempotent: finished runs are skipped, unfinished ones (killed sweeps) resume from
+their last checkpoint, and nothing a run finished is lost. A failing run does not stop the
+others: its error is collected and reported at the end, and its log is in ``<run>/sweep.log``.
+
+Executors:
+
+* ``local`` (default): at most ``workers`` runs at a time, each in a fresh Python process
+  (``python -m ifig_bench.sweep CELL``). Why not ``concurrent.futures.ProcessPoolExecutor``:
+  a worker that dies abruptly (a segfault in an engine, the OOM killer) breaks the whole pool
+  (``BrokenProcessPool``) and with it every other run in flight; a process per run isolates
+  them, and is the "spawn" start method by construction, so no GL context crosses a fork. The
+  threads of a ``ThreadPoolExecutor`` only wait on those processes.
+* ``ray``: one Ray task per run with its CPU/GPU request (``max_calls=1``: a fresh worker
+  process per run, for the same reasons), on an existing cluster (``address``) or a local one.
+  The runs directory must be a path every node sees (a shared filesystem).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+import traceback
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Callable
+
+from tqdm.auto import tqdm
+
+from ifig_bench.presets import get_preset
+from ifig_bench.run_dir import RunDir, atomic_write_json, read_json
+
+EXECUTORS = ("local", "ray")
+#: Name of each run's log inside its run directory.
+LOG_NAME = "sweep.log"
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One run of the grid, as plain data (it crosses process and machine boundaries)."""
+
+    task: str
+    backend: str
+    method: str
+    seed: int
+    preset: str
+    runs_dir: str
+    eval_episodes: int | None = None
+
+    def label(self) -> str:
+        return f"{self.task}/{self.backend}/{self.method}/seed{self.seed}"
+
+    def run_config(self):
+        from ifig_bench.runner import RunConfig
+
+        preset = get_preset(self.preset)
+        if self.eval_episodes is not None:
+            preset = replace(preset, eval_episodes=self.eval_episodes)
+        return RunConfig(self.task, self.backend, self.method, self.seed, preset, Path(self.runs_dir))
+
+    @property
+    def run_dir(self) -> RunDir:
+        return RunDir(self.runs_dir, self.task, self.backend, self.method, self.seed)
+
+
+@dataclass
+class Outcome:
+    """What became of one cell: ``done`` (ran now), ``skipped`` (finished earlier) or ``failed``."""
+
+    cell: Cell
+    state: str
+    wall_s: float = 0.0
+    error: str | None = None
+    metrics: dict | None = None
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "label": self.cell.label()}
+
+
+@dataclass(frozen=True)
+class Grid:
+    backends: list[str]
+    tasks: list[str]
+    methods: list[str]
+    seeds: list[int]
+    preset: str
+    runs_dir: Path
+    eval_episodes: int | None = None
+
+    def cells(self) -> list[Cell]:
+        """Seed-major, then method-major in the order given: every seed-0 run starts before any
+        seed-1 run, and each method's runs on every task and engine are next to each other, so
+        a sweep stopped midway leaves whole cross-engine comparisons (list the cheap methods
+        first to have the most of them soonest)."""
+        runs_dir = str(Path(self.runs_dir).resolve())
+        return [Cell(task, backend, method, seed, self.preset, runs_dir, self.eval_episodes)
+                for seed in self.seeds for method in self.methods for task in self.tasks for backend in self.backends]
+
+
+# -- one cell, in whatever process runs it ------------------------------------------------------
+def execute(cell: Cell) -> Outcome:
+    """Run (or resume) one cell in this process, its output appended to ``<run>/sweep.log``."""
+    from ifig_bench.runner import run_one
+
+    started = time.perf_counter()
+    cell.run_dir.root.mkdir(parents=True, exist_ok=True)
+    with open(cell.run_dir.path(LOG_NAME), "a", buffering=1) as log, \
+            contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
+        print(f"== {time.strftime('%Y-%m-%d %H:%M:%S')} {cell.label()} on {platform.node()} (pid {os.getpid()})")
+        try:
+            metrics = run_one(cell.run_config(), resume=True, progress=False, echo=print)
+        except Exception as exc:  # reported with the grid's results; the other runs go on
+            traceback.print_exc()
+            return Outcome(cell, "failed", time.perf_counter() - started, f"{type(exc).__name__}: {exc}")
+    return Outcome(cell, "done", time.perf_counter() - started, metrics=metrics)
+
+
+def _finished_earlier(cell: Cell) -> Outcome | None:
+    """A skip for a finished run; raises (as run_one would) when it was made with other settings."""
+    rd = cell.run_dir
+    if not rd.is_done():
+        return None
+    from ifig_bench.methods import get_method
+    from ifig_bench.runner import check_compatible
+
+    check_compatible(read_json(rd.config_path), cell.run_config(), get_method(cell.method).make_trainer())
+    return Outcome(cell, "skipped", metrics=read_json(rd.metrics_path))
+
+
+# -- executors ----------------------------------------------------------------------------------
+def _worker_env(threads: int) -> dict:
+    """The environment of a run's process: torch gets the cores the run asked for."""
+    return {**os.environ, "IFIG_TORCH_THREADS": str(threads)}  # read by runner.TORCH_THREADS
+
+
+def _run_in_subprocess(cell: Cell, threads: int) -> Outcome:
+    started = time.perf_counter()
+    cell.run_dir.root.mkdir(parents=True, exist_ok=True)
+    process = subprocess.run([sys.executable, "-m", "ifig_bench.sweep", json.dumps(asdict(cell))],
+                             env=_worker_env(threads), capture_output=True, text=True)
+    wall = time.perf_counter() - started
+    try:
+        outcome = json.loads(process.stdout.strip().splitlines()[-1])
+    except (IndexError, json.JSONDecodeError):
+        # The process died before it could answer (a signal, the OOM killer): say how.
+        how = f"signal {-process.returncode}" if process.returncode < 0 else f"exit code {process.returncode}"
+        tail = (process.stderr.strip().splitlines() or ["no output"])[-1]
+        return Outcome(cell, "failed", wall, f"worker process died ({how}): {tail}; log: {cell.run_dir.path(LOG_NAME)}")
+    return Outcome(cell, outcome["state"], wall, outcome["error"], outcome["metrics"])
+
+
+def _local(cells: list[Cell], workers: int, cpus_per_run: int, on_outcome: Callable[[Outcome], None]) -> None:
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        futures = [pool.submit(_run_in_subprocess, cell, cpus_per_run) for cell in cells]
+        for future in as_completed(futures):
+            on_outcome(future.result())
+
+
+def _ray(cells: list[Cell], address: str | None, cpus_per_run: float, gpus_per_run: float, workers: int,
+         on_outcome: Callable[[Outcome], None]) -> None:
+    try:
+        import ray
+    except ImportError:
+        raise RuntimeError("--executor ray needs Ray: pip install -e '.[ray]'") from None
+    started_here = not ray.is_initialized()
+    if started_here:
+        options = {"address": address} if address else {"num_cpus": workers * cpus_per_run, "include_dashboard": False}
+        ray.init(log_to_driver=False, **options)
+    threads = max(1, int(cpus_per_run))
+    remote = ray.remote(max_calls=1, max_retries=0)(execute).options(
+        num_cpus=cpus_per_run, num_gpus=gpus_per_run, runtime_env={"env_vars": {k: v for k, v in _worker_env(threads).items()
+                                                                               if k.startswith(("IFIG_", "MUJOCO_GL"))}})
+    pending = {remote.remote(cell): cell for cell in cells}
+    try:
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            cell = pending.pop(ready[0])
+            try:
+                outcome = ray.get(ready[0])
+            except Exception as exc:  # the worker died (Ray wraps it): the others go on
+                outcome = Outcome(cell, "failed", 0.0, f"{type(exc).__name__}: {str(exc).strip().splitlines()[0]}")
+            on_outcome(outcome)
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+def default_workers(cpus_per_run: float = 1) -> int:
+    """Runs at a time on this machine: its usable cores over the cores a run takes."""
+    return max(1, int(len(os.sched_getaffinity(0)) // max(cpus_per_run, 1)))
+
+
+@dataclass
+class SweepReport:
+    outcomes: list[Outcome] = field(default_factory=list)
+    wall_s: float = 0.0
+
+    def by_state(self, state: str) -> list[Outcome]:
+        return [o for o in self.outcomes if o.state == state]
+
+    def wall_per_backend(self) -> dict[str, float]:
+        """Seconds of run time spent now per engine (skipped runs cost nothing)."""
+        out: dict[str, float] = {}
+        for o in self.outcomes:
+            out[o.cell.backend] = out.get(o.cell.backend, 0.0) + o.wall_s
+        return out
+
+
+def run_sweep(grid: Grid, *, executor: str = "local", workers: int | None = None, address: str | None = None,
+              cpus_per_run: float = 1, gpus_per_run: float = 0, progress: bool = True,
+              echo: Callable[[str], None] = print) -> SweepReport:
+    """Run every cell of ``grid`` that is not finished; returns what became of each."""
+    if executor not in EXECUTORS:
+        raise ValueError(f"unknown executor {executor!r}; allowed: {', '.join(EXECUTORS)}")
+    workers = workers or default_workers(cpus_per_run)
+    report, started = SweepReport(), time.perf_counter()
+    todo = []
+    for cell in grid.cells():
+        try:
+            skipped = _finished_earlier(cell)
+        except ValueError as exc:
+            report.outcomes.append(Outcome(cell, "failed", error=f"ValueError: {exc}"))
+            continue
+        if skipped is not None:
+            report.outcomes.append(skipped)
+        else:
+            todo.append(cell)
+    for o in report.outcomes:
+        echo(f"[{o.state}] {o.cell.label()}" + (f": {o.error}" if o.error else ""))
+    echo(f"sweep: {len(todo)} to run, {len(report.by_state('skipped'))} finished earlier, "
+         f"{len(report.by_state('failed'))} refused; executor {executor}, {workers} at a time")
+
+    bar = tqdm(total=len(todo), desc="sweep", unit="run", disable=not progress, dynamic_ncols=True, file=sys.stderr)
+
+    def on_outcome(outcome: Outcome) -> None:
+        report.outcomes.append(outcome)
+        if outcome.state == "failed":
+            echo(f"[failed] {outcome.cell.label()} after {outcome.wall_s:.0f} s: {outcome.error}")
+        else:
+            m = outcome.metrics or {}
+            echo(f"[done] {outcome.cell.label()}: error {m.get('error_cm', float('nan')):.2f} cm, "
+                 f"success {m.get('success_rate', float('nan')):.1f} %, {outcome.wall_s:.0f} s")
+        bar.update(1)
+        bar.set_postfix(failed=len(report.by_state("failed")))
+
+    try:
+        if todo and executor == "local":
+            _local(todo, workers, int(max(1, cpus_per_run)), on_outcome)
+        elif todo:
+            _ray(todo, address, cpus_per_run, gpus_per_run, workers, on_outcome)
+    finally:
+        bar.close()
+        report.wall_s = time.perf_counter() - started
+        _write_record(grid, report, executor, workers)
+    return report
+
+
+def _write_record(grid: Grid, report: SweepReport, executor: str, workers: int) -> Path:
+    """``<runs_dir>/sweeps/<date>.json``: the command, grid, machine and what became of each run."""
+    from ifig_bench.runner import library_versions
+
+    stamp = time.strftime("%Y-%m-%dT%H-%M-%S")
+    path = Path(grid.runs_dir) / "sweeps" / f"{stamp}.json"
+    atomic_write_json(path, {
+        "date": stamp, "command": sys.argv, "executor": executor, "workers": workers,
+        "grid": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(grid).items()},
+        "machine": {"node": platform.node(), "cpus": os.cpu_count(), "usable_cpus": len(os.sched_getaffinity(0)),
+                    "processor": platform.processor() or platform.machine()},
+        "versions": library_versions(), "wall_s": report.wall_s, "wall_s_per_backend": report.wall_per_backend(),
+        "outcomes": [{k: v for k, v in o.to_dict().items() if k != "cell"} for o in report.outcomes],
+    })
+    return path
+
+
+def _main(argv: list[str]) -> int:
+    """``python -m ifig_bench.sweep CELL_JSON``: one cell in a fresh process (the local executor's
+    worker). Prints its outcome as the last line of stdout."""
+    outcome = execute(Cell(**json.loads(argv[0])))
+    print(json.dumps({"state": outcome.state, "error": outcome.error, "metrics": outcome.metrics}))
+    return 0 if outcome.state != "failed" else 1
+
+
+if __name__ == "__main__":
+    sys.exit(_main(sys.argv[1:]))
