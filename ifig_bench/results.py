@@ -118,3 +118,30 @@ def collect_image_agreement(runs_dir) -> pd.DataFrame:
                          "mean_abs_pixel_difference": figures.get("mean_abs_pixel_difference"),
                          "centroid_gap_px": dict(figures.get("centroid_gap_px", {})), "path": str(path)})
     return pd.DataFrame(rows, columns=IMAGE_AGREEMENT_COLUMNS)
+
+
+#: Columns of :func:`collect_sweeps`.
+SWEEP_COLUMNS = ["date", "command", "executor", "workers", "machine", "ran", "skipped", "failed", "wall_s",
+                 "wall_s_per_backend", "path"]
+
+
+def collect_sweeps(runs_dir, preset: str | None = None) -> pd.DataFrame:
+    """One row per sweep record (``<runs_dir>/sweeps/<date>.json``, written by ifig_bench.sweep)
+    that ran or failed something: when, with which command, on which machine, and how long."""
+    rows = []
+    for path in sorted(Path(runs_dir).glob("sweeps/*.json")):
+        record = read_json(path)
+        if preset is not None and record.get("grid", {}).get("preset") != preset:
+            continue
+        states = [o.get("state") for o in record.get("outcomes", [])]
+        if not any(s in ("done", "failed") for s in states):
+            continue
+        machine = record.get("machine", {})
+        rows.append({"date": record.get("date"), "command": " ".join(record.get("command", [])),
+                     "executor": record.get("executor"), "workers": record.get("workers"),
+                     "machine": f"{machine.get('processor')}, {machine.get('usable_cpus')} usable cores, "
+                                f"{machine.get('memory_gb')} GB",
+                     "ran": states.count("done"), "skipped": states.count("skipped"), "failed": states.count("failed"),
+                     "wall_s": record.get("wall_s"), "wall_s_per_backend": record.get("wall_s_per_backend", {}),
+                     "path": str(path)})
+    return pd.DataFrame(rows, columns=SWEEP_COLUMNS)

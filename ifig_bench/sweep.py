@@ -28,6 +28,7 @@ import subprocess
 import sys
 import time
 import traceback
+import uuid
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -263,17 +264,42 @@ def run_sweep(grid: Grid, *, executor: str = "local", workers: int | None = None
     return report
 
 
+def _command_line() -> list[str]:
+    """How the sweep was started, as a user would type it (``python -m ifig_bench ...``)."""
+    if sys.argv and Path(sys.argv[0]).name == "__main__.py" and Path(sys.argv[0]).parent.name == "ifig_bench":
+        return ["python", "-m", "ifig_bench", *sys.argv[1:]]
+    return list(sys.argv)
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _memory_gb() -> float | None:
+    try:
+        return round(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30, 1)
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
 def _write_record(grid: Grid, report: SweepReport, executor: str, workers: int) -> Path:
-    """``<runs_dir>/sweeps/<date>.json``: the command, grid, machine and what became of each run."""
+    """``<runs_dir>/sweeps/<date>-<random>.json``: the command, grid, machine and what became of each run."""
     from ifig_bench.runner import library_versions
 
     stamp = time.strftime("%Y-%m-%dT%H-%M-%S")
-    path = Path(grid.runs_dir) / "sweeps" / f"{stamp}.json"
+    # a random suffix: two sweeps can end in the same second (concurrent sweeps over disjoint grids)
+    path = Path(grid.runs_dir) / "sweeps" / f"{stamp}-{uuid.uuid4().hex[:8]}.json"
     atomic_write_json(path, {
-        "date": stamp, "command": sys.argv, "executor": executor, "workers": workers,
+        "date": stamp, "command": _command_line(), "executor": executor, "workers": workers,
         "grid": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(grid).items()},
         "machine": {"node": platform.node(), "cpus": os.cpu_count(), "usable_cpus": len(os.sched_getaffinity(0)),
-                    "processor": platform.processor() or platform.machine()},
+                    "processor": _cpu_model(), "memory_gb": _memory_gb()},
         "versions": library_versions(), "wall_s": report.wall_s, "wall_s_per_backend": report.wall_per_backend(),
         "outcomes": [{k: v for k, v in o.to_dict().items() if k != "cell"} for o in report.outcomes],
     })

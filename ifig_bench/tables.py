@@ -21,7 +21,8 @@ import pandas as pd
 from rich.table import Table
 
 from ifig_bench import cross_engine
-from ifig_bench.results import collect_image_agreement, collect_phase_timings, collect_runs, collect_transfers
+from ifig_bench.results import (collect_image_agreement, collect_phase_timings, collect_runs, collect_sweeps,
+                                collect_transfers)
 
 #: Row order: the paper's models first, then the reference rows.
 ROW_ORDER = ("pixel-flat", "gt-flat", "gt-hier", "ifig", "oracle", "still")
@@ -258,6 +259,23 @@ def _transfer_sections(summary: pd.DataFrame, transfers: pd.DataFrame, images: p
     return sections
 
 
+def _sweeps_section(sweeps: pd.DataFrame) -> Section:
+    """Where the runs came from: each sweep's date, command, machine and time per engine."""
+    display = pd.DataFrame({
+        "date": sweeps["date"], "command": sweeps["command"], "machine": sweeps["machine"],
+        "runs ran / skipped / failed": [f"{r.ran} / {r.skipped} / {r.failed}" for r in sweeps.itertuples()],
+        "wall-clock": [_duration(w) for w in sweeps["wall_s"]],
+        "run time per engine": ["; ".join(f"{b} {_duration(w)}" for b, w in per.items()) or "-"
+                                for per in sweeps["wall_s_per_backend"]],
+    })
+    data = sweeps.drop(columns=["wall_s_per_backend", "path"]).assign(
+        **{f"wall_s_{b}": [per.get(b) for per in sweeps["wall_s_per_backend"]]
+           for b in sorted({b for per in sweeps["wall_s_per_backend"] for b in per})})
+    return Section("Sweeps that made these runs", display, data,
+                   "run time per engine sums the wall-clock of the runs each sweep ran on that engine (runs in "
+                   "parallel overlap, so it can exceed the sweep's wall-clock); records in <runs-dir>/sweeps/.")
+
+
 def _header(runs: pd.DataFrame, preset: str, runs_dir) -> list[str]:
     done = cross_engine.finished(runs)
     episodes = sorted({int(e) for e in done["episodes"].dropna()})
@@ -306,6 +324,9 @@ def build_report(runs_dir, preset: str | None = None) -> list[Report]:
             report.sections += _timing_sections(runs, collect_phase_timings(runs_dir, name))
             report.sections += _transfer_sections(summary, collect_transfers(runs_dir, name),
                                                   collect_image_agreement(runs_dir))
+        sweeps = collect_sweeps(runs_dir, name)
+        if not sweeps.empty:
+            report.sections.append(_sweeps_section(sweeps))
         reports.append(report)
     return reports
 

@@ -332,3 +332,28 @@ def test_numbers_match_numpy(summary):
     for (method, backend), seeds in KNOWN.items():
         errors = [error for error, _ in seeds.values()]
         assert row(summary, backend=backend, method=method)["error_cm_mean"] == pytest.approx(np.mean(errors))
+
+
+def test_the_report_says_which_sweeps_made_the_runs(runs_dir):
+    from ifig_bench.sweep import Cell, Grid, Outcome, SweepReport, _write_record
+
+    grid = Grid(["mujoco", "pybullet"], ["single"], ["gt-flat"], [0], "quick", runs_dir)
+    cells = grid.cells()
+    report = SweepReport([Outcome(cells[0], "done", 120.0), Outcome(cells[1], "failed", 30.0, "boom"),
+                          Outcome(cells[0], "skipped")], wall_s=150.0)
+    _write_record(grid, report, "local", 2)
+    text = render(build_report(runs_dir, "quick"), "md")
+    section = text[text.index("## Sweeps that made these runs"):]
+    assert "1 / 1 / 1" in section and "mujoco 2.0 min; pybullet 30 s" in section and "usable cores" in section
+    sections = read_csv_sections(render(build_report(runs_dir, "quick"), "csv"))
+    sweeps = sections["Sweeps that made these runs"]
+    assert sweeps["wall_s_mujoco"].iloc[0] == pytest.approx(120.0) and sweeps["failed"].iloc[0] == 1
+    # a record of another preset is not this report's
+    _write_record(replace_preset(grid, "smoke"), report, "local", 2)
+    assert len(read_csv_sections(render(build_report(runs_dir, "quick"), "csv"))["Sweeps that made these runs"]) == 1
+
+
+def replace_preset(grid, preset):
+    from dataclasses import replace
+
+    return replace(grid, preset=preset)
