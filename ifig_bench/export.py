@@ -11,7 +11,7 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from ifig_bench.results import collect_runs
+from ifig_bench.results import collect_existing_runs
 
 #: Files of a run directory that are copied (relative paths or glob patterns).
 RUN_FILES = ("config.json", "status.json", "metrics.json", "timings.json", "evaluation.csv",
@@ -46,7 +46,7 @@ def export_compact(runs_dir, dest, preset: str | None = None) -> dict:
     runs_dir, dest = Path(runs_dir), Path(dest)
     if runs_dir.resolve() == dest.resolve():
         raise ValueError(f"export destination {str(dest)!r} is the runs directory itself; choose another folder")
-    runs = collect_runs(runs_dir, preset)
+    runs = collect_existing_runs(runs_dir, preset)
     done = runs[runs["state"] == "done"]
     files = 0
     for path in done["path"]:

@@ -34,7 +34,7 @@ import pandas as pd  # noqa: E402
 from backends.registry import available_backends  # noqa: E402
 from ifig_bench.methods import METHODS  # noqa: E402
 from ifig_bench.presets import PRESETS  # noqa: E402
-from ifig_bench.results import collect_runs, read_curve  # noqa: E402
+from ifig_bench.results import collect_existing_runs, read_curve  # noqa: E402
 from ifig_bench.run_dir import atomic_write_via  # noqa: E402
 from ifig_bench.tables import ROW_ORDER  # noqa: E402
 
@@ -350,11 +350,7 @@ def plot_runs(runs_dir, output, preset: str | None = None, tasks=("single", "mul
     """Write the three figures of each task in ``tasks`` from the runs of one preset into
     ``output``; the report lists the files written and what was missing or skipped."""
     runs_dir = Path(runs_dir)
-    if not runs_dir.is_dir():
-        raise ValueError(f"runs directory {str(runs_dir)!r} does not exist; pass --runs-dir with the folder `run` wrote")
-    runs = collect_runs(runs_dir)
-    if runs.empty:
-        raise ValueError(f"runs directory {str(runs_dir)!r} holds no runs (<task>/<backend>/<method>/seed<k>/config.json)")
+    runs = collect_existing_runs(runs_dir)
     runs, preset = select_preset(runs, runs_dir, preset)
     output = Path(output)
     try:

@@ -65,6 +65,17 @@ def collect_runs(runs_dir, preset: str | None = None) -> pd.DataFrame:
     return frame
 
 
+def collect_existing_runs(runs_dir, preset: str | None = None) -> pd.DataFrame:
+    """:func:`collect_runs` for a command's ``--runs-dir``: a clear error for a folder that does
+    not exist or holds no run directories, instead of empty tables."""
+    if not Path(runs_dir).is_dir():
+        raise ValueError(f"runs directory {str(runs_dir)!r} does not exist; pass --runs-dir with the folder `run` wrote")
+    runs = collect_runs(runs_dir, preset)
+    if runs.empty and collect_runs(runs_dir).empty:
+        raise ValueError(f"no run directories in {str(runs_dir)!r} (expected <task>/<backend>/<method>/seed<k>/config.json)")
+    return runs
+
+
 def collect_phase_timings(runs_dir, preset: str | None = None) -> pd.DataFrame:
     """One row per (finished run, phase), evaluation included as phase ``evaluate``."""
     rows = []

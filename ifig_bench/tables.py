@@ -21,8 +21,8 @@ import pandas as pd
 from rich.table import Table
 
 from ifig_bench import cross_engine
-from ifig_bench.results import (collect_image_agreement, collect_phase_timings, collect_runs, collect_sweeps,
-                                collect_transfers)
+from ifig_bench.results import (collect_existing_runs, collect_image_agreement, collect_phase_timings, collect_runs,
+                                collect_sweeps, collect_transfers)
 
 #: Row order: the paper's models first, then the reference rows.
 ROW_ORDER = ("pixel-flat", "gt-flat", "gt-hier", "ifig", "oracle", "still")
@@ -299,11 +299,7 @@ def build_report(runs_dir, preset: str | None = None) -> list[Report]:
     never averaged together. Raises ValueError for a missing or empty runs directory, or a
     preset without runs."""
     runs_dir = Path(runs_dir)
-    if not runs_dir.is_dir():
-        raise ValueError(f"runs directory {str(runs_dir)!r} does not exist; pass --runs-dir with the folder `run` wrote")
-    every_run = collect_runs(runs_dir)
-    if every_run.empty:
-        raise ValueError(f"no run directories in {str(runs_dir)!r} (expected <task>/<backend>/<method>/seed<k>/config.json)")
+    every_run = collect_existing_runs(runs_dir)
     present = sorted({str(p) for p in every_run["preset"].dropna()})
     if preset is not None and preset not in present:
         raise ValueError(f"no runs of preset {preset!r} in {str(runs_dir)!r}; presets present: {', '.join(present) or 'none'}")

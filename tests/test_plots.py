@@ -218,4 +218,4 @@ def test_a_missing_or_empty_runs_dir_is_named(tmp_path, capsys):
     assert str(tmp_path / "absent") in run_failing(capsys, "--runs-dir", str(tmp_path / "absent"))
     (tmp_path / "empty").mkdir()
     error = run_failing(capsys, "--runs-dir", str(tmp_path / "empty"))
-    assert str(tmp_path / "empty") in error and "no runs" in error
+    assert str(tmp_path / "empty") in error and "no run directories" in error

@@ -22,8 +22,6 @@ def register(subparsers) -> None:
 def export(args) -> int:
     from ifig_bench.export import export_compact
 
-    if not args.runs_dir.is_dir():
-        raise ValueError(f"runs directory {str(args.runs_dir)!r} does not exist; pass --runs-dir with the folder `run` wrote")
     counts = export_compact(args.runs_dir, args.dest, args.preset)
     print(f"exported {counts['runs']} finished runs to {args.dest} ({counts['files_copied']} files copied, "
           f"{counts['not_finished']} runs not finished left out)")
