@@ -103,7 +103,15 @@ class Grid:
         first to have the most of them soonest)."""
         runs_dir = str(Path(self.runs_dir).resolve())
         return [Cell(task, backend, method, seed, self.preset, runs_dir, self.eval_episodes)
-                for seed in self.seeds for method in self.methods for task in self.tasks for backend in self.backends]
+                for seed in self.seeds for method in self.methods if seed in self.seeds_of(method)
+                for task in self.tasks for backend in self.backends]
+
+    def seeds_of(self, method: str) -> list[int]:
+        """The seeds a method runs with: all of them, but only the first for the reference rows
+        (oracle, still): they do not train, so every seed would repeat the same evaluation."""
+        from ifig_bench.methods import get_method
+
+        return self.seeds[:1] if get_method(method).reference else list(self.seeds)
 
 
 # -- one cell, in whatever process runs it ------------------------------------------------------

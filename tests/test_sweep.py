@@ -36,9 +36,11 @@ def test_grid_is_seed_major_and_complete(tmp_path):
     grid = Grid(backends=["mujoco", "pybullet"], tasks=["single", "multi"], methods=["still", "gt-flat", "ifig"],
                 seeds=[0, 1], preset="smoke", runs_dir=tmp_path)
     cells = grid.cells()
-    assert len(cells) == 2 * 2 * 3 * 2 == len(set(cells))
+    # still does not train: one seed is all it needs (its evaluation would repeat itself)
+    assert len(cells) == 2 * 2 * (2 * 2 + 1) == len(set(cells))
+    assert {c.seed for c in cells if c.method == "still"} == {0}
     # every seed-0 run comes before any seed-1 run: a stopped sweep leaves comparable slices
-    assert [c.seed for c in cells] == [0] * 12 + [1] * 12
+    assert [c.seed for c in cells] == [0] * 12 + [1] * 8
     # then method-major: a method's runs on every task and engine are next to each other
     assert [c.method for c in cells[:12]] == ["still"] * 4 + ["gt-flat"] * 4 + ["ifig"] * 4
     assert all(Path(c.runs_dir).is_absolute() for c in cells)
@@ -79,19 +81,24 @@ def _metrics_mtimes(runs_dir: Path) -> dict[str, float]:
     return {str(p): p.stat().st_mtime_ns for p in runs_dir.glob("*/*/*/seed*/metrics.json")}
 
 
-def _check_sweep_and_rerun(runs_dir: Path, capsys, executor_args: list[str], methods: str, seeds: str):
-    """Run the grid with one injected failure, then again: the shared assertions of both executors."""
-    broken = _inject_incompatible_run(runs_dir, "single", "mujoco", "oracle", 1)
+def _check_sweep_and_rerun(runs_dir: Path, capsys, executor_args: list[str], methods: str, seeds: str,
+                           broken: tuple[str, int]):
+    """Run the grid with one injected failure (the run ``broken`` = (method, seed)), then again:
+    the shared assertions of both executors."""
+    broken_dir = _inject_incompatible_run(runs_dir, "single", "mujoco", *broken)
+    broken_label = f"single/mujoco/{broken[0]}/seed{broken[1]}"
+    grid = Grid(["mujoco"], ["single"], methods.split(","), [int(s) for s in seeds.split(",")], "smoke", runs_dir)
+    expected = {f"{c.method}/seed{c.seed}" for c in grid.cells()} - {f"{broken[0]}/seed{broken[1]}"}
+    assert len(expected) >= 2
 
     code = main(_sweep_args(runs_dir, "--methods", methods, "--seeds", seeds, *executor_args))
     out = capsys.readouterr().out
     assert code == 1, out  # a failed run makes the sweep's exit code 1 ...
-    assert "1 run(s) failed" in out and "single/mujoco/oracle/seed1" in out and "preset 'quick'" in out
-    expected = {f"{m}/seed{s}" for m in methods.split(",") for s in seeds.split(",")} - {"oracle/seed1"}
+    assert "1 run(s) failed" in out and broken_label in out and "preset 'quick'" in out
     done = {f"{p.parts[-2]}/{p.parts[-1]}" for p in (runs_dir / "single" / "mujoco").glob("*/seed*")
             if RunDir(runs_dir, "single", "mujoco", p.parts[-2], int(p.name[4:])).is_done()}
     assert done == expected  # ... and every other run finished
-    assert read_json(broken.status_path)["state"] == "running"  # the foreign run was left as it was
+    assert read_json(broken_dir.status_path)["state"] == "running"  # the foreign run was left as it was
     for label in expected:
         method, seed = label.split("/")
         metrics = read_json(runs_dir / "single" / "mujoco" / method / seed / "metrics.json")
@@ -100,7 +107,7 @@ def _check_sweep_and_rerun(runs_dir: Path, capsys, executor_args: list[str], met
     assert records, "the sweep leaves a record of itself"
     record = json.loads(records[-1].read_text())
     states = {o["label"]: o["state"] for o in record["outcomes"]}
-    assert states["single/mujoco/oracle/seed1"] == "failed" and list(states.values()).count("done") == len(expected)
+    assert states[broken_label] == "failed" and list(states.values()).count("done") == len(expected)
     assert record["machine"]["usable_cpus"] >= 1 and record["grid"]["preset"] == "smoke"
 
     before = _metrics_mtimes(runs_dir)
@@ -114,7 +121,8 @@ def _check_sweep_and_rerun(runs_dir: Path, capsys, executor_args: list[str], met
 @pytest.mark.slow
 def test_local_pool_sweep_completes_skips_and_reports_a_failure(tmp_path, capsys):
     runs_dir = tmp_path / "runs"
-    _check_sweep_and_rerun(runs_dir, capsys, ["--workers", "2"], methods="still,oracle,gt-flat", seeds="0,1")
+    _check_sweep_and_rerun(runs_dir, capsys, ["--workers", "2"], methods="still,oracle,gt-flat", seeds="0,1",
+                           broken=("gt-flat", 1))
     # the trained method really trained in its worker process: curves and a checkpoint
     curve = (runs_dir / "single" / "mujoco" / "gt-flat" / "seed0" / "curves" / "gt_flat.csv").read_text().splitlines()
     assert len(curve) > 1
@@ -126,7 +134,7 @@ def test_local_pool_sweep_completes_skips_and_reports_a_failure(tmp_path, capsys
 def test_ray_sweep_completes_skips_and_reports_a_failure(tmp_path, capsys):
     pytest.importorskip("ray", reason="the Ray executor needs the extra: pip install -e '.[ray]'")
     _check_sweep_and_rerun(tmp_path / "runs", capsys, ["--executor", "ray", "--workers", "2"],
-                           methods="still,oracle", seeds="0,1")
+                           methods="still,oracle,gt-flat", seeds="0", broken=("gt-flat", 0))
 
 
 def test_a_run_in_use_by_another_process_is_refused_and_freed_when_it_dies(tmp_path):
