@@ -24,8 +24,10 @@ import contextlib
 import json
 import os
 import platform
+import signal
 import subprocess
 import sys
+import threading
 import time
 import traceback
 import uuid
@@ -150,27 +152,64 @@ def _worker_env(threads: int) -> dict:
     return {**os.environ, "IFIG_TORCH_THREADS": str(threads)}  # read by runner.TORCH_THREADS
 
 
+#: The run processes of the local executor now running, so a stopped sweep can stop them too.
+_ACTIVE: set[subprocess.Popen] = set()
+_ACTIVE_LOCK = threading.Lock()
+#: Set while a stopped sweep stops its runs: no new run process starts after that.
+_STOPPING = threading.Event()
+
+
 def _run_in_subprocess(cell: Cell, threads: int) -> Outcome:
     started = time.perf_counter()
     cell.run_dir.root.mkdir(parents=True, exist_ok=True)
-    process = subprocess.run([sys.executable, "-m", "ifig_bench.sweep", json.dumps(asdict(cell))],
-                             env=_worker_env(threads), capture_output=True, text=True)
+    with _ACTIVE_LOCK:
+        if _STOPPING.is_set():
+            return Outcome(cell, "failed", 0.0, "the sweep was stopped before this run started")
+        process = subprocess.Popen([sys.executable, "-m", "ifig_bench.sweep", json.dumps(asdict(cell))],
+                                   env=_worker_env(threads), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        _ACTIVE.add(process)
+    try:
+        stdout, stderr = process.communicate()
+    finally:
+        with _ACTIVE_LOCK:
+            _ACTIVE.discard(process)
     wall = time.perf_counter() - started
     try:
-        outcome = json.loads(process.stdout.strip().splitlines()[-1])
+        outcome = json.loads(stdout.strip().splitlines()[-1])
     except (IndexError, json.JSONDecodeError):
         # The process died before it could answer (a signal, the OOM killer): say how.
         how = f"signal {-process.returncode}" if process.returncode < 0 else f"exit code {process.returncode}"
-        tail = (process.stderr.strip().splitlines() or ["no output"])[-1]
+        tail = (stderr.strip().splitlines() or ["no output"])[-1]
         return Outcome(cell, "failed", wall, f"worker process died ({how}): {tail}; log: {cell.run_dir.path(LOG_NAME)}")
     return Outcome(cell, outcome["state"], wall, outcome["error"], outcome["metrics"])
 
 
+def _stop_active_runs() -> None:
+    """Terminate the run processes in flight (they resume from their last checkpoint next time)."""
+    with _ACTIVE_LOCK:
+        _STOPPING.set()
+        processes = list(_ACTIVE)
+    for process in processes:
+        process.terminate()
+    for process in processes:
+        try:
+            process.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            process.kill()
+
+
 def _local(cells: list[Cell], workers: int, cpus_per_run: int, on_outcome: Callable[[Outcome], None]) -> None:
+    _STOPPING.clear()
     with ThreadPoolExecutor(max_workers=workers) as pool:
         futures = [pool.submit(_run_in_subprocess, cell, cpus_per_run) for cell in cells]
-        for future in as_completed(futures):
-            on_outcome(future.result())
+        try:
+            for future in as_completed(futures):
+                on_outcome(future.result())
+        except BaseException:  # Ctrl-C or SIGTERM: stop the runs in flight before the pool waits on them
+            for future in futures:
+                future.cancel()
+            _stop_active_runs()
+            raise
 
 
 def _ray(cells: list[Cell], address: str | None, cpus_per_run: float, gpus_per_run: float, workers: int,
@@ -261,15 +300,34 @@ def run_sweep(grid: Grid, *, executor: str = "local", workers: int | None = None
         bar.set_postfix(failed=len(report.by_state("failed")))
 
     try:
-        if todo and executor == "local":
-            _local(todo, workers, int(max(1, cpus_per_run)), on_outcome)
-        elif todo:
-            _ray(todo, address, cpus_per_run, gpus_per_run, workers, on_outcome)
-    finally:
+        with _sigterm_as_exit():
+            if todo and executor == "local":
+                _local(todo, workers, int(max(1, cpus_per_run)), on_outcome)
+            elif todo:
+                _ray(todo, address, cpus_per_run, gpus_per_run, workers, on_outcome)
+    finally:  # also when stopped: the record keeps every run that finished
         bar.close()
         report.wall_s = time.perf_counter() - started
         _write_record(grid, report, executor, workers)
     return report
+
+
+@contextlib.contextmanager
+def _sigterm_as_exit():
+    """SIGTERM (``kill``, a batch scheduler's stop) unwinds like Ctrl-C instead of ending the
+    process on the spot, so the runs in flight are stopped and the sweep's record is written."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum, frame):
+        raise SystemExit(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _command_line() -> list[str]:

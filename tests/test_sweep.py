@@ -165,3 +165,32 @@ def test_a_run_in_use_by_another_process_is_refused_and_freed_when_it_dies(tmp_p
         holder.wait()
     with rd.lock():  # the kernel released the dead holder's lock
         pass
+
+
+@pytest.mark.slow
+def test_a_stopped_sweep_stops_its_runs_and_keeps_the_record_of_what_finished(tmp_path):
+    """SIGTERM to a sweep: the run in flight is stopped (resumable), the finished one is kept,
+    and the sweep's record lists it."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    runs_dir = tmp_path / "runs"
+    sweep = subprocess.Popen([sys.executable, "-m", "ifig_bench", *_sweep_args(runs_dir, "--methods", "still,gt-flat",
+                                                                               "--seeds", "0", "--workers", "1")],
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=os.environ.copy())
+    trained = RunDir(runs_dir, "single", "mujoco", "gt-flat", 0)
+    deadline = time.monotonic() + 240
+    while not (trained.checkpoints / "train.json").exists():  # gt-flat trains: still is done
+        assert sweep.poll() is None and time.monotonic() < deadline, "gt-flat never reached its first checkpoint"
+        time.sleep(0.5)
+    sweep.send_signal(signal.SIGTERM)
+    output, _ = sweep.communicate(timeout=60)
+    assert sweep.returncode == 128 + signal.SIGTERM, output
+    assert RunDir(runs_dir, "single", "mujoco", "still", 0).is_done() and not trained.is_done()
+    with trained.lock():  # its process is gone: nothing holds the run any more
+        pass
+    record = json.loads(sorted((runs_dir / "sweeps").glob("*.json"))[-1].read_text())
+    assert [(o["label"], o["state"]) for o in record["outcomes"]] == [("single/mujoco/still/seed0", "done")]
