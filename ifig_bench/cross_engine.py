@@ -286,7 +286,7 @@ def grid_gaps(runs: pd.DataFrame, task_order=("single", "multi")) -> list[str]:
     """Lines naming what is missing from the grid (tasks x engines x methods present), with its
     failed and unfinished runs and their error. A method's expected seeds are all the seeds it has
     anywhere (any task, any engine), so one seed missing on one engine shows, e.g.
-    ``gt-flat single pybullet: seeds 0,1 of 0,1,2; seed2 failed: RuntimeError ...``."""
+    ``gt-flat single pybullet: missing seed 2 (finished: 0,1); seed2 failed: RuntimeError ...``."""
     lines = []
     tasks = [t for t in task_order if t in set(runs["task"])] + sorted(set(runs["task"]) - set(task_order))
     engines = sorted(runs["backend"].unique())
@@ -303,7 +303,9 @@ def grid_gaps(runs: pd.DataFrame, task_order=("single", "multi")) -> list[str]:
             have = set(finished(cell)["seed"].astype(int))
             if have == expected:
                 continue
-            line = f"{method} {task} {engine}: seeds {_seed_list(have)} of {_seed_list(expected)}"
+            missing = expected - have
+            line = (f"{method} {task} {engine}: missing seed{'s' if len(missing) > 1 else ''} {_seed_list(missing)} "
+                    f"({'finished: ' + _seed_list(have) if have else 'none finished'})")
             for run in cell[cell["state"] != "done"].sort_values("seed").itertuples():
                 error = f": {run.error}" if isinstance(run.error, str) and run.error else ""
                 line += f"; seed{run.seed} {states.get(run.state, run.state)}{error}"

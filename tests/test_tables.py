@@ -234,9 +234,9 @@ def test_header_lists_budget_missing_seeds_and_failed_runs(runs_dir):
     header = "\n".join(report.header)
     assert "preset quick" in header and "seeds present: 0,1,2" in header and "evaluation episodes: 100" in header
     assert "gt-flat 1,000" in header and "ifig 1,500" in header and "oracle 0" in header
-    assert "gt-flat single pybullet: seeds 0,1 of 0,1,2" in header
-    assert "ifig single pybullet: seeds 0 of 0,1,2; seed1 failed: RuntimeError: boom" in header
-    assert "pixel-flat single pybullet: seeds none of 0,1" in header
+    assert "gt-flat single pybullet: missing seed 2 (finished: 0,1)" in header
+    assert "ifig single pybullet: missing seeds 1,2 (finished: 0); seed1 failed: RuntimeError: boom" in header
+    assert "pixel-flat single pybullet: missing seeds 0,1 (none finished)" in header
     assert "oracle single" not in header  # complete: 1 seed expected, 1 present
 
 
