@@ -263,9 +263,10 @@ class SweepReport:
 
 
 def run_sweep(grid: Grid, *, executor: str = "local", workers: int | None = None, address: str | None = None,
-              cpus_per_run: float = 1, gpus_per_run: float = 0, progress: bool = True,
+              cpus_per_run: float = 1, gpus_per_run: float = 0, progress: bool = True, dry_run: bool = False,
               echo: Callable[[str], None] = print) -> SweepReport:
-    """Run every cell of ``grid`` that is not finished; returns what became of each."""
+    """Run every cell of ``grid`` that is not finished; returns what became of each. With
+    ``dry_run``, only say what would run (and where each unfinished run stands)."""
     if executor not in EXECUTORS:
         raise ValueError(f"unknown executor {executor!r}; allowed: {', '.join(EXECUTORS)}")
     workers = workers or default_workers(cpus_per_run)
@@ -285,6 +286,14 @@ def run_sweep(grid: Grid, *, executor: str = "local", workers: int | None = None
         echo(f"[{o.state}] {o.cell.label()}" + (f": {o.error}" if o.error else ""))
     echo(f"sweep: {len(todo)} to run, {len(report.by_state('skipped'))} finished earlier, "
          f"{len(report.by_state('failed'))} refused; executor {executor}, {workers} at a time")
+    if dry_run:
+        for cell in todo:
+            status = cell.run_dir.status()
+            where = "new" if status.get("state") == "new" else (
+                f"{status.get('state')}, resumes at phase {status.get('phase')!r} "
+                f"(done: {', '.join(status.get('completed_phases', [])) or 'none'})")
+            echo(f"[to run] {cell.label()}: {where}")
+        return report
 
     bar = tqdm(total=len(todo), desc="sweep", unit="run", disable=not progress, dynamic_ncols=True, file=sys.stderr)
 

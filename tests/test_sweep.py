@@ -194,3 +194,15 @@ def test_a_stopped_sweep_stops_its_runs_and_keeps_the_record_of_what_finished(tm
         pass
     record = json.loads(sorted((runs_dir / "sweeps").glob("*.json"))[-1].read_text())
     assert [(o["label"], o["state"]) for o in record["outcomes"]] == [("single/mujoco/still/seed0", "done")]
+
+
+def test_dry_run_lists_the_grid_and_runs_nothing(tmp_path, capsys):
+    runs_dir = tmp_path / "runs"
+    unfinished = RunDir(runs_dir, "single", "mujoco", "gt-flat", 0)
+    atomic_write_json(unfinished.config_path, {"preset": get_preset("smoke").to_dict()})
+    unfinished.write_status(state="running", phase="train", completed_phases=[])
+    assert main(_sweep_args(runs_dir, "--methods", "still,gt-flat", "--seeds", "0,1", "--dry-run")) == 0
+    out = capsys.readouterr().out
+    assert "3 to run" in out and "[to run] single/mujoco/still/seed0: new" in out
+    assert "[to run] single/mujoco/gt-flat/seed0: running, resumes at phase 'train'" in out
+    assert not (runs_dir / "single" / "mujoco" / "still").exists() and not (runs_dir / "sweeps").exists()

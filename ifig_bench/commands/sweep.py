@@ -64,6 +64,8 @@ def register(subparsers) -> None:
                         help="GPUs each Ray task asks for (default 0)")
     parser.add_argument("--eval-episodes", type=positive_int, default=None,
                         help="evaluate on the first N of the 100 fixed episodes (default: the preset's); for tests")
+    parser.add_argument("--dry-run", action="store_true",
+                        help="list the grid's runs and where each stands (finished, unfinished at which phase, new); run nothing")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.set_defaults(func=sweep)
 
@@ -88,7 +90,9 @@ def sweep(args) -> int:
                   f"in {grid.runs_dir}")
     report = run_sweep(grid, executor=args.executor, workers=args.workers, address=args.address,
                        cpus_per_run=args.cpus_per_run, gpus_per_run=args.gpus_per_run, progress=not args.no_progress,
-                       echo=lambda message: console.print(message, markup=False, highlight=False))
+                       dry_run=args.dry_run, echo=lambda message: console.print(message, markup=False, highlight=False))
+    if args.dry_run:
+        return 0
 
     summary = Table(title=f"sweep finished in {report.wall_s / 60:.1f} min")
     for column in ("engine", "ran now", "skipped", "failed", "run time now"):
