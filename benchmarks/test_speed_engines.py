@@ -16,7 +16,7 @@ import ifig_bench  # noqa: F401
 from backends.registry import make_backend
 from benchmarks.extra_info import engine_extra_info
 from ifig_bench.env import ENV_ID
-from ifig_bench.reference_policies import OraclePolicy
+from ifig_bench.methods.reference import OraclePolicy
 from tasks import spec
 
 TASK = "multi"  # two pucks: the heavier scene

@@ -17,7 +17,7 @@ from gymnasium.wrappers import FilterObservation
 from stable_baselines3 import SAC, HerReplayBuffer
 from stable_baselines3.common.logger import configure
 
-from ifig_bench.runner import TORCH_THREADS
+from ifig_bench.experiment.runner import TORCH_THREADS
 from ifig_bench.vector import make_env
 
 TASK = "multi"
@@ -81,7 +81,7 @@ def state_env():
 
 @pytest.fixture(scope="module")
 def vae_and_frames(image_env):
-    from ifig_bench.agents.vae import BetaVAE
+    from ifig_bench.methods.vae import BetaVAE
 
     torch.manual_seed(0)
     frames = [image_env.reset(seed=s)[0]["image"] for s in range(8)]
@@ -99,9 +99,8 @@ def test_vae_encode_batch(benchmark, vae_and_frames):
 
 @pytest.mark.benchmark(group="learner: one SAC update, batch 64")
 def test_sac_update_ifig_controller(benchmark, image_env, vae_and_frames):
-    from ifig_bench.agents.ifig import IFIGConfig
-    from ifig_bench.agents.latent_wrappers import LatentGoalEnv
-    from ifig_bench.agents.skewfit import GoalPool
+    from ifig_bench.methods.ifig import IFIGConfig
+    from ifig_bench.methods.skewfit import GoalPool, LatentGoalEnv
 
     c, (vae, frames) = IFIGConfig(), vae_and_frames
     pool = GoalPool(capacity=1000, latent_dim=c.vae.latent_dim)
@@ -117,13 +116,12 @@ def test_sac_update_ifig_controller(benchmark, image_env, vae_and_frames):
 
 @pytest.mark.benchmark(group="learner: one SAC update, batch 64")
 def test_sac_update_ifig_meta_controller(benchmark, image_env, vae_and_frames):
-    from ifig_bench.agents.ifig import IFIGConfig
-    from ifig_bench.agents.latent_wrappers import MetaControllerEnv
+    from ifig_bench.methods.ifig import IFIGConfig, meta_controller_env
 
     c, (vae, _) = IFIGConfig(), vae_and_frames
     d = c.vae.latent_dim
-    env = MetaControllerEnv(image_env, vae, lambda z, goal: np.zeros(2, np.float32), -np.ones(d, np.float32),
-                            np.ones(d, np.float32), goal_steps=c.path_length, goals_per_episode=c.goals_per_episode)
+    env = meta_controller_env(image_env, vae, lambda z, goal: np.zeros(2, np.float32), -np.ones(d, np.float32),
+                              np.ones(d, np.float32), goal_steps=c.path_length, goals_per_episode=c.goals_per_episode)
     model = SAC("MlpPolicy", env, learning_rate=c.learning_rate, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
                 buffer_size=1000, policy_kwargs={"net_arch": list(c.meta_net)}, seed=0, device="cpu")
     _fill_with_samples(model, 2 * BATCH)
@@ -132,7 +130,7 @@ def test_sac_update_ifig_meta_controller(benchmark, image_env, vae_and_frames):
 
 @pytest.mark.benchmark(group="learner: one SAC update, batch 64")
 def test_sac_update_gt_flat(benchmark, state_env):
-    from ifig_bench.agents.gt_flat import GTFlatConfig, StateInstructionObservation
+    from ifig_bench.methods.flat_sac import GTFlatConfig, StateInstructionObservation
 
     c = GTFlatConfig()
     model = SAC("MlpPolicy", StateInstructionObservation(state_env), learning_rate=c.learning_rate,
@@ -144,7 +142,7 @@ def test_sac_update_gt_flat(benchmark, state_env):
 
 @pytest.mark.benchmark(group="learner: one SAC update, batch 64")
 def test_sac_update_gt_hier_levels(benchmark, state_env):
-    from ifig_bench.agents.gt_hier import GTHierConfig, StateGoalChoosingEnv, StateGoalEnv
+    from ifig_bench.methods.gt_hier import GTHierConfig, GTHierTrainer, StateGoalEnv
 
     c = GTHierConfig()
     low = SAC("MultiInputPolicy", StateGoalEnv(state_env, seed=0), learning_rate=c.learning_rate,
@@ -152,7 +150,7 @@ def test_sac_update_gt_hier_levels(benchmark, state_env):
               replay_buffer_kwargs={"n_sampled_goal": c.her_goals_per_transition, "goal_selection_strategy": "future"},
               policy_kwargs={"net_arch": list(c.controller_net)}, seed=0, device="cpu")
     _collect(low, 150)
-    high = SAC("MlpPolicy", StateGoalChoosingEnv(state_env, lambda s, g: np.zeros(2, np.float32)),
+    high = SAC("MlpPolicy", GTHierTrainer(c).goal_choosing_env(state_env, lambda s, g: np.zeros(2, np.float32)),
                learning_rate=c.learning_rate, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma, buffer_size=1000,
                policy_kwargs={"net_arch": list(c.high_net)}, seed=0, device="cpu")
     _fill_with_samples(high, 2 * BATCH)
@@ -168,11 +166,11 @@ def test_sac_update_gt_hier_levels(benchmark, state_env):
 
 @pytest.mark.benchmark(group="learner: one SAC update, batch 64")
 def test_sac_update_pixel_flat(benchmark, image_env):
-    from ifig_bench.agents.pixel_flat import KEYS, PixelFlatConfig, PixelFlatTrainer
+    from ifig_bench.methods.flat_sac import KEYS, PixelFlatConfig
 
     c = PixelFlatConfig()
     model = SAC("MultiInputPolicy", FilterObservation(image_env, list(KEYS)), learning_rate=c.learning_rate,
                 batch_size=c.batch_size, tau=c.tau, gamma=c.gamma, buffer_size=1000,
-                policy_kwargs=PixelFlatTrainer(c).policy_kwargs(), seed=0, device="cpu")
+                policy_kwargs=c.policy_kwargs(), seed=0, device="cpu")
     _collect(model, 100)
     _benchmark_update(benchmark, model, "Pixel Flat CNN 32/64/64 + FC 64-64 (separate extractors)")

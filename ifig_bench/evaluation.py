@@ -3,13 +3,21 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
-from typing import Iterable
+from typing import Iterable, Protocol
 
 import numpy as np
 from tqdm.auto import tqdm
 
 from tasks.evaluation_set import EvaluationEpisode, evaluation_set
 from tasks.scoring import error_cm
+
+
+class Policy(Protocol):
+    """What the evaluation runs: told the episode's first observation, then asked for actions."""
+
+    def reset(self, observation, info) -> None: ...
+
+    def act(self, observation, info) -> np.ndarray: ...
 
 
 @dataclass

@@ -22,32 +22,36 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import DictReplayBuffer
 
 from backends.registry import available_backends
-from ifig_bench.agents.gt_hier import StateGoalEnv, state_goal_box
-from ifig_bench.agents.params import count, ifig_counts, sac_counts
-from ifig_bench.agents.pixel_flat import PixelFlatTrainer, policy_observation_space
-from ifig_bench.agents.sac_phase import probe_actions, probe_observations, utd_schedule
+from ifig_bench.methods.gt_hier import StateGoalEnv, state_goal_box
+from ifig_bench.methods.flat_sac import policy_observation_space
+from ifig_bench.methods.ifig import ifig_counts
+from ifig_bench.methods.budgets import GTHierBudget, SACBudget
+from ifig_bench.methods.sac import sac_counts
+from ifig_bench.methods.sac import probe_actions, probe_observations, utd_schedule
 from ifig_bench.env import ENV_ID
 from ifig_bench.methods import available_methods, get_method
-from ifig_bench.presets import PRESETS, get_preset
-from ifig_bench.runner import RunConfig, run_one
+from ifig_bench.experiment.presets import PRESETS, get_preset
+from ifig_bench.experiment.runner import RunConfig, run_one
 
 REPO = Path(__file__).resolve().parents[1]
 BASELINES = ("pixel-flat", "gt-flat", "gt-hier")
 
 #: The smoke preset shrunk for tests: the fewest steps that still give each SAC a few dozen updates.
-TEST_PRESET = replace(
-    get_preset("smoke"), eval_episodes=2, figure_episodes=0,
-    pixel_flat_steps=400, pixel_flat_learning_starts=100, pixel_flat_utd=0.25, pixel_flat_buffer_size=400,
-    pixel_flat_checkpoint_every=200,
-    gt_flat_steps=600, gt_flat_learning_starts=100, gt_flat_buffer_size=600, gt_flat_checkpoint_every=300,
-    gt_hier_controller_steps=600, gt_hier_controller_learning_starts=100, gt_hier_controller_buffer_size=600,
-    gt_hier_controller_checkpoint_every=300, gt_hier_high_steps=20, gt_hier_high_learning_starts=10,
-    gt_hier_high_checkpoint_every=10,
-)
+TEST_PRESET = replace(get_preset("smoke"), eval_episodes=2, figure_episodes=0, budgets={
+    **get_preset("smoke").budgets,
+    "pixel-flat": SACBudget(steps=400, learning_starts=100, utd=0.25, buffer_size=400, checkpoint_every=200),
+    "gt-flat": SACBudget(steps=600, learning_starts=100, utd=1, buffer_size=600, checkpoint_every=300),
+    "gt-hier": GTHierBudget(controller=SACBudget(steps=600, learning_starts=100, utd=1, buffer_size=600, checkpoint_every=300),
+                            high=SACBudget(steps=20, learning_starts=10, utd=2, checkpoint_every=10)),
+})
 #: Pybullet and robosuite render more slowly: Pixel Flat gets fewer steps there.
-OTHER_BACKEND_PRESET = replace(TEST_PRESET, pixel_flat_steps=300, pixel_flat_buffer_size=300, pixel_flat_checkpoint_every=300,
-                               gt_flat_steps=400, gt_flat_checkpoint_every=400, gt_hier_controller_steps=400,
-                               gt_hier_controller_checkpoint_every=400)
+OTHER_BACKEND_PRESET = replace(TEST_PRESET, budgets={
+    **TEST_PRESET.budgets,
+    "pixel-flat": replace(TEST_PRESET.budgets["pixel-flat"], steps=300, buffer_size=300, checkpoint_every=300),
+    "gt-flat": replace(TEST_PRESET.budgets["gt-flat"], steps=400, checkpoint_every=400),
+    "gt-hier": replace(TEST_PRESET.budgets["gt-hier"], controller=replace(
+        TEST_PRESET.budgets["gt-hier"].controller, steps=400, checkpoint_every=400)),
+})
 
 #: (phase, model file, curve) per baseline.
 MODELS = {
@@ -76,7 +80,7 @@ def check_baseline_run(root: Path, method: str, preset, metrics: dict) -> None:
     assert json.loads((root / "status.json").read_text())["state"] == "done"
     assert config["method"] == method and config["preset"]["eval_episodes"] == preset.eval_episodes
     counts = config["hyperparameters"]["parameter_counts"][config["task"]]
-    trainer = get_method(method).make_trainer()
+    trainer = get_method(method).trainer()
 
     for phase, model_file, curve in MODELS[method]:
         model = _final_model(root, phase, model_file)
@@ -108,7 +112,7 @@ def check_baseline_run(root: Path, method: str, preset, metrics: dict) -> None:
     assert list(timings) == [*trainer.phases, "evaluate"]
     for t in timings.values():
         assert t["wall_s"] > 0 and t["learning_s"] >= 0
-    planned = {p["phase"]: p["env_steps"] for p in trainer.plan(preset)}
+    planned = {p["phase"]: p["env_steps"] for p in trainer.plan(preset.budget(method))}
     for phase in trainer.phases:
         assert timings[phase]["env_steps"] >= planned[phase], (phase, timings[phase], planned)
     rendered = {phase: t["render_s"] > 0 for phase, t in timings.items()}
@@ -135,8 +139,8 @@ def test_all_baselines_on_the_other_backends(backend, tmp_path):
 def test_baselines_are_registered_in_table_order():
     assert available_methods()[:4] == ["pixel-flat", "gt-flat", "gt-hier", "ifig"]
     for method in BASELINES:
-        trainer = get_method(method).make_trainer()
-        assert trainer.phases and trainer.plan(get_preset("quick"))
+        trainer = get_method(method).trainer()
+        assert trainer.phases and trainer.plan(get_preset("quick").budget(method))
         json.dumps(trainer.hyperparameters())
 
 
@@ -159,15 +163,15 @@ def test_parameter_counts_match_the_architecture(task, instruction_dim):
     cnn = (3 * 25 * 32 + 32) + (32 * 9 * 64 + 64) + (64 * 9 * 64 + 64)
     features = 64 * 11 * 11 + instruction_dim
     actor, critic = _sac(features, 2, [64, 64])
-    pixel = get_method("pixel-flat").make_trainer().hyperparameters()["parameter_counts"][task]
+    pixel = get_method("pixel-flat").trainer().hyperparameters()["parameter_counts"][task]
     assert pixel == {"actor": actor + cnn, "actor_features_extractor": cnn, "critic": critic + cnn,
                      "critic_features_extractor": cnn, "critic_target": critic + cnn, "trained_total": actor + critic + 2 * cnn}
 
     actor, critic = _sac(6 + instruction_dim, 2, [256])
-    flat = get_method("gt-flat").make_trainer().hyperparameters()["parameter_counts"][task]
+    flat = get_method("gt-flat").trainer().hyperparameters()["parameter_counts"][task]
     assert flat["actor"] == actor and flat["critic"] == critic and flat["trained_total"] == actor + critic
 
-    hier = get_method("gt-hier").make_trainer().hyperparameters()["parameter_counts"][task]
+    hier = get_method("gt-hier").trainer().hyperparameters()["parameter_counts"][task]
     low_actor, low_critic = _sac(18, 2, [128])  # [s; s (achieved); s_g]
     high_actor, high_critic = _sac(6 + instruction_dim, 6, [256])
     assert hier["controller"]["actor"] == low_actor and hier["controller"]["critic"] == low_critic
@@ -193,9 +197,9 @@ def test_pixel_flat_replay_stores_uint8_images_and_its_paper_size_is_stated():
               buffer.dones, buffer.timeouts]
     per_transition = sum(a.nbytes for a in arrays) / 10
     assert per_transition == 2 * (48 * 48 * 3 + 11 * 4) + 2 * 4 + 3 * 4  # 13,932 bytes
-    paper_gb = per_transition * PRESETS["paper"].pixel_flat_buffer_size / 1e9
+    paper_gb = per_transition * PRESETS["paper"].budgets["pixel-flat"].buffer_size / 1e9
     print(f"\nPixel Flat replay: {per_transition:.0f} B per transition; paper preset "
-          f"({PRESETS['paper'].pixel_flat_buffer_size:,} transitions): {paper_gb:.1f} GB")
+          f"({PRESETS['paper'].budgets['pixel-flat'].buffer_size:,} transitions): {paper_gb:.1f} GB")
     assert 13 < paper_gb < 15
 
 
@@ -206,8 +210,10 @@ def test_utd_schedule():
         with pytest.raises(ValueError):
             utd_schedule(bad)
     for preset in PRESETS.values():  # every preset's ratios are realisable
-        for field in ("pixel_flat_utd", "gt_flat_utd", "gt_hier_controller_utd", "gt_hier_high_utd"):
-            utd_schedule(getattr(preset, field))
+        b = preset.budgets
+        for budget in (b["pixel-flat"], b["gt-flat"], b["gt-hier"].controller, b["gt-hier"].high, b["ifig"].controller,
+                       b["ifig"].meta):
+            utd_schedule(budget.utd)
 
 
 def test_state_goal_env_rewards_distance_to_the_goal_state_and_resets_every_ten_paths():
@@ -258,7 +264,7 @@ def test_gt_hier_resume_after_kill_mid_controller_phase_loses_and_duplicates_not
     before = _rows(root / "curves" / "controller.csv")
     status = json.loads((root / "status.json").read_text())
     assert status["state"] == "running" and status["phase"] == "controller"
-    assert first < smoke.gt_hier_controller_steps, "killed too late: the phase had finished"
+    assert first < smoke.budgets["gt-hier"].controller.steps, "killed too late: the phase had finished"
 
     resumed = _run_cli(args + ["--resume"], tmp_path)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
@@ -269,14 +275,14 @@ def test_gt_hier_resume_after_kill_mid_controller_phase_loses_and_duplicates_not
     episodes = [int(r["episode"]) for r in paths]
     assert episodes == list(range(1, len(episodes) + 1))  # none twice, none skipped in the numbering
     steps = [int(r["env_step"]) for r in paths]
-    assert steps == sorted(set(steps)) and steps[-1] == smoke.gt_hier_controller_steps
+    assert steps == sorted(set(steps)) and steps[-1] == smoke.budgets["gt-hier"].controller.steps
     # every path logged before the checkpoint survives unchanged
     kept = [r for r in before if int(r["env_step"]) <= first]
     assert kept and paths[: len(kept)] == kept
     losses = [int(r["env_step"]) for r in _rows(root / "curves" / "controller_losses.csv")]
-    assert losses == sorted(set(losses)) and losses[-1] == smoke.gt_hier_controller_steps
+    assert losses == sorted(set(losses)) and losses[-1] == smoke.budgets["gt-hier"].controller.steps
     high = [int(r["decision"]) for r in _rows(root / "curves" / "high_level.csv")]
-    assert high == sorted(set(high)) and high[-1] == smoke.gt_hier_high_steps
+    assert high == sorted(set(high)) and high[-1] == smoke.budgets["gt-hier"].high.steps
     assert [int(r["index"]) for r in _rows(root / "evaluation.csv")] == [0, 1]
-    assert json.loads((root / "timings.json").read_text())["controller"]["env_steps"] >= smoke.gt_hier_controller_steps
+    assert json.loads((root / "timings.json").read_text())["controller"]["env_steps"] >= smoke.budgets["gt-hier"].controller.steps
     assert not list(root.rglob(".*")), "temporary files left behind"

@@ -20,8 +20,8 @@ import ifig_bench  # noqa: F401  (registers the env)
 from backends.registry import available_backends, make_backend
 from ifig_bench.env import ENV_ID
 from ifig_bench.evaluation import evaluate
-from ifig_bench.image_agreement import object_centroids
-from ifig_bench.reference_policies import make_reference_policy
+from ifig_bench.experiment.image_agreement import object_centroids
+from ifig_bench.methods.reference import OraclePolicy
 from tasks import spec
 from tasks.evaluation_set import evaluation_set
 from tasks.layout import Layout
@@ -177,7 +177,7 @@ def test_same_layout_renders_the_same_picture(backend_name, task, reference_imag
 def test_oracle_succeeds_on_the_evaluation_set(backend_name, task, report):
     env = _make(backend_name, task)
     try:
-        result = evaluate(env, make_reference_policy("oracle", task), task=task, backend=backend_name,
+        result = evaluate(env, OraclePolicy(task), task=task, backend=backend_name,
                           method="oracle", progress=False)
     finally:
         env.close()

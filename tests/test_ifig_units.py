@@ -12,11 +12,13 @@ import pytest
 import torch
 
 import ifig_bench  # noqa: F401  (registers the env)
-from ifig_bench.agents.latent_wrappers import LatentGoalEnv, MetaControllerEnv, latent_reward, reencode_replay_buffer
-from ifig_bench.agents.skewfit import GoalPool, kde_log_density, skew_weights
-from ifig_bench.agents.vae import BetaVAE, NonFiniteLoss, VAEConfig, latent_bounds, reconstruction_error, train_vae
+from ifig_bench.methods.ifig import meta_controller_env
+from ifig_bench.methods.skewfit import (GoalPool, LatentGoalEnv, kde_log_density, latent_reward, reencode_replay_buffer,
+                                        skew_weights)
+from ifig_bench.methods.vae import BetaVAE, NonFiniteLoss, VAEConfig, latent_bounds, reconstruction_error, train_vae
 from ifig_bench.env import ENV_ID
-from ifig_bench.run_dir import CurveLog, RunDir, atomic_write_json, read_json
+from ifig_bench.experiment.run_dir import CurveLog, RunDir
+from ifig_bench.files import atomic_write_json, read_json
 from tasks.instructions import encoding_dim
 
 
@@ -175,7 +177,7 @@ def test_meta_controller_env_spaces_and_steps(frames):
         return np.zeros(2, np.float32)
 
     base = gym.make(ENV_ID, task="multi", backend="mujoco", include_image=True)
-    env = MetaControllerEnv(base, vae, controller, low, high)
+    env = meta_controller_env(base, vae, controller, low, high)
     try:
         assert env.observation_space.shape == (6 + encoding_dim("multi"),)
         np.testing.assert_array_equal(env.action_space.low, low)

@@ -11,10 +11,10 @@ import pandas as pd
 import pytest
 from PIL import Image
 
-from ifig_bench import plots
+from ifig_bench.analysis import plots
 from ifig_bench.cli import main
-from ifig_bench.results import collect_runs
-from ifig_bench.run_dir import atomic_write_csv, atomic_write_json
+from ifig_bench.analysis.results import collect_runs
+from ifig_bench.files import atomic_write_csv, atomic_write_json
 
 #: (curve file, x column) of each trained method, as the agents write them.
 CURVES = {"pixel-flat": ("pixel_flat", "env_step"), "gt-flat": ("gt_flat", "env_step"),
@@ -219,3 +219,23 @@ def test_a_missing_or_empty_runs_dir_is_named(tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     error = run_failing(capsys, "--runs-dir", str(tmp_path / "empty"))
     assert str(tmp_path / "empty") in error and "no run directories" in error
+
+
+def test_the_random_reference_row_is_plotted_from_the_registry(tmp_path, capsys):
+    for seed in (0, 1):
+        write_run(tmp_path, "multi", "mujoco", "random", seed, error_cm=7.0 + seed, success_rate=2.0 * seed)
+    write_run(tmp_path, "multi", "mujoco", "still", 0, error_cm=6.7, success_rate=0.0)
+    write_run(tmp_path, "multi", "pybullet", "still", 0, error_cm=6.7, success_rate=0.0)
+    runs = collect_runs(tmp_path)
+    assert plots.method_order(runs["method"]) == ["still", "random"]
+    summary = plots.table1_summary(runs).set_index(["backend", "method"])
+    assert summary.loc[("mujoco", "random"), "error_cm_mean"] == pytest.approx(7.5) and summary.loc[
+        ("mujoco", "random"), "seeds"] == 2
+    lines = {line.split(":")[0]: line for line in plots.missing_runs(runs, "multi", [0, 1])}
+    assert "random" not in lines["multi/mujoco"] and "still seed1, random seed0, random seed1" in lines["multi/pybullet"]
+    assert main(["plot", "--runs-dir", str(tmp_path), "--output", str(tmp_path / "figs"), "--task", "multi"]) == 0
+    assert "random seed0, random seed1" in capsys.readouterr().out
+    assert (tmp_path / "figs" / "table1_bars_multi.png").stat().st_size > 0
+    # Random has no learning curve: it trains nothing
+    lines, _ = plots.gather_learning_curves(runs)
+    assert lines == []

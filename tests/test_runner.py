@@ -18,14 +18,17 @@ import pytest
 
 from backends.registry import available_backends
 from ifig_bench.cli import main
-from ifig_bench.presets import get_preset
-from ifig_bench.runner import RunConfig, run_one
+from ifig_bench.experiment.presets import get_preset
+from ifig_bench.experiment.runner import RunConfig, run_one
 
 REPO = Path(__file__).resolve().parents[1]
 
 #: The smoke preset shrunk for tests: the controller gets a little more so its learning shows.
-TEST_PRESET = replace(get_preset("smoke"), explore_steps=400, vae_updates=150, controller_steps=1000,
-                      controller_learning_starts=100, skewfit_rounds=2, meta_steps=20, eval_episodes=4, figure_episodes=1)
+_SMOKE = get_preset("smoke")
+_IFIG = _SMOKE.budgets["ifig"]
+TEST_PRESET = replace(_SMOKE, eval_episodes=4, figure_episodes=1, budgets={**_SMOKE.budgets, "ifig": replace(
+    _IFIG, explore_steps=400, vae_updates=150, skewfit_rounds=2,
+    controller=replace(_IFIG.controller, steps=1000, learning_starts=100), meta=replace(_IFIG.meta, steps=20))})
 
 
 def _rows(path: Path) -> list[dict]:

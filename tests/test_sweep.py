@@ -10,9 +10,10 @@ from pathlib import Path
 import pytest
 
 from ifig_bench.cli import main
-from ifig_bench.presets import get_preset
-from ifig_bench.run_dir import RunDir, atomic_write_json, read_json
-from ifig_bench.sweep import Cell, Grid, default_workers, run_sweep
+from ifig_bench.experiment.presets import get_preset
+from ifig_bench.experiment.run_dir import RunDir
+from ifig_bench.files import atomic_write_json, read_json
+from ifig_bench.experiment.sweep import Cell, Grid, default_workers, run_sweep
 
 #: The injected failure: a run folder left by an earlier sweep with another preset. run_one
 #: refuses to resume it (it would mix budgets), which is the failure the sweep must report.
@@ -145,11 +146,11 @@ def test_a_run_in_use_by_another_process_is_refused_and_freed_when_it_dies(tmp_p
     import sys
     import time
 
-    from ifig_bench.run_dir import RunBusy
+    from ifig_bench.experiment.run_dir import RunBusy
 
     rd = RunDir(tmp_path, "single", "mujoco", "still", 0)
     holder = subprocess.Popen([sys.executable, "-c", "import sys, time\n"
-                               "from ifig_bench.run_dir import RunDir\n"
+                               "from ifig_bench.experiment.run_dir import RunDir\n"
                                f"with RunDir({str(tmp_path)!r}, 'single', 'mujoco', 'still', 0).lock():\n"
                                "    print('held', flush=True); time.sleep(60)"], stdout=subprocess.PIPE, text=True)
     try:

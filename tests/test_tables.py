@@ -1,4 +1,4 @@
-"""``table`` and its analysis (ifig_bench.cross_engine, ifig_bench.tables) on synthetic run
+"""``table`` and its analysis (ifig_bench.analysis.cross_engine, ifig_bench.analysis.tables) on synthetic run
 directories with known numbers, written with the real writers. No engine runs: seconds."""
 
 from __future__ import annotations
@@ -9,11 +9,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ifig_bench import cross_engine
+from ifig_bench.analysis import cross_engine
 from ifig_bench.cli import main
-from ifig_bench.results import collect_runs, collect_transfers
-from ifig_bench.run_dir import atomic_write_json
-from ifig_bench.tables import build_report, read_csv_sections, render, table_1
+from ifig_bench.analysis.results import collect_runs, collect_transfers
+from ifig_bench.files import atomic_write_json
+from ifig_bench.analysis.tables import build_report, read_csv_sections, render, table_1
 
 #: (method, backend) -> per seed (error cm, success %); the single task, preset quick.
 KNOWN = {
@@ -29,7 +29,7 @@ KNOWN = {
     ("still", "pybullet"): {0: (10.9, 0.0)},
     ("pixel-flat", "mujoco"): {0: (7.0, 5.0), 1: (8.0, 6.0)},  # no pybullet runs
 }
-TRAIN_STEPS = {"gt-flat": 1000, "gt-hier": 1200, "ifig": 1500, "pixel-flat": 900, "oracle": 0, "still": 0}
+TRAIN_STEPS = {"gt-flat": 1000, "gt-hier": 1200, "ifig": 1500, "pixel-flat": 900, "oracle": 0, "still": 0, "random": 0}
 
 
 def write_run(runs_dir, task, backend, method, seed, error_cm=None, success_rate=None, state="done", error=None,
@@ -202,7 +202,7 @@ def test_timings(runs_dir):
     gt_flat = row(per_method, backend="mujoco", method="gt-flat")
     assert gt_flat["train_wall_s"] == pytest.approx(11.0) and gt_flat["eval_wall_s"] == pytest.approx(2.0)
     assert gt_flat["total_wall_s"] == pytest.approx(13.0) and gt_flat["n"] == 3
-    from ifig_bench.results import collect_phase_timings
+    from ifig_bench.analysis.results import collect_phase_timings
 
     per_phase = cross_engine.timing_per_phase(collect_phase_timings(runs_dir))
     train = row(per_phase, method="gt-flat", phase="train")
@@ -335,7 +335,7 @@ def test_numbers_match_numpy(summary):
 
 
 def test_the_report_says_which_sweeps_made_the_runs(runs_dir):
-    from ifig_bench.sweep import Cell, Grid, Outcome, SweepReport, _write_record
+    from ifig_bench.experiment.sweep import Cell, Grid, Outcome, SweepReport, _write_record
 
     grid = Grid(["mujoco", "pybullet"], ["single"], ["gt-flat"], [0], "quick", runs_dir)
     cells = grid.cells()
@@ -357,3 +357,23 @@ def replace_preset(grid, preset):
     from dataclasses import replace
 
     return replace(grid, preset=preset)
+
+
+def test_the_random_reference_row_comes_from_the_registry(tmp_path, capsys):
+    # two seeds on two engines: Random depends on its seed, so it needs them for a verdict (Still does not)
+    root = tmp_path / "runs"
+    for backend, shift in (("mujoco", 0.0), ("pybullet", 0.2)):
+        write_run(root, "single", backend, "still", 0, 10.9, 0.0)
+        for seed in (0, 1):
+            write_run(root, "single", backend, "random", seed, 12.0 + shift + seed, 1.0 * seed)
+    assert main(["table", "--runs-dir", str(root)]) == 0
+    out = capsys.readouterr().out
+    table_rows = [line for line in out.splitlines() if line.startswith("| random")]
+    assert any("12.50 +- 0.71" in line for line in table_rows), out  # Table 1 on mujoco: seeds 0, 1
+    assert out.index("| still") < out.index("| random")  # the registry's order: after Still
+    verdicts = cross_engine.verdicts(cross_engine.summarise(collect_runs(root)))
+    assert row(verdicts, method="random")["verdict"] == "holds"
+    unfinished = write_run(root, "single", "pybullet", "random", 1, None, state="running")  # one seed left there
+    (unfinished / "metrics.json").unlink()
+    verdicts = cross_engine.verdicts(cross_engine.summarise(collect_runs(root)))
+    assert row(verdicts, method="random")["verdict"] == "n/a" and row(verdicts, method="still")["verdict"] == "holds"

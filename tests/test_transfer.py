@@ -17,10 +17,10 @@ import pytest
 from ifig_bench.cli import main
 from ifig_bench.env import ENV_ID
 from ifig_bench.evaluation import evaluate
-from ifig_bench.reference_policies import make_reference_policy
-from ifig_bench.results import collect_transfers
-from ifig_bench.run_dir import read_csv
-from ifig_bench.transfer import transfer_one
+from ifig_bench.methods.reference import StillPolicy
+from ifig_bench.analysis.results import collect_transfers
+from ifig_bench.files import read_csv
+from ifig_bench.experiment.transfer import transfer_one
 
 EPISODES = 2
 METHODS = ("gt-flat", "still")
@@ -93,7 +93,7 @@ def test_still_transfers_to_the_still_error_of_the_target_engine(runs, first_tra
     evaluation; it differs from MuJoCo's own in the last digits (the pucks settle differently)."""
     env = gym.make(ENV_ID, task="single", backend="pybullet", include_image=False)
     try:
-        direct = evaluate(env, make_reference_policy("still", "single"), task="single", backend="pybullet",
+        direct = evaluate(env, StillPolicy(), task="single", backend="pybullet",
                           method="still", limit=EPISODES, progress=False)
     finally:
         env.close()

@@ -76,7 +76,7 @@ method_list = name_list("method", _methods)
 
 
 def _presets() -> list[str]:
-    from ifig_bench.presets import PRESETS
+    from ifig_bench.experiment.presets import PRESETS
 
     return list(PRESETS)
 

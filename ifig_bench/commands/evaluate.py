@@ -1,4 +1,5 @@
-"""``evaluate``: run a reference policy on a task's fixed evaluation set and print its score."""
+"""``evaluate``: run a reference policy (a method that needs no training, from the registry) on a
+task's fixed evaluation set and print its score."""
 
 from __future__ import annotations
 
@@ -12,21 +13,24 @@ from rich.table import Table
 from ifig_bench.commands.common import add_backend_argument, add_task_argument, positive_int
 from ifig_bench.env import ENV_ID
 from ifig_bench.evaluation import evaluate
-from ifig_bench.reference_policies import make_reference_policy
+from ifig_bench.methods import METHODS
 
-REFERENCE_METHODS = ("oracle", "still")
+#: The registry's methods that need no training.
+REFERENCE_METHODS = tuple(name for name, method in METHODS.items() if not method.trains)
 
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
         "evaluate",
-        help="score a reference policy (oracle, still) on the fixed evaluation set",
+        help=f"score a reference policy ({', '.join(REFERENCE_METHODS)}) on the fixed evaluation set",
         description="Run a reference policy on the task's fixed evaluation set (100 layouts and instructions) "
         "and print mean final error (cm) and success rate (%%).",
     )
     add_backend_argument(parser, allow_all=True)
     add_task_argument(parser, allow_both=True, default="both")
-    parser.add_argument("--method", choices=REFERENCE_METHODS, default="oracle", help="policy (default oracle)")
+    parser.add_argument("--method", choices=REFERENCE_METHODS, default=REFERENCE_METHODS[0],
+                        help=f"policy (default {REFERENCE_METHODS[0]})")
+    parser.add_argument("--seed", type=int, default=0, help="the policy's seed, where it has one (default 0)")
     parser.add_argument("--episodes", type=positive_int, default=None, help="only the first N episodes (default: all 100)")
     parser.add_argument("--json", action="store_true", help="print JSON (error_cm, success_rate, per-episode records)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -41,7 +45,7 @@ def run(args) -> int:
             try:
                 results.append(
                     evaluate(
-                        env, make_reference_policy(args.method, task), task=task, backend=backend,
+                        env, METHODS[args.method].make_policy(task, args.seed), task=task, backend=backend,
                         method=args.method, limit=args.episodes, progress=not args.no_progress,
                     )
                 )

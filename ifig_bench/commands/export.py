@@ -20,7 +20,7 @@ def register(subparsers) -> None:
 
 
 def export(args) -> int:
-    from ifig_bench.export import export_compact
+    from ifig_bench.analysis.export import export_compact
 
     counts = export_compact(args.runs_dir, args.dest, args.preset)
     print(f"exported {counts['runs']} finished runs to {args.dest} ({counts['files_copied']} files copied, "

@@ -1,5 +1,5 @@
 """``plot``: the figures across engines from a runs directory (learning curves as the paper's
-Figure 5, Table 1 as bars, IFIG's imagined goals), written as PNGs; see ifig_bench/plots.py."""
+Figure 5, Table 1 as bars, IFIG's imagined goals), written as PNGs; see ifig_bench/analysis/plots.py."""
 
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ def register(subparsers) -> None:
 
 
 def plot(args) -> int:
-    from ifig_bench.plots import plot_runs
+    from ifig_bench.analysis.plots import plot_runs
 
     output = args.output if args.output is not None else args.runs_dir / "figures"
     report = plot_runs(args.runs_dir, output, preset=args.preset, tasks=args.task)

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 from rich.console import Console
 
 from ifig_bench.commands.common import add_backend_argument, add_task_argument, method_list, positive_int, preset_name
 from ifig_bench.methods import available_methods
-from ifig_bench.presets import DEFAULT_PRESET, PRESETS
+from ifig_bench.experiment.presets import DEFAULT_PRESET, PRESETS
 
 
 def register(subparsers) -> None:
@@ -35,17 +34,16 @@ def register(subparsers) -> None:
     parser.add_argument("--eval-episodes", type=positive_int, default=None,
                         help="evaluate on the first N of the 100 fixed episodes (default: the preset's); for tests")
     parser.add_argument("--no-progress", action="store_true", help="hide progress bars")
-    parser.add_argument("--yes", "-y", action="store_true", help=argparse.SUPPRESS)  # reserved; runs never prompt
     parser.set_defaults(func=run)
 
 
 def run(args) -> int:
     from dataclasses import replace
 
-    from ifig_bench.presets import get_preset
-    from ifig_bench.run_dir import check_writable
-    from ifig_bench.runner import RunConfig, estimate_seconds, measure_env_rates, run_one
-    from ifig_bench.tables import table_1
+    from ifig_bench.experiment.presets import get_preset
+    from ifig_bench.experiment.run_dir import check_writable
+    from ifig_bench.experiment.runner import RunConfig, estimate_seconds, measure_env_rates, run_one
+    from ifig_bench.analysis.tables import table_1
 
     console = Console(soft_wrap=True)
     preset = get_preset(args.preset)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ifig_bench.speed_report import markdown_report
+from ifig_bench.analysis.speed_report import markdown_report
 
 
 def register(subparsers) -> None:

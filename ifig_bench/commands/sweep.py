@@ -10,8 +10,8 @@ from rich.table import Table
 
 from backends.registry import available_backends
 from ifig_bench.commands.common import choice, method_list, name_list, non_negative_float, positive_int, preset_name
-from ifig_bench.presets import DEFAULT_PRESET, PRESETS
-from ifig_bench.sweep import EXECUTORS
+from ifig_bench.experiment.presets import DEFAULT_PRESET, PRESETS
+from ifig_bench.experiment.sweep import EXECUTORS
 from tasks.spec import TASKS
 
 
@@ -72,9 +72,9 @@ def register(subparsers) -> None:
 
 def sweep(args) -> int:
     from ifig_bench.methods import available_methods
-    from ifig_bench.presets import get_preset
-    from ifig_bench.run_dir import check_writable
-    from ifig_bench.sweep import Grid, run_sweep
+    from ifig_bench.experiment.presets import get_preset
+    from ifig_bench.experiment.run_dir import check_writable
+    from ifig_bench.experiment.sweep import Grid, run_sweep
     from tasks.spec import EVAL_SET_SIZE
 
     if args.eval_episodes is not None and args.eval_episodes > EVAL_SET_SIZE:

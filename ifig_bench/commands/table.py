@@ -1,5 +1,5 @@
 """``table``: the paper's Table 1 per engine, timings, the cross-engine verdict, rank agreement
-and transfer matrices, from a runs directory (ifig_bench.tables, ifig_bench.cross_engine)."""
+and transfer matrices, from a runs directory (ifig_bench.analysis.tables, ifig_bench.analysis.cross_engine)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import sys
 from pathlib import Path
 
 from ifig_bench.commands.common import choice
-from ifig_bench.presets import PRESETS
-from ifig_bench.tables import FORMATS
+from ifig_bench.experiment.presets import PRESETS
+from ifig_bench.analysis.tables import FORMATS
 
 
 def register(subparsers) -> None:
@@ -31,8 +31,8 @@ def register(subparsers) -> None:
 
 
 def table(args) -> int:
-    from ifig_bench.run_dir import atomic_write_text
-    from ifig_bench.tables import build_report, render
+    from ifig_bench.files import atomic_write_text
+    from ifig_bench.analysis.tables import build_report, render
 
     text = render(build_report(args.runs_dir, args.preset), args.format)
     if args.output is None:

@@ -55,7 +55,7 @@ def _targets(from_backend: str, to_backends: list[str]) -> list[str]:
 def _finished_sources(runs_dir: Path, from_backend: str, tasks: list[str], methods: list[str],
                       seeds: int | None) -> list[Path]:
     """Folders of the finished runs trained on ``from_backend`` for the selection, in method order."""
-    from ifig_bench.run_dir import RunDir, iter_run_dirs
+    from ifig_bench.experiment.run_dir import RunDir, iter_run_dirs
 
     found = []
     for method in methods:
@@ -81,8 +81,9 @@ def _no_sources_error(args, tasks: list[str], methods: list[str]) -> ValueError:
 
 
 def run(args) -> int:
-    from ifig_bench.run_dir import check_writable, read_csv
-    from ifig_bench.transfer import trained_engine_figures, transfer_dir, transfer_one, write_image_agreement
+    from ifig_bench.experiment.run_dir import EVALUATION_FILE, check_writable
+    from ifig_bench.files import read_csv
+    from ifig_bench.experiment.transfer import trained_engine_figures, transfer_dir, transfer_one, write_image_agreement
 
     console = Console(soft_wrap=True)
     echo = lambda message: console.print(message, markup=False, highlight=False)  # noqa: E731
@@ -103,7 +104,7 @@ def run(args) -> int:
         for to in targets:
             metrics = transfer_one(folder, to, eval_episodes=args.eval_episodes, progress=not args.no_progress,
                                    echo=echo)
-            indices = [row["index"] for row in read_csv(transfer_dir(folder, to) / "evaluation.csv")]
+            indices = [row["index"] for row in read_csv(transfer_dir(folder, to) / EVALUATION_FILE)]
             rows.append((metrics, trained_engine_figures(folder, indices)))
     console.print(_summary_table(args.from_backend, rows))
     for (to, task), figures in agreement.items():

@@ -2,9 +2,9 @@
 per (run, phase) of timings, and the transfer evaluations. The only reader of run directories
 for ``table``, ``plot`` and ``sweep``: they never parse the files themselves.
 
-Layout (run_dir.py): ``<runs_dir>/<task>/<backend>/<method>/seed<k>/`` with config.json,
+Layout (ifig_bench/experiment/run_dir.py): ``<runs_dir>/<task>/<backend>/<method>/seed<k>/`` with config.json,
 status.json, metrics.json (when finished) and timings.json; transfer evaluations of that run
-on another engine in ``.../seed<k>/transfer/<engine>/metrics.json`` (transfer.py).
+on another engine in ``.../seed<k>/transfer/<engine>/metrics.json`` (ifig_bench/experiment/transfer.py).
 """
 
 from __future__ import annotations
@@ -13,7 +13,10 @@ from pathlib import Path
 
 import pandas as pd
 
-from ifig_bench.run_dir import iter_run_dirs, read_json
+from ifig_bench.experiment.run_dir import (CONFIG_FILE, METRICS_FILE, STATUS_FILE, TIMINGS_FILE, curve_path,
+                                           iter_run_dirs)
+from ifig_bench.experiment.transfer import TRANSFER_DIR
+from ifig_bench.files import read_json
 
 #: Columns of :func:`collect_runs`.
 RUN_COLUMNS = ["task", "backend", "method", "seed", "state", "preset", "eval_episodes", "episodes", "error_cm",
@@ -39,10 +42,10 @@ def collect_runs(runs_dir, preset: str | None = None) -> pd.DataFrame:
     """
     rows = []
     for folder in iter_run_dirs(runs_dir):
-        config = read_json(folder / "config.json", default={})
-        status = read_json(folder / "status.json", default={})
-        metrics = read_json(folder / "metrics.json")
-        timings = read_json(folder / "timings.json", default={})
+        config = read_json(folder / CONFIG_FILE, default={})
+        status = read_json(folder / STATUS_FILE, default={})
+        metrics = read_json(folder / METRICS_FILE)
+        timings = read_json(folder / TIMINGS_FILE, default={})
         run_preset = config.get("preset", {}).get("name")
         if preset is not None and run_preset != preset:
             continue
@@ -81,7 +84,7 @@ def collect_phase_timings(runs_dir, preset: str | None = None) -> pd.DataFrame:
     rows = []
     runs = collect_runs(runs_dir, preset)
     for run in runs[runs["state"] == "done"].itertuples():
-        for phase, timing in read_json(Path(run.path) / "timings.json", default={}).items():
+        for phase, timing in read_json(Path(run.path) / TIMINGS_FILE, default={}).items():
             rows.append({"task": run.task, "backend": run.backend, "method": run.method, "seed": run.seed,
                          "phase": phase, **{k: timing.get(k) for k in PHASE_COLUMNS[5:]}})
     return pd.DataFrame(rows, columns=PHASE_COLUMNS)
@@ -91,7 +94,7 @@ def collect_transfers(runs_dir, preset: str | None = None) -> pd.DataFrame:
     """One row per finished transfer evaluation (a policy trained on one engine, evaluated on another)."""
     rows = []
     for folder in iter_run_dirs(runs_dir):
-        for metrics_path in sorted((folder / "transfer").glob("*/metrics.json")):
+        for metrics_path in sorted((folder / TRANSFER_DIR).glob(f"*/{METRICS_FILE}")):
             m = read_json(metrics_path)
             if preset is not None and m.get("preset") != preset:
                 continue
@@ -105,7 +108,7 @@ def collect_transfers(runs_dir, preset: str | None = None) -> pd.DataFrame:
 def read_curve(run_path, name: str) -> pd.DataFrame:
     """A run's learning curve ``curves/<name>.csv`` (one row per update or episode, run_dir.py),
     as written; an empty frame when the file is missing or empty (a run that has not logged yet)."""
-    path = Path(run_path) / "curves" / f"{name}.csv"
+    path = curve_path(run_path, name)
     if not path.exists() or path.stat().st_size == 0:
         return pd.DataFrame()
     return pd.read_csv(path)
@@ -137,7 +140,7 @@ SWEEP_COLUMNS = ["date", "command", "executor", "workers", "machine", "ran", "sk
 
 
 def collect_sweeps(runs_dir, preset: str | None = None) -> pd.DataFrame:
-    """One row per sweep record (``<runs_dir>/sweeps/<date>.json``, written by ifig_bench.sweep)
+    """One row per sweep record (``<runs_dir>/sweeps/<date>.json``, written by ifig_bench.experiment.sweep)
     that ran or failed something: when, with which command, on which machine, and how long."""
     rows = []
     for path in sorted(Path(runs_dir).glob("sweeps/*.json")):

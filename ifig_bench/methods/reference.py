@@ -1,14 +1,16 @@
 """Reference policies that need no training: a scripted Oracle (the task's upper bound on a
-backend) and Still (zero action: the error of doing nothing).
+backend), Still (zero action: the error of doing nothing) and Random (uniform random actions:
+the other level a learnt policy must beat).
 
-A policy here is anything with ``reset(observation, info)`` and ``act(observation, info) ->
-action``; the Oracle reads ground truth (the ``state`` observation and ``info["goals"]``),
-never the engine, so it runs unchanged on every backend.
+Each is an :class:`ifig_bench.evaluation.Policy` (``reset(observation, info)``,
+``act(observation, info) -> action``). The Oracle reads ground truth (the ``state`` observation
+and ``info["goals"]``), never the engine, so it runs unchanged on every backend.
 """
 
 from __future__ import annotations
 
-from typing import Protocol
+import json
+import zlib
 
 import numpy as np
 
@@ -42,12 +44,6 @@ PUCK_DONE = 0.008
 HAND_DONE = 0.004
 
 
-class Policy(Protocol):
-    def reset(self, observation, info) -> None: ...
-
-    def act(self, observation, info) -> np.ndarray: ...
-
-
 class StillPolicy:
     """Zero action: the hand holds its start and nothing moves."""
 
@@ -58,6 +54,27 @@ class StillPolicy:
 
     def act(self, observation, info) -> np.ndarray:
         return np.zeros(spec.ACTION_DIM, dtype=np.float32)
+
+
+class RandomPolicy:
+    """Uniform random actions in [-1, 1]^2, seeded.
+
+    Each episode draws from its own stream, ``[seed, crc32(instruction and goals)]``: the same
+    episode gets the same actions on every engine (goals are the task's, not the engine's) and
+    after a resumed evaluation, whatever ran before it."""
+
+    name = "random"
+
+    def __init__(self, seed: int = 0):
+        self.seed = int(seed)
+        self._rng = np.random.default_rng(self.seed)
+
+    def reset(self, observation, info) -> None:
+        episode = json.dumps([info["instruction"], info["goals"]], sort_keys=True).encode()
+        self._rng = np.random.default_rng([self.seed, zlib.crc32(episode)])
+
+    def act(self, observation, info) -> np.ndarray:
+        return self._rng.uniform(-1.0, 1.0, spec.ACTION_DIM).astype(np.float32)
 
 
 def _segment_distance(point, a, b) -> float:
@@ -183,11 +200,3 @@ class OraclePolicy:
     @staticmethod
     def _action_toward(hand, target) -> np.ndarray:
         return np.clip((target - hand) / spec.ACTION_SCALE, -1.0, 1.0).astype(np.float32)
-
-
-def make_reference_policy(method: str, task: str) -> Policy:
-    if method == "oracle":
-        return OraclePolicy(task)
-    if method == "still":
-        return StillPolicy()
-    raise ValueError(f"unknown reference policy {method!r}; allowed: oracle, still")

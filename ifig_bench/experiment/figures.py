@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ifig_bench.run_dir import atomic_write_via  # noqa: E402
+from ifig_bench.files import atomic_write_via  # noqa: E402
 
 
 def _save(fig, path: Path) -> None:

@@ -1,5 +1,5 @@
 """Do the results hold across engines? The analysis behind ``table``, on the DataFrames of
-:mod:`ifig_bench.results` (this module never reads run directories itself).
+:mod:`ifig_bench.analysis.results` (this module never reads run directories itself).
 
 - :func:`summarise`: Table 1's numbers per (backend, task, method): mean, std and a 95 %
   bootstrap interval over seeds of the final error (cm) and the success rate (%).
@@ -23,7 +23,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from ifig_bench.methods import METHODS
+from ifig_bench.methods import METHODS, order_methods
 
 #: The two Table 1 metrics, with their units in the tables.
 METRICS = {"error_cm": "cm", "success_rate": "%"}
@@ -46,8 +46,8 @@ BOOTSTRAP_MIN_SEEDS = 3
 #: whose seed spread is (near) zero, e.g. oracle and still, which need no training.
 VERDICT_SEED_FACTOR = 2.0
 VERDICT_FLOORS = {"error_cm": 0.5, "success_rate": 5.0}
-#: Seeds a trained method needs on every engine to estimate its seed spread (reference methods,
-#: ``METHODS[name].reference``, need 1: their seed spread is 0 by construction).
+#: Seeds a method needs on every engine to estimate its seed spread (seed-free methods,
+#: ``METHODS[name].seed_free``, need 1: their seed spread is 0 by construction).
 VERDICT_MIN_SEEDS_TRAINED = 2
 #: Engines with results a verdict needs.
 VERDICT_MIN_ENGINES = 2
@@ -55,15 +55,15 @@ VERDICT_MIN_ENGINES = 2
 
 def criterion_sentence() -> str:
     """The criterion of :func:`verdicts` in words, from the ``VERDICT_*`` constants."""
-    reference = ", ".join(name for name, method in METHODS.items() if method.reference)
+    seed_free = ", ".join(name for name, method in METHODS.items() if method.seed_free)
     return (
         f"Criterion: a method's result holds across engines when, for the final error and for the success rate, "
         f"the spread between engines (max - min of the engines' means over seeds) is at most "
         f"max({VERDICT_SEED_FACTOR:g} x the seed spread, floor); the seed spread is the pooled within-engine "
         f"standard deviation over seeds (ddof=1), the floors are {VERDICT_FLOORS['error_cm']:g} cm of error and "
         f"{VERDICT_FLOORS['success_rate']:g} percentage points of success. Otherwise it differs. "
-        f"n/a: results on fewer than {VERDICT_MIN_ENGINES} engines, a trained method with fewer than "
-        f"{VERDICT_MIN_SEEDS_TRAINED} seeds on an engine ({reference}: no training, 1 seed is enough), "
+        f"n/a: results on fewer than {VERDICT_MIN_ENGINES} engines, a method with fewer than "
+        f"{VERDICT_MIN_SEEDS_TRAINED} seeds on an engine ({seed_free}: no training, no randomness, 1 seed is enough), "
         f"or engines evaluated on different numbers of episodes."
     )
 
@@ -137,7 +137,7 @@ def summarise(runs: pd.DataFrame) -> pd.DataFrame:
 
 def pooled_seed_std(group: pd.DataFrame, metric: str) -> float:
     """Pooled within-engine std over seeds: sqrt(sum (n_i - 1) s_i^2 / sum (n_i - 1)); 0 with no
-    degrees of freedom (every engine with 1 seed, only allowed for reference methods)."""
+    degrees of freedom (every engine with 1 seed, only allowed for seed-free methods)."""
     dof = (group["n"] - 1).clip(lower=0)
     if dof.sum() == 0:
         return 0.0
@@ -148,11 +148,11 @@ def _not_applicable(group: pd.DataFrame, method: str) -> str | None:
     if len(group) < VERDICT_MIN_ENGINES:
         engines = ", ".join(group["backend"]) or "no engine"
         return f"results on {engines} only"
-    if not METHODS.get(method) or not METHODS[method].reference:
+    if not METHODS.get(method) or not METHODS[method].seed_free:
         few = group[group["n"] < VERDICT_MIN_SEEDS_TRAINED]
         if not few.empty:
             listed = ", ".join(f"{r.backend} {r.n}" for r in few.itertuples())
-            return f"seeds on {listed}; a trained method needs >= {VERDICT_MIN_SEEDS_TRAINED}"
+            return f"seeds on {listed}; a method whose result depends on the seed needs >= {VERDICT_MIN_SEEDS_TRAINED}"
     if len({tuple(e) for e in group["episodes"]}) > 1:
         return "engines evaluated on different numbers of episodes"
     return None
@@ -209,7 +209,7 @@ def rank_agreement(summary: pd.DataFrame) -> pd.DataFrame:
             a = per_task[per_task["backend"] == first].set_index("method")
             b = per_task[per_task["backend"] == second].set_index("method")
             common = sorted(set(a.index) & set(b.index))
-            trained = [m for m in common if not (m in METHODS and METHODS[m].reference)]
+            trained = [m for m in common if not (m in METHODS and not METHODS[m].trains)]
             for metric in METRICS:
                 column = f"{metric}_mean"
                 rows.append({"task": task, "engines": f"{first} vs {second}", "metric": metric,
@@ -290,7 +290,7 @@ def grid_gaps(runs: pd.DataFrame, task_order=("single", "multi")) -> list[str]:
     lines = []
     tasks = [t for t in task_order if t in set(runs["task"])] + sorted(set(runs["task"]) - set(task_order))
     engines = sorted(runs["backend"].unique())
-    methods = [m for m in METHODS if m in set(runs["method"])] + sorted(set(runs["method"]) - set(METHODS))
+    methods = order_methods(runs["method"])
     states = {"failed": "failed", "running": "unfinished (running or killed)", "new": "not started"}
     for task, engine in itertools.product(tasks, engines):
         cell_runs = runs[(runs["task"] == task) & (runs["backend"] == engine)]
@@ -318,7 +318,7 @@ def budgets(runs: pd.DataFrame) -> dict[str, str]:
     one number, or "min-max" when the runs differ."""
     out = {}
     done = finished(runs)
-    for method in [m for m in METHODS if m in set(done["method"])] + sorted(set(done["method"]) - set(METHODS)):
+    for method in order_methods(done["method"]):
         steps = done.loc[done["method"] == method, "env_steps"].astype(int)
         low, high = int(steps.min()), int(steps.max())
         out[method] = f"{low:,}" if low == high else f"{low:,}-{high:,}"

@@ -1,10 +1,11 @@
-"""One runner phase that trains an SB3 SAC model in checkpointed chunks: the loop every SAC
-phase shares (Pixel Flat, GT Flat, both levels of GT Hierarchical, IFIG's meta-controller).
+"""What every SAC phase shares (Pixel Flat, GT Flat, both levels of GT Hierarchical, IFIG's
+meta-controller): the checkpointed training loop :func:`train_sac_phase`, the update-to-data
+schedule, deterministic acting, the NaN guard, probes, and parameter counts of SB3 SAC policies.
 
 Hand-written because SB3 has no notion of the runner's checkpoints: SB3's ``learn`` is called in
 chunks of ``checkpoint_every`` env steps (``reset_num_timesteps=False``, so the schedule, the
 counters and the replay buffer carry on), and after each chunk the model and its replay buffer
-are written as one checkpoint of the run directory (atomic, see run_dir.py). A fresh process
+are written as one checkpoint of the run directory (atomic, ifig_bench/files.py). A fresh process
 resumes from ``ctx.resume_point()``: the model, its optimiser state and the buffer are loaded
 (SB3 truncates a HER buffer's unfinished trajectory itself), the curves are cut back to the
 checkpoint's step, and the work after it is redone once. The env is reset on resume (SB3 starts
@@ -20,7 +21,7 @@ Written per phase:
 * ``probes/<phase>.npz``: fixed observations and the untrained policy's deterministic actions on
   them, so anyone can check that training changed the policy (tests/test_baselines.py does).
 
-A NaN/inf loss stops the phase (:class:`~ifig_bench.agents.ifig.NonFiniteGuard`): the curves are
+A NaN/inf loss stops the phase (:class:`NonFiniteGuard`): the curves are
 flushed, the model is saved as ``failed_<model file>`` and the error goes to the runner.
 """
 
@@ -30,27 +31,48 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
+import torch
 from stable_baselines3 import SAC
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.sac.policies import SACPolicy
 
-from ifig_bench.agents.ifig import NonFiniteGuard, _losses, act_deterministic
-from ifig_bench.agents.vae import NonFiniteLoss
-from ifig_bench.run_dir import atomic_write_via
+from ifig_bench.files import atomic_write_via
+from ifig_bench.methods.vae import NonFiniteLoss
 
 REPLAY_FILE = "replay_buffer.pkl"
 
 
-class FlatSACPolicy:
-    """A trained SAC actor acting on the raw env's observation, deterministic (the mean action):
-    ``observe`` picks from the raw observation what the model was trained on."""
+class NonFiniteGuard(BaseCallback):
+    """Stops SAC training on a NaN/inf loss (SB3 would carry on and return garbage)."""
 
-    def __init__(self, model: SAC, observe: Callable):
-        self.model, self.observe = model, observe
+    def __init__(self, on_step=None):
+        super().__init__()
+        self._on_step_hook = on_step
 
-    def reset(self, observation, info) -> None:
-        pass
+    def _on_step(self) -> bool:
+        values = self.model.logger.name_to_value
+        for key in ("train/critic_loss", "train/actor_loss", "train/ent_coef"):
+            if key in values and not np.isfinite(values[key]):
+                raise NonFiniteLoss(f"SAC {key} became {values[key]} at step {self.model.num_timesteps}")
+        if self._on_step_hook is not None:
+            self._on_step_hook(self)
+        return True
 
-    def act(self, observation, info) -> np.ndarray:
-        return act_deterministic(self.model, self.observe(observation))
+
+def sac_losses(model) -> dict:
+    v = model.logger.name_to_value
+    return {k.split("/")[1]: float(v[k]) for k in ("train/critic_loss", "train/actor_loss", "train/ent_coef") if k in v}
+
+
+def act_deterministic(model: SAC, obs) -> np.ndarray:
+    """``model.predict(obs, deterministic=True)`` for one observation without its per-call
+    checks (a third of an evaluation step's time here): preprocess, actor mean, unsquash."""
+    policy = model.policy
+    with torch.no_grad():
+        tensor, _ = policy.obs_to_tensor(obs)
+        action = policy._predict(tensor, deterministic=True).cpu().numpy().reshape(model.action_space.shape)
+    return policy.unscale_action(action) if policy.squash_output else action
+
 
 
 def utd_schedule(updates_per_step: float) -> tuple[int, int]:
@@ -122,7 +144,7 @@ def train_sac_phase(
         model = build()
         if probe is not None:
             saved = {**_stack(list(probe)), "initial_actions": probe_actions(model, probe)}
-            path = ctx.run_dir.path("probes") / f"{ctx.phase}.npz"
+            path = ctx.run_dir.probes / f"{ctx.phase}.npz"
             path.parent.mkdir(parents=True, exist_ok=True)
             atomic_write_via(path, lambda tmp: np.savez(tmp, **saved))
     else:
@@ -142,14 +164,14 @@ def train_sac_phase(
         state["return"] += float(callback.locals["rewards"][0])
         state["length"] += 1
         if step % loss_every == 0:
-            current = _losses(callback.model)
+            current = sac_losses(callback.model)
             if current:
                 losses.append({step_key: step, **current})
         if callback.locals["dones"][0]:
             state["episode"] += 1
             episodes.append({step_key: step, "episode": state["episode"], "episode_return": state["return"],
                              "episode_steps": state["length"], **episode_fields(callback.locals["infos"][0]),
-                             **_losses(callback.model)})
+                             **sac_losses(callback.model)})
             state["return"], state["length"] = 0.0, 0
             if state["episode"] % 10 == 0:
                 bar.set_postfix(ret=f"{np.mean([float(r['episode_return']) for r in episodes.rows[-10:]]):.1f}")
@@ -174,3 +196,37 @@ def train_sac_phase(
     finally:
         bar.close()
     return model
+
+
+# -- parameter counts (config.json, the paper's size comparison) -------------------------------
+def count(module: torch.nn.Module) -> int:
+    return int(sum(p.numel() for p in module.parameters()))
+
+
+def sac_policy(observation_space, action_space, policy_kwargs: dict, multi_input: bool = False) -> SACPolicy:
+    """An SB3 SAC policy built from spaces (no env): what ``SAC(...)`` would build."""
+    from stable_baselines3.sac.policies import MlpPolicy, MultiInputPolicy
+
+    cls = MultiInputPolicy if multi_input else MlpPolicy
+    return cls(observation_space, action_space, lambda _: 1e-3, **policy_kwargs)
+
+
+def sac_counts(policy: SACPolicy) -> dict[str, int]:
+    """Per network: the actor (with its features extractor), the twin critics (with theirs, unless
+    shared), each features extractor, the target critics (not trained), and the trained total
+    (actor + critics, shared parameters once)."""
+    unique = {id(p): p.numel() for m in (policy.actor, policy.critic) for p in m.parameters()}
+    return {
+        "actor": count(policy.actor),
+        "actor_features_extractor": count(policy.actor.features_extractor),
+        "critic": count(policy.critic) if not policy.share_features_extractor
+        else count(policy.critic) - count(policy.critic.features_extractor),
+        "critic_features_extractor": 0 if policy.share_features_extractor else count(policy.critic.features_extractor),
+        "critic_target": count(policy.critic_target),
+        "trained_total": int(sum(unique.values())),
+    }
+
+
+def per_task(build_counts) -> dict[str, dict]:
+    """``build_counts(task)`` for both tasks (their instruction encodings differ: 11 and 12 dims)."""
+    return {task: build_counts(task) for task in ("single", "multi")}

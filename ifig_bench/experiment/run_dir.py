@@ -1,10 +1,17 @@
-"""One run's directory ``runs/<task>/<backend>/<method>/seed<k>/``: paths, atomic writes,
-status, checkpoints and learning curves that survive a kill -9 at any moment.
+"""One run's directory ``runs/<task>/<backend>/<method>/seed<k>/``: its file names (typed here
+only), its status protocol, and checkpoints and learning curves that survive a kill -9 at any
+moment.
 
-Every file is written to a temporary name in the same folder and moved into place with
-``os.replace`` (atomic on POSIX), so a reader (or a resumed run) sees the old file or the new
-one, never half of one. A checkpoint is a folder of files plus a pointer file written last: the
-pointer is the commit point, so a kill between the two leaves the previous checkpoint in force.
+Every file is written atomically (ifig_bench/files.py), so a reader (or a resumed run) sees the
+old file or the new one, never half of one. A checkpoint is a folder of files plus a pointer
+file written last: the pointer is the commit point, so a kill between the two leaves the
+previous checkpoint in force.
+
+Status (``status.json``): :meth:`RunDir.start` (state ``running``), :meth:`RunDir.begin_phase`
+and :meth:`RunDir.phase_done` for each training phase and for ``evaluate``,
+:meth:`RunDir.finish` (state ``done``), :meth:`RunDir.fail` (state ``failed``: the run stopped
+itself, e.g. a non-finite loss) or :meth:`RunDir.interrupted` (an error it did not expect; the
+state stays ``running`` and ``--resume`` continues).
 
 Layout::
 
@@ -23,108 +30,32 @@ Layout::
 from __future__ import annotations
 
 import contextlib
-import csv
-import io
-import json
-import math
 import os
 import platform
 import shutil
 import tempfile
 import time
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Callable, Iterable
+
+from ifig_bench.files import atomic_write_csv, atomic_write_json, read_csv, read_json
 
 
-def _tmp_path(path: Path) -> Path:
-    # keep the suffix: some writers (SB3's save) add one if it is missing
-    fd, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    return Path(name)
-
-
-#: The process's umask, read once: mkstemp makes files 0600, and a results file should get the
-#: permissions a plain open() would give it (shared runs directories, committed results).
-_UMASK = os.umask(0)
-os.umask(_UMASK)
-
-
-def atomic_write_via(path, write: Callable[[Path], None]) -> None:
-    """Call ``write(temp_path)``, then move the temp file onto ``path``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _tmp_path(path)
-    try:
-        write(tmp)
-        os.chmod(tmp, 0o666 & ~_UMASK)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
-def atomic_write_text(path, text: str) -> None:
-    atomic_write_via(path, lambda tmp: tmp.write_text(text))
-
-
-def _json_default(value):
-    if hasattr(value, "tolist"):
-        return value.tolist()
-    if isinstance(value, Path):
-        return str(value)
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
-
-
-def _finite_or_none(value):
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _finite_or_none(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite_or_none(v) for v in value]
-    return value
-
-
-def atomic_write_json(path, payload: Any) -> None:
-    """Strict JSON (NaN/inf become null) written atomically."""
-    atomic_write_text(path, json.dumps(_finite_or_none(payload), indent=1, default=_json_default, allow_nan=False) + "\n")
-
-
-def read_json(path, default=None):
-    path = Path(path)
-    if not path.exists():
-        return default
-    return json.loads(path.read_text())
-
-
-def atomic_torch_save(obj, path) -> None:
-    import torch
-
-    atomic_write_via(path, lambda tmp: torch.save(obj, tmp))
-
-
-def atomic_write_csv(path, rows: list[dict], fields: list[str] | None = None) -> None:
-    if fields is None:
-        fields = []
-        for row in rows:
-            fields.extend(k for k in row if k not in fields)
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=fields, lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    atomic_write_text(path, buffer.getvalue())
-
-
-def read_csv(path) -> list[dict]:
-    path = Path(path)
-    if not path.exists():
-        return []
-    with path.open(newline="") as handle:
-        return list(csv.DictReader(handle))
-
-
+#: The files and folders of a run directory.
+CONFIG_FILE = "config.json"
+STATUS_FILE = "status.json"
+TIMINGS_FILE = "timings.json"
+METRICS_FILE = "metrics.json"
+EVALUATION_FILE = "evaluation.csv"
+EVALUATION_TIMING_FILE = "evaluation_timing.json"
+CURVES_DIR = "curves"
+FIGURES_DIR = "figures"
+CHECKPOINTS_DIR = "checkpoints"
+PROBES_DIR = "probes"
 #: The lock file of a run (no leading dot: clean_staging removes dot files on resume).
 LOCK_NAME = "run.lock"
+#: The phase name of the evaluation in status.json and timings.json.
+EVALUATE = "evaluate"
 
 
 class RunBusy(ValueError):
@@ -177,34 +108,38 @@ class RunDir:
     # -- paths ---------------------------------------------------------------------------------
     @property
     def config_path(self) -> Path:
-        return self.root / "config.json"
+        return self.root / CONFIG_FILE
 
     @property
     def status_path(self) -> Path:
-        return self.root / "status.json"
+        return self.root / STATUS_FILE
 
     @property
     def timings_path(self) -> Path:
-        return self.root / "timings.json"
+        return self.root / TIMINGS_FILE
 
     @property
     def metrics_path(self) -> Path:
-        return self.root / "metrics.json"
+        return self.root / METRICS_FILE
 
     @property
     def evaluation_path(self) -> Path:
-        return self.root / "evaluation.csv"
+        return self.root / EVALUATION_FILE
 
     @property
     def checkpoints(self) -> Path:
-        return self.root / "checkpoints"
+        return self.root / CHECKPOINTS_DIR
 
     @property
     def figures(self) -> Path:
-        return self.root / "figures"
+        return self.root / FIGURES_DIR
+
+    @property
+    def probes(self) -> Path:
+        return self.root / PROBES_DIR
 
     def curve(self, name: str, step_key: str) -> CurveLog:
-        return CurveLog(self.root / "curves" / f"{name}.csv", step_key)
+        return CurveLog(curve_path(self.root, name), step_key)
 
     def path(self, name: str) -> Path:
         return self.root / name
@@ -220,6 +155,31 @@ class RunDir:
 
     def is_done(self) -> bool:
         return self.status().get("state") == "done" and self.metrics_path.exists()
+
+    def completed_phases(self) -> list[str]:
+        return list(self.status().get("completed_phases", []))
+
+    def start(self) -> None:
+        """A new run: running, nothing completed."""
+        self.write_status(state="running", phase=None, completed_phases=[], error=None)
+
+    def begin_phase(self, phase: str) -> None:
+        self.write_status(state="running", phase=phase, error=None)
+
+    def phase_done(self, phase: str) -> None:
+        self.write_status(completed_phases=self.completed_phases() + [phase])
+
+    def finish(self) -> None:
+        """Evaluated, metrics written: done."""
+        self.write_status(state="done", phase=None, completed_phases=self.completed_phases() + [EVALUATE], error=None)
+
+    def fail(self, error: str) -> None:
+        """The run stopped itself (a non-finite loss): failed, with why."""
+        self.write_status(state="failed", error=error)
+
+    def interrupted(self, error: str) -> None:
+        """An unexpected error: noted; the state stays running, so ``--resume`` continues."""
+        self.write_status(error=error)
 
     # -- exclusive use -----------------------------------------------------------------------------
     @contextlib.contextmanager
@@ -302,4 +262,9 @@ def check_writable(directory) -> Path:
 def iter_run_dirs(runs_dir, task: str | None = None, backend: str | None = None) -> Iterable[Path]:
     base = Path(runs_dir)
     pattern = f"{task or '*'}/{backend or '*'}/*/seed*"
-    yield from sorted(p for p in base.glob(pattern) if (p / "config.json").exists())
+    yield from sorted(p for p in base.glob(pattern) if (p / CONFIG_FILE).exists())
+
+
+def curve_path(run_root, name: str) -> Path:
+    """``curves/<name>.csv`` of the run directory ``run_root``."""
+    return Path(run_root) / CURVES_DIR / f"{name}.csv"

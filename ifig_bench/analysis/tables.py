@@ -1,5 +1,5 @@
-"""The tables of ``run`` and ``table``, from run directories only (via :mod:`ifig_bench.results`),
-with the numbers of :mod:`ifig_bench.cross_engine`.
+"""The tables of ``run`` and ``table``, from run directories only (via :mod:`ifig_bench.analysis.results`),
+with the numbers of :mod:`ifig_bench.analysis.cross_engine`.
 
 - :func:`table_1`: the paper's Table 1 for one backend as a rich Table (``run`` prints it).
 - :func:`build_report`: everything ``table`` prints (Table 1 per engine, timings, the
@@ -20,12 +20,13 @@ from pathlib import Path
 import pandas as pd
 from rich.table import Table
 
-from ifig_bench import cross_engine
-from ifig_bench.results import (collect_existing_runs, collect_image_agreement, collect_phase_timings, collect_runs,
+from ifig_bench.analysis import cross_engine
+from ifig_bench.methods import METHODS
+from ifig_bench.analysis.results import (collect_existing_runs, collect_image_agreement, collect_phase_timings, collect_runs,
                                 collect_sweeps, collect_transfers)
 
-#: Row order: the paper's models first, then the reference rows.
-ROW_ORDER = ("pixel-flat", "gt-flat", "gt-hier", "ifig", "oracle", "still")
+#: Row order: the registry's (the paper's models first, then the reference rows).
+ROW_ORDER = tuple(METHODS)
 #: Column order of the tasks.
 TASK_ORDER = ("single", "multi")
 #: Output formats of :func:`render`.

@@ -1,6 +1,6 @@
 """A grid of runs (backends x tasks x methods x seeds) on a local process pool or a Ray cluster.
 
-Every run of the grid is one :func:`ifig_bench.runner.run_one` call with ``resume=True``, so a
+Every run of the grid is one :func:`ifig_bench.experiment.runner.run_one` call with ``resume=True``, so a
 sweep is idempotent: finished runs are skipped, unfinished ones (killed sweeps) resume from
 their last checkpoint, and nothing a run finished is lost. A failing run does not stop the
 others: its error is collected and reported at the end, and its log is in ``<run>/sweep.log``.
@@ -8,7 +8,7 @@ others: its error is collected and reported at the end, and its log is in ``<run
 Executors:
 
 * ``local`` (default): at most ``workers`` runs at a time, each in a fresh Python process
-  (``python -m ifig_bench.sweep CELL``). Why not ``concurrent.futures.ProcessPoolExecutor``:
+  (``python -m ifig_bench.experiment.sweep CELL``). Why not ``concurrent.futures.ProcessPoolExecutor``:
   a worker that dies abruptly (a segfault in an engine, the OOM killer) breaks the whole pool
   (``BrokenProcessPool``) and with it every other run in flight; a process per run isolates
   them, and is the "spawn" start method by construction, so no GL context crosses a fork. The
@@ -38,8 +38,9 @@ from typing import Callable
 
 from tqdm.auto import tqdm
 
-from ifig_bench.presets import get_preset
-from ifig_bench.run_dir import RunDir, atomic_write_json, read_json
+from ifig_bench.experiment.presets import get_preset
+from ifig_bench.experiment.run_dir import RunDir
+from ifig_bench.files import atomic_write_json, read_json
 
 EXECUTORS = ("local", "ray")
 #: Name of each run's log inside its run directory.
@@ -62,7 +63,7 @@ class Cell:
         return f"{self.task}/{self.backend}/{self.method}/seed{self.seed}"
 
     def run_config(self):
-        from ifig_bench.runner import RunConfig
+        from ifig_bench.experiment.runner import RunConfig
 
         preset = get_preset(self.preset)
         if self.eval_episodes is not None:
@@ -109,17 +110,17 @@ class Grid:
                 for task in self.tasks for backend in self.backends]
 
     def seeds_of(self, method: str) -> list[int]:
-        """The seeds a method runs with: all of them, but only the first for the reference rows
-        (oracle, still): they do not train, so every seed would repeat the same evaluation."""
+        """The seeds a method runs with: all of them, but only the first for a seed-free method
+        (oracle, still: no training, no randomness), where every seed would repeat the same evaluation."""
         from ifig_bench.methods import get_method
 
-        return self.seeds[:1] if get_method(method).reference else list(self.seeds)
+        return self.seeds[:1] if get_method(method).seed_free else list(self.seeds)
 
 
 # -- one cell, in whatever process runs it ------------------------------------------------------
 def execute(cell: Cell) -> Outcome:
     """Run (or resume) one cell in this process, its output appended to ``<run>/sweep.log``."""
-    from ifig_bench.runner import run_one
+    from ifig_bench.experiment.runner import run_one
 
     started = time.perf_counter()
     cell.run_dir.root.mkdir(parents=True, exist_ok=True)
@@ -140,9 +141,9 @@ def _finished_earlier(cell: Cell) -> Outcome | None:
     if not rd.is_done():
         return None
     from ifig_bench.methods import get_method
-    from ifig_bench.runner import check_compatible
+    from ifig_bench.experiment.runner import check_compatible
 
-    check_compatible(read_json(rd.config_path), cell.run_config(), get_method(cell.method).make_trainer())
+    check_compatible(read_json(rd.config_path), cell.run_config(), get_method(cell.method).trainer())
     return Outcome(cell, "skipped", metrics=read_json(rd.metrics_path))
 
 
@@ -165,7 +166,7 @@ def _run_in_subprocess(cell: Cell, threads: int) -> Outcome:
     with _ACTIVE_LOCK:
         if _STOPPING.is_set():
             return Outcome(cell, "failed", 0.0, "the sweep was stopped before this run started")
-        process = subprocess.Popen([sys.executable, "-m", "ifig_bench.sweep", json.dumps(asdict(cell))],
+        process = subprocess.Popen([sys.executable, "-m", "ifig_bench.experiment.sweep", json.dumps(asdict(cell))],
                                    env=_worker_env(threads), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         _ACTIVE.add(process)
     try:
@@ -365,7 +366,7 @@ def _memory_gb() -> float | None:
 
 def _write_record(grid: Grid, report: SweepReport, executor: str, workers: int) -> Path:
     """``<runs_dir>/sweeps/<date>-<random>.json``: the command, grid, machine and what became of each run."""
-    from ifig_bench.runner import library_versions
+    from ifig_bench.experiment.runner import library_versions
 
     stamp = time.strftime("%Y-%m-%dT%H-%M-%S")
     # a random suffix: two sweeps can end in the same second (concurrent sweeps over disjoint grids)
@@ -382,7 +383,7 @@ def _write_record(grid: Grid, report: SweepReport, executor: str, workers: int) 
 
 
 def _main(argv: list[str]) -> int:
-    """``python -m ifig_bench.sweep CELL_JSON``: one cell in a fresh process (the local executor's
+    """``python -m ifig_bench.experiment.sweep CELL_JSON``: one cell in a fresh process (the local executor's
     worker). Prints its outcome as the last line of stdout."""
     outcome = execute(Cell(**json.loads(argv[0])))
     print(json.dumps({"state": outcome.state, "error": outcome.error, "metrics": outcome.metrics}))

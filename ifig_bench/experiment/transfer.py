@@ -3,7 +3,7 @@
 A finished run ``runs/<task>/<A>/<method>/seed<k>/`` keeps its trained models; its policy is
 rebuilt as the run's own evaluation rebuilds it (``trainer.make_policy``, models read from the
 run directory) and scored on engine B by the same evaluation loop
-(:func:`ifig_bench.runner.evaluate_run_policy`). The result goes into the source run's folder::
+(:func:`ifig_bench.experiment.runner.evaluate_run_policy`). The result goes into the source run's folder::
 
     transfer/<B>/evaluation.csv   one row per episode, the columns of the run's evaluation.csv
     transfer/<B>/timing.json      wall-clock, env steps, simulation / rendering / learning seconds
@@ -24,10 +24,15 @@ from pathlib import Path
 
 from backends.registry import available_backends
 from ifig_bench.methods import get_method
-from ifig_bench.presets import preset_from_dict
-from ifig_bench.run_dir import atomic_write_json, read_csv, read_json
+from ifig_bench.experiment.presets import preset_from_dict, upgrade_preset_dict
+from ifig_bench.experiment.run_dir import CONFIG_FILE, EVALUATION_FILE, METRICS_FILE
+from ifig_bench.files import atomic_write_json, read_csv, read_json
 from tasks import spec
 
+#: The folder of a run's transfers: ``<run>/transfer/<engine>/``.
+TRANSFER_DIR = "transfer"
+#: A transfer's timing file, in ``<run>/transfer/<engine>/`` beside its evaluation.csv and metrics.json.
+TIMING_FILE = "timing.json"
 #: Layouts of the evaluation set (its first N) rendered on both engines for the image agreement.
 IMAGE_AGREEMENT_LAYOUTS = 10
 
@@ -38,7 +43,7 @@ METRIC_KEYS = ("task", "method", "seed", "preset", "episodes", "error_cm", "succ
 
 def transfer_dir(run_root: Path, to_backend: str) -> Path:
     """Where the transfer of the run in ``run_root`` to ``to_backend`` is written."""
-    return Path(run_root) / "transfer" / to_backend
+    return Path(run_root) / TRANSFER_DIR / to_backend
 
 
 def image_agreement_path(runs_dir: Path, from_backend: str, to_backend: str) -> Path:
@@ -48,10 +53,10 @@ def image_agreement_path(runs_dir: Path, from_backend: str, to_backend: str) -> 
 def source_run_config(source, eval_episodes: int | None = None):
     """The RunConfig of a finished run (a RunConfig or its folder), with the preset stored in its
     config.json (not the caller's), ``eval_episodes`` overriding the stored number if given."""
-    from ifig_bench.runner import RunConfig
+    from ifig_bench.experiment.runner import RunConfig
 
     root = Path(source.run_dir.root if isinstance(source, RunConfig) else source)
-    stored = read_json(root / "config.json")
+    stored = read_json(root / CONFIG_FILE)
     if stored is None:
         raise ValueError(f"{root} holds no run (no config.json); train it first with `python -m ifig_bench run`")
     preset = _stored_preset(stored["preset"])
@@ -69,13 +74,14 @@ def source_run_config(source, eval_episodes: int | None = None):
 
 
 def _stored_preset(values: dict):
-    """The preset a run was made with. Fields added to Preset after the run started (a newer
-    method's budgets) are missing from its config.json and cannot matter to it: they are taken
-    from the preset of the same name."""
-    from ifig_bench.presets import PRESETS
+    """The preset a run was made with (either config.json format). Fields and budgets added
+    after the run started (a newer method's) are missing from its config.json and cannot matter
+    to it: they are taken from the preset of the same name."""
+    from ifig_bench.experiment.presets import PRESETS
 
-    defaults = PRESETS[values["name"]].to_dict() if values.get("name") in PRESETS else {}
-    return preset_from_dict({**defaults, **values})
+    values = upgrade_preset_dict(values)
+    defaults = PRESETS[values["name"]].to_dict() if values.get("name") in PRESETS else {"budgets": {}}
+    return preset_from_dict({**defaults, **values, "budgets": {**defaults["budgets"], **values.get("budgets", {})}})
 
 
 def _check_target(config, to_backend: str) -> None:
@@ -97,7 +103,7 @@ def transfer_one(source, to_backend: str, *, eval_episodes: int | None = None, p
     """
     import torch
 
-    from ifig_bench.runner import TORCH_THREADS, evaluate_run_policy, same_hyperparameters
+    from ifig_bench.experiment.runner import TORCH_THREADS, evaluate_run_policy, same_hyperparameters
 
     config, stored = source_run_config(source, eval_episodes)
     _check_target(config, to_backend)
@@ -105,14 +111,14 @@ def transfer_one(source, to_backend: str, *, eval_episodes: int | None = None, p
     if not rd.is_done():
         raise ValueError(f"{rd.root} is not a finished run (state {rd.status().get('state')!r}); finish it with "
                          f"`python -m ifig_bench run --backend {config.backend} --resume` first")
-    trainer = get_method(config.method).make_trainer()
+    trainer = get_method(config.method).trainer()
     if not same_hyperparameters(stored, trainer):
         raise ValueError(f"{rd.root} was trained with other {config.method} hyperparameters than this code's: "
                          f"its policy cannot be rebuilt as it was trained")
 
     out = transfer_dir(rd.root, to_backend)
     label = f"{config.label()} -> {to_backend}"
-    metrics_path = out / "metrics.json"
+    metrics_path = out / METRICS_FILE
     finished = read_json(metrics_path)
     if finished is not None:
         if finished.get("episodes") == config.preset.eval_episodes:
@@ -123,9 +129,9 @@ def transfer_one(source, to_backend: str, *, eval_episodes: int | None = None, p
     torch.set_num_threads(TORCH_THREADS)
     echo(f"[transfer] {label}: {config.preset.eval_episodes} episodes of the fixed set")
     out.mkdir(parents=True, exist_ok=True)
-    result, timing = evaluate_run_policy(config, trainer, backend=to_backend, out_dir=out, timing_name="timing.json",
+    result, timing = evaluate_run_policy(config, trainer, backend=to_backend, out_dir=out, timing_name=TIMING_FILE,
                                          progress=progress, figures=False)
-    atomic_write_json(out / "timing.json", timing)
+    atomic_write_json(out / TIMING_FILE, timing)
     summary = result.summary()
     metrics = {"task": config.task, "method": config.method, "seed": config.seed, "preset": config.preset.name,
                "episodes": summary["episodes"], "error_cm": summary["error_cm"], "success_rate": summary["success_rate"],
@@ -142,7 +148,7 @@ def trained_engine_figures(run_root: Path, indices) -> dict:
     ``episodes`` found, mean ``error_cm`` and ``success_rate`` (%), so that a transfer is compared
     on the same episodes even when the run evaluated more of them."""
     wanted = {int(i) for i in indices}
-    rows = [r for r in read_csv(Path(run_root) / "evaluation.csv") if int(r["index"]) in wanted]
+    rows = [r for r in read_csv(Path(run_root) / EVALUATION_FILE) if int(r["index"]) in wanted]
     if not rows:
         return {"episodes": 0, "error_cm": float("nan"), "success_rate": float("nan")}
     return {"episodes": len(rows), "error_cm": sum(float(r["error_cm"]) for r in rows) / len(rows),
@@ -153,7 +159,7 @@ def write_image_agreement(runs_dir: Path, from_backend: str, to_backend: str, ta
     """Compare the two engines' pictures of the task's first IMAGE_AGREEMENT_LAYOUTS evaluation
     layouts (image_agreement.compare_engines) into ``transfer_images/<from>_to_<to>.json``,
     once per pair and task; returns the task's entry."""
-    from ifig_bench.image_agreement import compare_engines
+    from ifig_bench.experiment.image_agreement import compare_engines
     from tasks.evaluation_set import evaluation_set
 
     path = image_agreement_path(runs_dir, from_backend, to_backend)

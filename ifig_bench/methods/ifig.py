@@ -1,16 +1,17 @@
 """IFIG (Kanu et al. 2020): imagine a visual goal, then reach it.
 
-Phases, each resumable from its last checkpoint (see ifig_bench/runner.py for the context):
+Phases, each resumable from its last checkpoint (see ifig_bench/experiment/runner.py for the context):
 
 1. ``explore``: frames from uniformly random actions on random layouts and instructions.
 2. ``vae``: the beta-VAE (:mod:`.vae`) on those frames; z = encoder mean.
 3. ``skewfit``: the task-agnostic goal-reaching controller: SB3 SAC (MLP 400-300) with
-   HerReplayBuffer ("future" relabelling) on :class:`~.latent_wrappers.LatentGoalEnv`; rollout
+   HerReplayBuffer ("future" relabelling) on :class:`~.skewfit.LatentGoalEnv`; rollout
    goals drawn from the visited frames skewed by p(z)^-1 (:mod:`.skewfit`); after each round the
    VAE is fine-tuned on skewed frames and the replay buffer and goal pool are re-encoded.
 4. ``meta``: the meta-controller: SB3 SAC (MLP 128-128) on
-   :class:`~.latent_wrappers.MetaControllerEnv` (observation [z_t; L(l)], action a latent goal
-   in the VAE's latent box, 25 frozen-controller steps per goal, 10 goals per episode, task reward).
+   :class:`~.goal_choosing.GoalChoosingEnv` with the VAE as its encoder (observation [z_t; L(l)],
+   action a latent goal in the VAE's latent box, 25 frozen-controller steps per goal, 10 goals
+   per episode, task reward).
 
 The phases are disjoint (TASK_SPEC): the controller is frozen in phase 4, so no off-policy
 correction is needed. This module is the glue between SB3 and the hand-written parts.
@@ -23,110 +24,68 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from gymnasium import spaces
 from stable_baselines3 import SAC, HerReplayBuffer
 from stable_baselines3.common.buffers import DictReplayBuffer
-from stable_baselines3.common.callbacks import BaseCallback
 
-from ifig_bench.agents.latent_wrappers import (
-    CONTROLLER_PATH_LENGTH, GOALS_PER_EPISODE, LatentGoalEnv, MetaControllerEnv, reencode_replay_buffer,
+from ifig_bench.files import atomic_write_via
+from ifig_bench.methods.budgets import IFIGBudget
+from ifig_bench.methods.goal_choosing import (
+    CONTROLLER_PATH_LENGTH, GOALS_PER_EPISODE, GoalChoosingEnv, GoalReachingController, HierarchicalPolicy,
 )
-from ifig_bench.agents.skewfit import SKEW_ALPHA, GoalPool
-from ifig_bench.agents.vae import BetaVAE, NonFiniteLoss, VAEConfig, latent_bounds, reconstruction_error, train_vae
-from ifig_bench.run_dir import atomic_write_via
+from ifig_bench.methods.sac import (
+    NonFiniteGuard, act_deterministic, count, sac_counts, sac_losses, sac_policy, train_sac_phase, utd_schedule,
+)
+from ifig_bench.methods.skewfit import SKEW_ALPHA, GoalPool, LatentGoalEnv, reencode_replay_buffer
+from ifig_bench.methods.vae import BetaVAE, NonFiniteLoss, VAEConfig, latent_bounds, reconstruction_error, train_vae
+from tasks.instructions import encoding_dim
 
 
 @dataclass(frozen=True)
 class IFIGConfig:
-    """IFIG's hyperparameters: TASK_SPEC "Agents" (the paper's values) unless noted."""
+    """IFIG's hyperparameters: TASK_SPEC "Agents" (the paper's values) unless noted. Its budget
+    (steps and updates per phase) is the preset's :class:`~ifig_bench.methods.budgets.IFIGBudget`."""
 
+    #: The beta-VAE (ifig_bench/methods/vae.py documents each field).
     vae: VAEConfig = field(default_factory=VAEConfig)
     #: Controller (goal reaching) SAC MLP (TASK_SPEC: 400-300).
     controller_net: tuple[int, ...] = (400, 300)
     #: Meta-controller SAC MLP (TASK_SPEC: 128-128).
     meta_net: tuple[int, ...] = (128, 128)
-    #: TASK_SPEC: batch 64, discount 0.99, policy lr, value lr and target update rate 0.005.
+    #: TASK_SPEC: batch 64 (both SACs).
     batch_size: int = 64
+    #: TASK_SPEC: discount 0.99.
     gamma: float = 0.99
+    #: TASK_SPEC: policy lr and value lr 0.005.
     learning_rate: float = 0.005
+    #: TASK_SPEC: target update rate 0.005.
     tau: float = 0.005
     #: Skew-Fit's exponent (TASK_SPEC: -1).
     skew_alpha: float = SKEW_ALPHA
     #: HER: relabelled goals per real transition, from the future of the trajectory (SB3 default 4).
     her_goals_per_transition: int = 4
-    #: Controller path length and goals per episode (TASK_SPEC: 25 and 10: 250 steps).
+    #: Controller path length (TASK_SPEC: 25).
     path_length: int = CONTROLLER_PATH_LENGTH
+    #: Goals per episode (TASK_SPEC: 10, so 250 steps).
     goals_per_episode: int = GOALS_PER_EPISODE
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
-class NonFiniteGuard(BaseCallback):
-    """Stops SAC training on a NaN/inf loss (SB3 would carry on and return garbage)."""
-
-    def __init__(self, on_step=None):
-        super().__init__()
-        self._on_step_hook = on_step
-
-    def _on_step(self) -> bool:
-        values = self.model.logger.name_to_value
-        for key in ("train/critic_loss", "train/actor_loss", "train/ent_coef"):
-            if key in values and not np.isfinite(values[key]):
-                raise NonFiniteLoss(f"SAC {key} became {values[key]} at step {self.model.num_timesteps}")
-        if self._on_step_hook is not None:
-            self._on_step_hook(self)
-        return True
+def latent_encoder(vae: BetaVAE):
+    """The goal-choosing level's view of an observation: z = encoder mean of the image."""
+    return lambda observation: vae.encode(observation["image"])
 
 
-def _losses(model) -> dict:
-    v = model.logger.name_to_value
-    return {k.split("/")[1]: float(v[k]) for k in ("train/critic_loss", "train/actor_loss", "train/ent_coef") if k in v}
-
-
-def act_deterministic(model: SAC, obs) -> np.ndarray:
-    """``model.predict(obs, deterministic=True)`` for one observation without its per-call
-    checks (a third of an evaluation step's time here): preprocess, actor mean, unsquash."""
-    policy = model.policy
-    with torch.no_grad():
-        tensor, _ = policy.obs_to_tensor(obs)
-        action = policy._predict(tensor, deterministic=True).cpu().numpy().reshape(model.action_space.shape)
-    return policy.unscale_action(action) if policy.squash_output else action
-
-
-class ControllerPolicy:
-    """The frozen goal-reaching controller: (z, z_g) -> action."""
-
-    def __init__(self, model: SAC):
-        self.model = model
-
-    def __call__(self, z, goal) -> np.ndarray:
-        obs = {"observation": np.asarray(z, np.float32), "achieved_goal": np.asarray(z, np.float32),
-               "desired_goal": np.asarray(goal, np.float32)}
-        return act_deterministic(self.model, obs)
-
-
-class IFIGPolicy:
-    """IFIG on the raw env, for evaluation: every 25 steps the meta-controller imagines a latent
-    goal from [z_t; L(l)], and the controller acts toward it. ``goals`` keeps the episode's goals."""
-
-    def __init__(self, vae: BetaVAE, controller: ControllerPolicy, meta: SAC, low, high, goal_steps: int):
-        self.vae, self.controller, self.meta = vae, controller, meta
-        self.low, self.high, self.goal_steps = low, high, goal_steps
-        self.goals: list[np.ndarray] = []
-        self._t = 0
-        self._goal = None
-
-    def reset(self, observation, info) -> None:
-        self.goals, self._t = [], 0
-
-    def act(self, observation, info) -> np.ndarray:
-        z = self.vae.encode(observation["image"])
-        if self._t % self.goal_steps == 0:
-            meta_obs = np.concatenate([z, np.asarray(observation["instruction"], np.float32)])
-            self._goal = np.clip(act_deterministic(self.meta, meta_obs), self.low, self.high)
-            self.goals.append(self._goal.copy())
-        self._t += 1
-        return self.controller(z, self._goal)
+def meta_controller_env(env, vae: BetaVAE, controller, low, high, *, goal_steps: int = CONTROLLER_PATH_LENGTH,
+                        goals_per_episode: int = GOALS_PER_EPISODE) -> GoalChoosingEnv:
+    """The meta-controller's MDP: observation [z_t; L(l)], action a latent goal in [low, high]."""
+    if "image" not in env.observation_space.spaces:
+        raise ValueError("the meta-controller needs an env made with include_image=True")
+    d = vae.config.latent_dim + env.observation_space["instruction"].shape[0]
+    return GoalChoosingEnv(env, latent_encoder(vae), controller, low, high, spaces.Box(-np.inf, np.inf, (d,), np.float32),
+                           goal_steps=goal_steps, goals_per_episode=goals_per_episode)
 
 
 #: Fixed (start, goal) pairs on which the controller is measured before training and after each round.
@@ -167,17 +126,20 @@ class IFIGTrainer:
     def hyperparameters(self) -> dict:
         return self.config.to_dict()
 
-    def plan(self, preset) -> list[dict]:
+    def parameter_counts(self, task: str) -> dict:
+        return ifig_counts(task, self.config)
+
+    def plan(self, budget: IFIGBudget) -> list[dict]:
         """What each phase costs: env steps (rendered) and gradient updates by network."""
         c = self.config
         return [
-            {"phase": "explore", "env_steps": preset.explore_steps, "updates": {}},
-            {"phase": "vae", "env_steps": 0, "updates": {"vae": preset.vae_updates}},
-            {"phase": "skewfit", "env_steps": preset.controller_steps,
-             "updates": {"sac_400_300": (preset.controller_steps - preset.controller_learning_starts) * preset.controller_updates_per_step,
-                         "vae": preset.skewfit_rounds * preset.vae_finetune_updates}},
-            {"phase": "meta", "env_steps": preset.meta_steps * c.path_length,
-             "updates": {"sac_128_128": (preset.meta_steps - preset.meta_learning_starts) * preset.meta_updates_per_step}},
+            {"phase": "explore", "env_steps": budget.explore_steps, "updates": {}},
+            {"phase": "vae", "env_steps": 0, "updates": {"vae": budget.vae_updates}},
+            {"phase": "skewfit", "env_steps": budget.controller.steps,
+             "updates": {"sac_400_300": budget.controller.updates(),
+                         "vae": budget.skewfit_rounds * budget.vae_finetune_updates}},
+            {"phase": "meta", "env_steps": budget.meta.steps * c.path_length,
+             "updates": {"sac_128_128": budget.meta.updates()}},
         ]
 
     def run_phase(self, phase: str, ctx) -> None:
@@ -185,7 +147,7 @@ class IFIGTrainer:
 
     # -- phase 1 ------------------------------------------------------------------------------
     def _phase_explore(self, ctx) -> None:
-        n = ctx.preset.explore_steps
+        n = ctx.budget.explore_steps
         env = ctx.make_env(include_image=True)
         rng = np.random.default_rng([ctx.seed, 1])
         images = np.zeros((n, 48, 48, 3), np.uint8)
@@ -210,7 +172,7 @@ class IFIGTrainer:
         vae = BetaVAE(self.config.vae)
         curve = ctx.curve("vae", "update")
         curve.truncate(None)  # the phase has one checkpoint, at its end: a restart redoes it all
-        updates = ctx.preset.vae_updates
+        updates = ctx.budget.vae_updates
         every = max(1, updates // 100)
         bar = ctx.progress(updates, "vae (beta-VAE on exploration frames)", unit="upd")
 
@@ -232,10 +194,10 @@ class IFIGTrainer:
 
     # -- phase 3 ------------------------------------------------------------------------------
     def _phase_skewfit(self, ctx) -> None:
-        c, p = self.config, ctx.preset
+        c, p = self.config, ctx.budget
         torch.manual_seed(ctx.seed)
         explore = np.load(ctx.output("explore") / "images.npz")["images"]
-        steps_per_round = max(c.path_length, (p.controller_steps // p.skewfit_rounds) // c.path_length * c.path_length)
+        steps_per_round = max(c.path_length, (p.controller.steps // p.skewfit_rounds) // c.path_length * c.path_length)
         total = steps_per_round * p.skewfit_rounds
         capacity = len(explore) + total + total // c.path_length + 64
         pool = GoalPool(capacity, latent_dim=c.vae.latent_dim, alpha=c.skew_alpha)
@@ -255,10 +217,12 @@ class IFIGTrainer:
         wrapper = LatentGoalEnv(env, vae, pool, seed=int(np.random.default_rng([ctx.seed, 4, done_rounds]).integers(2**31)),
                                 path_length=c.path_length, paths_per_reset=c.goals_per_episode)
         if resume is None:
+            train_freq, gradient_steps = utd_schedule(p.controller.utd)
             model = SAC(
-                "MultiInputPolicy", wrapper, learning_rate=c.learning_rate, buffer_size=total + 1,
-                learning_starts=p.controller_learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
-                train_freq=1, gradient_steps=p.controller_updates_per_step,
+                "MultiInputPolicy", wrapper, learning_rate=c.learning_rate,
+                buffer_size=total + 1 if p.controller.buffer_size is None else p.controller.buffer_size,
+                learning_starts=p.controller.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
+                train_freq=train_freq, gradient_steps=gradient_steps,
                 replay_buffer_class=HerReplayBuffer,
                 replay_buffer_kwargs={"n_sampled_goal": c.her_goals_per_transition, "goal_selection_strategy": "future"},
                 policy_kwargs={"net_arch": list(c.controller_net)}, seed=ctx.seed, device="cpu", verbose=0,
@@ -279,7 +243,7 @@ class IFIGTrainer:
             while logged < len(wrapper.path_distances):
                 logged += 1
                 curve.append({"env_step": callback.model.num_timesteps, "path": logged,
-                              "final_latent_distance": wrapper.path_distances[logged - 1], **_losses(callback.model)})
+                              "final_latent_distance": wrapper.path_distances[logged - 1], **sac_losses(callback.model)})
                 if logged % 20 == 0:
                     recent = wrapper.path_distances[-20:]
                     bar.set_postfix(latent_dist=f"{np.mean(recent):.2f}")
@@ -339,42 +303,42 @@ class IFIGTrainer:
         # for acting only: no HER buffer (which needs an env), a one-slot plain buffer instead
         model = SAC.load(folder / "controller.zip", device="cpu", custom_objects={
             "replay_buffer_class": DictReplayBuffer, "replay_buffer_kwargs": {}, "buffer_size": 1})
-        controller = ControllerPolicy(model)
+        controller = GoalReachingController(model)
         return vae, controller, np.asarray(extra["low"], np.float32), np.asarray(extra["high"], np.float32)
 
     def _phase_meta(self, ctx) -> None:
-        from ifig_bench.agents.sac_phase import train_sac_phase  # it imports this module
-
-        c, p = self.config, ctx.preset
+        c, p = self.config, ctx.budget.meta
         torch.manual_seed(ctx.seed)
         vae, controller, low, high = self.load_controller(ctx)
-        env = MetaControllerEnv(ctx.make_env(include_image=True), vae, controller, low, high,
-                                goal_steps=c.path_length, goals_per_episode=c.goals_per_episode)
+        env = meta_controller_env(ctx.make_env(include_image=True), vae, controller, low, high,
+                                  goal_steps=c.path_length, goals_per_episode=c.goals_per_episode)
         env.reset(seed=int(np.random.default_rng([ctx.seed, 6]).integers(2**31)))
+        train_freq, gradient_steps = utd_schedule(p.utd)
 
         def build() -> SAC:
             return SAC(
-                "MlpPolicy", env, learning_rate=c.learning_rate, buffer_size=p.meta_steps + 1,
-                learning_starts=p.meta_learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
-                train_freq=1, gradient_steps=p.meta_updates_per_step,
+                "MlpPolicy", env, learning_rate=c.learning_rate, buffer_size=p.replay_capacity,
+                learning_starts=p.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
+                train_freq=train_freq, gradient_steps=gradient_steps,
                 policy_kwargs={"net_arch": list(c.meta_net)}, seed=ctx.seed, device="cpu", verbose=0,
             )
 
-        # chunks of meta_checkpoint_every decisions, each a checkpoint; curves/meta.csv per episode
-        train_sac_phase(ctx, env=env, build=build, total_steps=p.meta_steps, checkpoint_every=p.meta_checkpoint_every,
+        # chunks of checkpoint_every decisions, each a checkpoint; curves/meta.csv per episode
+        train_sac_phase(ctx, env=env, build=build, total_steps=p.steps, checkpoint_every=p.checkpoint_every,
                         model_file="meta_controller.zip", curve="meta", step_key="meta_step", unit="goal",
                         loss_every=1, desc="meta (meta-controller, 25 env steps per goal)")
         env.close()
 
     # -- evaluation ---------------------------------------------------------------------------
-    def make_policy(self, ctx) -> IFIGPolicy:
+    def make_policy(self, ctx) -> HierarchicalPolicy:
         vae, controller, low, high = self.load_controller(ctx)
         meta = SAC.load(ctx.output("meta") / "meta_controller.zip", device="cpu", custom_objects={"buffer_size": 1})
-        return IFIGPolicy(vae, controller, meta, low, high, self.config.path_length)
+        return HierarchicalPolicy(latent_encoder(vae), controller, meta, low, high, self.config.path_length)
 
     def figures(self, ctx, env, policy, episodes) -> None:
         """Paper Figures 4 and 6: per episode the initial image, the decoded latent goals in
         order, and the final image."""
+        vae, _ = BetaVAE.load(ctx.output("skewfit") / "vae.pt")  # the policy's encoder, to decode its goals
         rows = []
         for episode in episodes:
             obs, info = env.reset(options=episode.reset_options())
@@ -384,9 +348,25 @@ class IFIGTrainer:
                 obs, _, terminated, truncated, info = env.step(policy.act(obs, info))
                 if terminated or truncated:
                     break
-            rows.append((episode, first, policy.vae.decode(np.stack(policy.goals)), obs["image"], info))
+            rows.append((episode, first, vae.decode(np.stack(policy.goals)), obs["image"], info))
         ctx.figure_imagined_goals(rows, "imagined_goals.png")
 
 
 def _savez(path: Path, **arrays) -> None:
     atomic_write_via(path, lambda tmp: np.savez(tmp, **arrays))
+
+
+def ifig_counts(task: str, config: IFIGConfig = IFIGConfig()) -> dict:
+    """IFIG's networks: beta-VAE, controller SAC, meta-controller SAC."""
+    c = config
+    d = c.vae.latent_dim
+    box = spaces.Box(-np.inf, np.inf, (d,), np.float32)
+    action = spaces.Box(-1.0, 1.0, (2,), np.float32)
+    controller = sac_policy(spaces.Dict({"observation": box, "achieved_goal": box, "desired_goal": box}), action,
+                            {"net_arch": list(c.controller_net)}, multi_input=True)
+    meta = sac_policy(spaces.Box(-np.inf, np.inf, (d + encoding_dim(task),), np.float32),
+                      spaces.Box(-3.0, 3.0, (d,), np.float32), {"net_arch": list(c.meta_net)})
+    vae = count(BetaVAE(c.vae))
+    out = {"vae": vae, "controller": sac_counts(controller), "meta_controller": sac_counts(meta)}
+    out["trained_total"] = vae + out["controller"]["trained_total"] + out["meta_controller"]["trained_total"]
+    return out

@@ -106,7 +106,7 @@ class BetaVAE(nn.Module):
 
     def save(self, path, extra: dict | None = None) -> None:
         """Write the weights and config (atomically: temp file, then os.replace)."""
-        from ifig_bench.run_dir import atomic_torch_save
+        from ifig_bench.files import atomic_torch_save
 
         atomic_torch_save({"config": asdict(self.config), "state_dict": self.state_dict(), "extra": extra or {}}, path)
 

@@ -11,12 +11,16 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from ifig_bench.results import collect_existing_runs
+from ifig_bench.analysis.results import collect_existing_runs
+from ifig_bench.experiment import run_dir as rd
+from ifig_bench.experiment.transfer import TIMING_FILE as TRANSFER_TIMING_FILE
+from ifig_bench.experiment.transfer import TRANSFER_DIR
 
 #: Files of a run directory that are copied (relative paths or glob patterns).
-RUN_FILES = ("config.json", "status.json", "metrics.json", "timings.json", "evaluation.csv",
-             "evaluation_timing.json", "curves/*.csv", "figures/*.png",
-             "transfer/*/metrics.json", "transfer/*/evaluation.csv", "transfer/*/timing.json")
+RUN_FILES = (rd.CONFIG_FILE, rd.STATUS_FILE, rd.METRICS_FILE, rd.TIMINGS_FILE, rd.EVALUATION_FILE,
+             rd.EVALUATION_TIMING_FILE, f"{rd.CURVES_DIR}/*.csv", f"{rd.FIGURES_DIR}/*.png",
+             f"{TRANSFER_DIR}/*/{rd.METRICS_FILE}", f"{TRANSFER_DIR}/*/{rd.EVALUATION_FILE}",
+             f"{TRANSFER_DIR}/*/{TRANSFER_TIMING_FILE}")
 #: Files at the top of a runs directory: image agreement between engines, sweep records.
 TOP_FILES = ("transfer_images/*.json", "sweeps/*.json")
 

@@ -12,10 +12,14 @@ Three figures per task, each with one panel, bar or row per engine, from the run
 * ``table1_bars_<task>.png``: the paper's Table 1 as grouped bars, one bar per engine: final
   error (cm) and success (%) of finished runs on the fixed evaluation set, std over seeds.
 * ``imagined_goals_<task>.png``: each engine's IFIG imagined-goal picture (paper Figure 6) of
-  its lowest seed, one row per engine.
+  its lowest seed, one row per engine (for every method whose registry record names a
+  ``picture``: ``<picture>_<task>.png``).
+
+Order, labels, colours and learning-curve files come from the method registry
+(ifig_bench/methods/__init__.py).
 
 The data functions (loading, smoothing, grids, summaries) are separate from the drawing and
-use no matplotlib. Runs are listed by :func:`ifig_bench.results.collect_runs` only.
+use no matplotlib. Runs are listed by :func:`ifig_bench.analysis.results.collect_runs` only.
 """
 
 from __future__ import annotations
@@ -32,45 +36,19 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from backends.registry import available_backends  # noqa: E402
-from ifig_bench.methods import METHODS  # noqa: E402
-from ifig_bench.presets import PRESETS  # noqa: E402
-from ifig_bench.results import collect_existing_runs, read_curve  # noqa: E402
-from ifig_bench.run_dir import atomic_write_via  # noqa: E402
-from ifig_bench.tables import ROW_ORDER  # noqa: E402
+from ifig_bench.methods import FLAT_STEP_DIVISOR, METHODS, order_methods  # noqa: E402
+from ifig_bench.methods import label as method_label  # noqa: E402
+from ifig_bench.experiment.presets import PRESETS  # noqa: E402
+from ifig_bench.analysis.results import collect_existing_runs, read_curve  # noqa: E402
+from ifig_bench.files import atomic_write_via  # noqa: E402
+from ifig_bench.experiment.run_dir import FIGURES_DIR  # noqa: E402
 
 #: Episodes in the rolling mean applied to each seed's curve before averaging seeds.
 SMOOTHING_WINDOW = 10
 #: Points of the common x grid the seeds' curves are interpolated onto.
 GRID_POINTS = 200
-#: The paper's Figure 5 divides the flat methods' env steps by this.
-FLAT_STEP_DIVISOR = 10
-
-DISPLAY_NAMES = {"pixel-flat": "Pixel Flat", "gt-flat": "GT Flat", "gt-hier": "GT Hier.", "ifig": "IFIG",
-                 "oracle": "Oracle", "still": "Still"}
-METHOD_COLOURS = {"pixel-flat": "tab:orange", "gt-flat": "tab:green", "gt-hier": "tab:purple", "ifig": "tab:blue",
-                  "oracle": "tab:gray", "still": "tab:brown"}
 ENGINE_COLOURS = {"mujoco": "tab:blue", "pybullet": "tab:orange", "robosuite": "tab:green"}
 
-
-@dataclass(frozen=True)
-class CurveSource:
-    """Where a method's top-level learning curve is and how its steps map onto Figure 5's axis."""
-
-    #: ``curves/<name>.csv`` of the run directory
-    name: str
-    #: the column counting the trained policy's steps
-    x_column: str
-    #: Figure 5's x = x_column / x_divisor
-    x_divisor: float = 1.0
-
-
-#: The trained methods' curves (the reference methods, oracle and still, have none).
-CURVE_SOURCES: dict[str, CurveSource] = {
-    "pixel-flat": CurveSource("pixel_flat", "env_step", FLAT_STEP_DIVISOR),
-    "gt-flat": CurveSource("gt_flat", "env_step", FLAT_STEP_DIVISOR),
-    "gt-hier": CurveSource("high_level", "decision"),
-    "ifig": CurveSource("meta", "meta_step"),
-}
 
 CURVE_CAPTION = (f"y: cumulative distance to goals over a training episode (= -episode return; metres summed over its "
                  f"env steps, at most 250). x: GT Hier. and IFIG: high-level decisions (25 env steps each); flat methods: "
@@ -83,9 +61,8 @@ CURVE_CAPTION = (f"y: cumulative distance to goals over a training episode (= -e
 
 
 def method_order(methods) -> list[str]:
-    """The paper's Table 1 order, then any other method by name."""
-    present = set(methods)
-    return [m for m in ROW_ORDER if m in present] + sorted(present - set(ROW_ORDER))
+    """The paper's Table 1 order (the registry's), then any other method by name."""
+    return order_methods(methods)
 
 
 def engine_order(backends) -> list[str]:
@@ -96,7 +73,7 @@ def engine_order(backends) -> list[str]:
 def learning_curve(run_path, method: str) -> pd.DataFrame:
     """One row per training episode of the run's top-level policy: ``x`` (Figure 5's training
     steps) and ``cumulative_distance`` (-episode_return, m); empty when nothing was logged."""
-    source = CURVE_SOURCES[method]
+    source = METHODS[method].curve
     raw = read_curve(run_path, source.name)
     if raw.empty:
         return pd.DataFrame({"x": [], "cumulative_distance": []})
@@ -144,8 +121,8 @@ class MethodCurve:
 
     @property
     def label(self) -> str:
-        label = f"{DISPLAY_NAMES.get(self.method, self.method)} ({len(self.seeds)} seed{'s' * (len(self.seeds) > 1)})"
-        return label + (", unfinished" if self.unfinished_seeds else "")
+        text = f"{method_label(self.method)} ({len(self.seeds)} seed{'s' * (len(self.seeds) > 1)})"
+        return text + (", unfinished" if self.unfinished_seeds else "")
 
 
 def gather_learning_curves(task_runs: pd.DataFrame) -> tuple[list[MethodCurve], list[str]]:
@@ -153,7 +130,7 @@ def gather_learning_curves(task_runs: pd.DataFrame) -> tuple[list[MethodCurve], 
     method that has logged episodes, finished or not (unfinished ones are noted), grouped by
     (engine, method). Returns the lines and notes on what was left out or cut short."""
     lines, notes = [], []
-    trained = task_runs[task_runs["method"].isin(CURVE_SOURCES)]
+    trained = task_runs[task_runs["method"].isin([m.name for m in METHODS.values() if m.curve is not None])]
     for (backend, method), group in trained.groupby(["backend", "method"]):
         curves, seeds, unfinished = [], [], []
         for run in group.sort_values("seed").itertuples():
@@ -182,9 +159,9 @@ def gather_learning_curves(task_runs: pd.DataFrame) -> tuple[list[MethodCurve], 
 
 def table1_summary(task_runs: pd.DataFrame) -> pd.DataFrame:
     """Per (engine, method), over finished runs: seeds, mean and std of the final error (cm) and
-    the success rate (%), from :func:`ifig_bench.cross_engine.summarise` (the tables' numbers:
+    the success rate (%), from :func:`ifig_bench.analysis.cross_engine.summarise` (the tables' numbers:
     sample std over seeds, ddof 1)."""
-    from ifig_bench.cross_engine import summarise
+    from ifig_bench.analysis.cross_engine import summarise
 
     columns = ["backend", "method", "seeds", "error_cm_mean", "error_cm_std", "success_rate_mean", "success_rate_std"]
     summary = summarise(task_runs)
@@ -193,12 +170,14 @@ def table1_summary(task_runs: pd.DataFrame) -> pd.DataFrame:
     return summary.assign(seeds=summary["n"])[columns]
 
 
-def imagined_goal_pictures(task_runs: pd.DataFrame) -> dict[str, tuple[int, Path]]:
-    """Per engine, the IFIG run of lowest seed that has ``figures/imagined_goals.png``: (seed, path)."""
+def run_pictures(task_runs: pd.DataFrame, method: str) -> dict[str, tuple[int, Path]]:
+    """Per engine, the run of ``method`` of lowest seed that has its picture (the record's
+    ``picture`` in figures/): (seed, path)."""
     pictures = {}
-    ifig = task_runs[task_runs["method"] == "ifig"].sort_values("seed")
-    for run in ifig.itertuples():
-        path = Path(run.path) / "figures" / "imagined_goals.png"
+    name = METHODS[method].picture
+    runs = task_runs[task_runs["method"] == method].sort_values("seed")
+    for run in runs.itertuples():
+        path = Path(run.path) / FIGURES_DIR / name
         if run.backend not in pictures and path.exists():
             pictures[run.backend] = (int(run.seed), path)
     return pictures
@@ -263,7 +242,7 @@ def draw_learning_curves(lines: list[MethodCurve], engines: list[str], title: st
         on_engine = {line.method: line for line in lines if line.backend == engine}
         for method in method_order(on_engine):
             line = on_engine[method]
-            colour = METHOD_COLOURS.get(method)
+            colour = METHODS[method].colour if method in METHODS else None
             ax.plot(line.summary["x"], line.summary["mean"], color=colour, label=line.label,
                     linestyle="--" if line.unfinished_seeds else "-")
             if len(line.seeds) > 1:
@@ -307,7 +286,7 @@ def draw_table1_bars(summary: pd.DataFrame, methods: list[str], engines: list[st
             bars = ax.bar(positions + (k - (len(engines) - 1) / 2) * width, means.fillna(0), width, yerr=spread,
                           capsize=2, color=ENGINE_COLOURS.get(engine), label=f"{engine} ({_seed_counts(summary, engine)})")
             ax.bar_label(bars, labels=["n/a" if np.isnan(v) else f"{v:.1f}" for v in means], fontsize=6, padding=1)
-        ax.set_xticks(positions, [DISPLAY_NAMES.get(m, m) for m in methods], fontsize=8)
+        ax.set_xticks(positions, [method_label(m) for m in methods], fontsize=8)
         ax.set_ylabel(label)
         ax.grid(axis="y", alpha=0.3)
         ax.margins(y=0.1)
@@ -320,8 +299,9 @@ def draw_table1_bars(summary: pd.DataFrame, methods: list[str], engines: list[st
     return _save(fig, path)
 
 
-def draw_imagined_goals(pictures: dict[str, tuple[int, Path]], engines: list[str], title: str, path: Path) -> Path:
-    """Each engine's IFIG imagined-goal picture, one row per engine, titled by the engine."""
+def draw_run_pictures(pictures: dict[str, tuple[int, Path]], engines: list[str], method: str, title: str,
+                      path: Path) -> Path:
+    """Each engine's picture of ``method`` (IFIG's imagined goals), one row per engine, titled by the engine."""
     shown = [e for e in engines if e in pictures]
     images = {e: mpimg.imread(pictures[e][1]) for e in shown}
     width = 13.0
@@ -331,7 +311,7 @@ def draw_imagined_goals(pictures: dict[str, tuple[int, Path]], engines: list[str
     for ax, engine in zip(axes[:, 0], shown):
         ax.imshow(images[engine])
         ax.set_axis_off()
-        ax.set_title(f"{engine} (IFIG seed {pictures[engine][0]})", fontsize=11)
+        ax.set_title(f"{engine} ({method_label(method)} seed {pictures[engine][0]})", fontsize=11)
     fig.suptitle(title)
     fig.tight_layout()
     return _save(fig, path)
@@ -374,12 +354,15 @@ def plot_runs(runs_dir, output, preset: str | None = None, tasks=("single", "mul
         report.written.append(draw_table1_bars(table1_summary(task_runs), method_order(task_runs["method"]), engines,
                                                f"Table 1 across engines, {suffix}",
                                                output / f"table1_bars_{task}.png"))
-        pictures = imagined_goal_pictures(task_runs)
-        if pictures:
-            report.written.append(draw_imagined_goals(pictures, engines, f"IFIG imagined goals per engine, {suffix}",
-                                                      output / f"imagined_goals_{task}.png"))
-            report.notes += [f"{task}/{e}: no IFIG imagined-goal picture" for e in engine_order(task_runs["backend"])
-                             if e not in pictures]
-        else:
-            report.notes.append(f"{task}: no IFIG run has figures/imagined_goals.png; imagined_goals_{task}.png not written")
+        for method in [m for m in METHODS.values() if m.picture]:
+            name = f"{Path(method.picture).stem}_{task}.png"
+            pictures = run_pictures(task_runs, method.name)
+            if pictures:
+                report.written.append(draw_run_pictures(pictures, engines, method.name,
+                                                        f"{method.label} {method.picture_caption} per engine, {suffix}",
+                                                        output / name))
+                report.notes += [f"{task}/{e}: no {method.label} {method.picture_caption} picture"
+                                 for e in engine_order(task_runs["backend"]) if e not in pictures]
+            else:
+                report.notes.append(f"{task}: no {method.label} run has {FIGURES_DIR}/{method.picture}; {name} not written")
     return report

@@ -1,22 +1,20 @@
 """GT Hierarchical (the paper's third baseline): IFIG's two-level structure on ground truth.
 
-Phases, each resumable (ifig_bench/agents/sac_phase.py):
+Phases, each resumable (ifig_bench/methods/sac.py):
 
 1. ``controller``: a task-agnostic goal-reaching controller in state space. SB3 SAC (MLP 128)
    with HerReplayBuffer ("future" relabelling) on :class:`StateGoalEnv`: observation
    ``{observation: s, achieved_goal: s, desired_goal: s_g}`` with 6-d goal states, reward
    ``-|s' - s_g|``, 25-step paths, the task env reset every 10 paths (250 steps). It never sees the
    instruction or the task reward.
-2. ``high``: the high level, SB3 SAC (MLP 256) on :class:`StateGoalChoosingEnv`: observation
-   [state; L(l)], action a 6-d goal state, one step = 25 frozen-controller steps toward it with the
-   summed task reward, 10 goals per episode.
+2. ``high``: the high level, SB3 SAC (MLP 256) on IFIG's goal-choosing MDP
+   (:class:`~ifig_bench.methods.goal_choosing.GoalChoosingEnv`) with the ground-truth state as its
+   encoder: observation [state; L(l)], action a 6-d goal state, one step = 25 frozen-controller
+   steps toward it with the summed task reward, 10 goals per episode.
 
-Hand-written: the two small wrappers. They are the ground-truth twins of IFIG's
-``LatentGoalEnv`` and ``MetaControllerEnv`` (ifig_bench/agents/latent_wrappers.py), which read
-images through the VAE and keep a Skew-Fit frame pool; what they share (25-step paths, 10 paths
-per task episode, the goal-choosing step loop) takes its constants from there. Generalising
-``MetaControllerEnv`` with an ``encode`` hook would let both use one class; that file is IFIG's
-and is left untouched here.
+Hand-written: :class:`StateGoalEnv`, the ground-truth twin of IFIG's ``LatentGoalEnv``
+(ifig_bench/methods/skewfit.py), which reads images through the VAE and keeps a Skew-Fit frame
+pool.
 
 Training goals of the controller: uniform in the box the states occupy (hand workspace x the task's
 sampling region of object A x that of object B), the same box the high level's goals live in.
@@ -28,7 +26,6 @@ landmark position, and the high level learns to ask for it.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Callable
 
 import gymnasium as gym
 import numpy as np
@@ -37,11 +34,12 @@ from gymnasium import spaces
 from stable_baselines3 import SAC, HerReplayBuffer
 from stable_baselines3.common.buffers import DictReplayBuffer
 
-from ifig_bench.agents.gt_flat import state_instruction, state_instruction_space
-from ifig_bench.agents.ifig import act_deterministic
-from ifig_bench.agents.latent_wrappers import CONTROLLER_PATH_LENGTH, GOALS_PER_EPISODE
-from ifig_bench.agents.params import per_task, sac_counts, sac_policy
-from ifig_bench.agents.sac_phase import train_sac_phase, utd_schedule
+from ifig_bench.methods.budgets import GTHierBudget
+from ifig_bench.methods.flat_sac import state_instruction_space
+from ifig_bench.methods.goal_choosing import (
+    CONTROLLER_PATH_LENGTH, GOALS_PER_EPISODE, GoalChoosingEnv, GoalReachingController, HierarchicalPolicy,
+)
+from ifig_bench.methods.sac import per_task, sac_counts, sac_policy, train_sac_phase, utd_schedule
 from tasks import spec
 
 PROBE_SEEDS = tuple(range(900, 908))
@@ -106,92 +104,33 @@ class StateGoalEnv(gym.Wrapper):
         return state_reward(achieved_goal, desired_goal)
 
 
-class StateGoalChoosingEnv(gym.Wrapper):
-    """The high level's MDP: observation [state; L(l)], action a goal state in the state box; one
-    step runs the frozen controller for 25 env steps and returns the summed task reward."""
-
-    def __init__(self, env: gym.Env, controller: Callable[[np.ndarray, np.ndarray], np.ndarray], *,
-                 goal_steps: int = CONTROLLER_PATH_LENGTH, goals_per_episode: int = GOALS_PER_EPISODE):
-        super().__init__(env)
-        self.controller = controller
-        self.observation_space = state_instruction_space(env.unwrapped.task)
-        low, high = state_goal_box(env.unwrapped.task)
-        self.action_space = spaces.Box(low, high, dtype=np.float32)
-        self.goal_steps, self.goals_per_episode = goal_steps, goals_per_episode
-        self._obs = None
-        self._goals = 0
-        self.last_info: dict = {}
-
-    def reset(self, *, seed=None, options=None):
-        obs, info = self.env.reset(seed=seed, options=options)
-        self._obs, self._goals, self.last_info = obs, 0, info
-        return state_instruction(obs), info
-
-    def step(self, action):
-        goal = np.clip(np.asarray(action, np.float32), self.action_space.low, self.action_space.high)
-        total, terminated, truncated, info = 0.0, False, False, self.last_info
-        for _ in range(self.goal_steps):
-            self._obs, r, terminated, truncated, info = self.env.step(self.controller(self._obs["state"], goal))
-            total += float(r)
-            if terminated or truncated:
-                break
-        self._goals += 1
-        truncated = bool(truncated or (not terminated and self._goals >= self.goals_per_episode))
-        self.last_info = info
-        distance = float(np.linalg.norm(np.asarray(self._obs["state"], np.float32) - goal))
-        return state_instruction(self._obs), total, bool(terminated), truncated, {**info, "goal_distance": distance}
-
-
-class StateController:
-    """The frozen controller: (s, s_g) -> action."""
-
-    def __init__(self, model: SAC):
-        self.model = model
-
-    def __call__(self, state, goal) -> np.ndarray:
-        s = np.asarray(state, np.float32)
-        return act_deterministic(self.model, {"observation": s, "achieved_goal": s, "desired_goal": np.asarray(goal, np.float32)})
-
-
-class GTHierPolicy:
-    """Both levels on the raw env: every 25 steps a goal state from [state; L(l)], then the controller."""
-
-    def __init__(self, controller: StateController, high: SAC, low, high_bound, goal_steps: int):
-        self.controller, self.high = controller, high
-        self.low, self.high_bound, self.goal_steps = low, high_bound, goal_steps
-        self.goals: list[np.ndarray] = []
-        self._t = 0
-        self._goal = None
-
-    def reset(self, observation, info) -> None:
-        self.goals, self._t = [], 0
-
-    def act(self, observation, info) -> np.ndarray:
-        if self._t % self.goal_steps == 0:
-            self._goal = np.clip(act_deterministic(self.high, state_instruction(observation)), self.low, self.high_bound)
-            self.goals.append(self._goal.copy())
-        self._t += 1
-        return self.controller(observation["state"], self._goal)
+def ground_truth(observation) -> np.ndarray:
+    """The goal-choosing level's view of an observation: the 6-d state."""
+    return observation["state"]
 
 
 @dataclass(frozen=True)
 class GTHierConfig:
     """GT Hierarchical's hyperparameters: TASK_SPEC "Agents" (the paper's values) unless noted."""
 
-    #: TASK_SPEC: low level MLP 128, high level MLP 256 (one hidden layer each: the spec writes
-    #: deeper nets layer by layer, "400-300").
+    #: TASK_SPEC: low level MLP 128 (one hidden layer: the spec writes deeper nets layer by
+    #: layer, "400-300").
     controller_net: tuple[int, ...] = (128,)
+    #: TASK_SPEC: high level MLP 256 (one hidden layer).
     high_net: tuple[int, ...] = (256,)
-    #: TASK_SPEC: SAC lr 5e-3, batch 64 (both levels).
+    #: TASK_SPEC: SAC lr 5e-3 (both levels).
     learning_rate: float = 5e-3
+    #: TASK_SPEC: batch 64 (both levels).
     batch_size: int = 64
-    #: Not in the TASK_SPEC for the baselines; IFIG's values.
+    #: Discount. Not in the TASK_SPEC for the baselines; IFIG's value.
     gamma: float = 0.99
+    #: Target network update rate. Not in the TASK_SPEC for the baselines; IFIG's value.
     tau: float = 0.005
     #: HER: relabelled goals per real transition, from the trajectory's future (as IFIG).
     her_goals_per_transition: int = 4
-    #: TASK_SPEC: 10 goals x 25 steps per episode.
+    #: TASK_SPEC: 25 controller steps per goal.
     path_length: int = CONTROLLER_PATH_LENGTH
+    #: TASK_SPEC: 10 goals per episode.
     goals_per_episode: int = GOALS_PER_EPISODE
 
     def to_dict(self) -> dict:
@@ -222,21 +161,18 @@ class GTHierTrainer:
     def hyperparameters(self) -> dict:
         return {**self.config.to_dict(), "parameter_counts": per_task(self.parameter_counts)}
 
-    def plan(self, preset) -> list[dict]:
+    def plan(self, budget: GTHierBudget) -> list[dict]:
         c = self.config
         return [
-            {"phase": "controller", "env_steps": preset.gt_hier_controller_steps,
-             "updates": {"sac_128_128": (preset.gt_hier_controller_steps - preset.gt_hier_controller_learning_starts)
-                         * preset.gt_hier_controller_utd}},
-            {"phase": "high", "env_steps": preset.gt_hier_high_steps * c.path_length,
-             "updates": {"sac_128_128": (preset.gt_hier_high_steps - preset.gt_hier_high_learning_starts) * preset.gt_hier_high_utd}},
+            {"phase": "controller", "env_steps": budget.controller.steps, "updates": {"sac_128_128": budget.controller.updates()}},
+            {"phase": "high", "env_steps": budget.high.steps * c.path_length, "updates": {"sac_128_128": budget.high.updates()}},
         ]
 
     def run_phase(self, phase: str, ctx) -> None:
         getattr(self, f"_phase_{phase}")(ctx)
 
     def _phase_controller(self, ctx) -> None:
-        c, p = self.config, ctx.preset
+        c, p = self.config, ctx.budget.controller
         torch.manual_seed(ctx.seed)
         base = ctx.make_env(include_image=False)
         low, high = state_goal_box(ctx.task)
@@ -249,48 +185,54 @@ class GTHierTrainer:
         resume = ctx.resume_point()
         env = StateGoalEnv(base, seed=int(np.random.default_rng([ctx.seed, 12, 0 if resume is None else resume[0]]).integers(2**31)),
                            path_length=c.path_length, paths_per_reset=c.goals_per_episode)
-        train_freq, gradient_steps = utd_schedule(p.gt_hier_controller_utd)
+        train_freq, gradient_steps = utd_schedule(p.utd)
 
         def build() -> SAC:
-            return SAC("MultiInputPolicy", env, learning_rate=c.learning_rate, buffer_size=p.gt_hier_controller_buffer_size,
-                       learning_starts=p.gt_hier_controller_learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
+            return SAC("MultiInputPolicy", env, learning_rate=c.learning_rate, buffer_size=p.replay_capacity,
+                       learning_starts=p.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
                        train_freq=train_freq, gradient_steps=gradient_steps, replay_buffer_class=HerReplayBuffer,
                        replay_buffer_kwargs={"n_sampled_goal": c.her_goals_per_transition, "goal_selection_strategy": "future"},
                        policy_kwargs={"net_arch": list(c.controller_net)}, seed=ctx.seed, device="cpu", verbose=0)
 
-        train_sac_phase(ctx, env=env, build=build, total_steps=p.gt_hier_controller_steps,
-                        checkpoint_every=p.gt_hier_controller_checkpoint_every, model_file=self.controller_file,
+        train_sac_phase(ctx, env=env, build=build, total_steps=p.steps,
+                        checkpoint_every=p.checkpoint_every, model_file=self.controller_file,
                         curve="controller", desc="gt-hier controller (goal reaching, HER)",
                         episode_fields=lambda info: {"final_distance": info.get("distance")}, probe=probe)
         env.close()
 
-    def load_controller(self, ctx) -> StateController:
+    def load_controller(self, ctx) -> GoalReachingController:
         # for acting only: no HER buffer (which needs an env), a one-slot plain buffer instead
         model = SAC.load(ctx.output("controller") / self.controller_file, device="cpu", custom_objects={
             "replay_buffer_class": DictReplayBuffer, "replay_buffer_kwargs": {}, "buffer_size": 1})
-        return StateController(model)
+        return GoalReachingController(model)
+
+    def goal_choosing_env(self, env: gym.Env, controller) -> GoalChoosingEnv:
+        """The high level's MDP: observation [state; L(l)], action a goal state in the state box."""
+        task = env.unwrapped.task
+        low, high = state_goal_box(task)
+        return GoalChoosingEnv(env, ground_truth, controller, low, high, state_instruction_space(task),
+                               goal_steps=self.config.path_length, goals_per_episode=self.config.goals_per_episode)
 
     def _phase_high(self, ctx) -> None:
-        c, p = self.config, ctx.preset
+        c, p = self.config, ctx.budget.high
         torch.manual_seed(ctx.seed)
-        env = StateGoalChoosingEnv(ctx.make_env(include_image=False), self.load_controller(ctx),
-                                   goal_steps=c.path_length, goals_per_episode=c.goals_per_episode)
+        env = self.goal_choosing_env(ctx.make_env(include_image=False), self.load_controller(ctx))
         probe = [env.reset(seed=s)[0] for s in PROBE_SEEDS]
-        train_freq, gradient_steps = utd_schedule(p.gt_hier_high_utd)
+        train_freq, gradient_steps = utd_schedule(p.utd)
 
         def build() -> SAC:
-            return SAC("MlpPolicy", env, learning_rate=c.learning_rate, buffer_size=p.gt_hier_high_steps + 1,
-                       learning_starts=p.gt_hier_high_learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
+            return SAC("MlpPolicy", env, learning_rate=c.learning_rate, buffer_size=p.replay_capacity,
+                       learning_starts=p.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
                        train_freq=train_freq, gradient_steps=gradient_steps,
                        policy_kwargs={"net_arch": list(c.high_net)}, seed=ctx.seed, device="cpu", verbose=0)
 
-        train_sac_phase(ctx, env=env, build=build, total_steps=p.gt_hier_high_steps,
-                        checkpoint_every=p.gt_hier_high_checkpoint_every, model_file=self.high_file,
+        train_sac_phase(ctx, env=env, build=build, total_steps=p.steps,
+                        checkpoint_every=p.checkpoint_every, model_file=self.high_file,
                         curve="high_level", desc="gt-hier high level (25 env steps per goal)", loss_every=1, step_key="decision",
                         unit="goal", probe=probe)
         env.close()
 
-    def make_policy(self, ctx) -> GTHierPolicy:
+    def make_policy(self, ctx) -> HierarchicalPolicy:
         high = SAC.load(ctx.output("high") / self.high_file, device="cpu", custom_objects={"buffer_size": 1})
         low, high_bound = state_goal_box(ctx.task)
-        return GTHierPolicy(self.load_controller(ctx), high, low, high_bound, self.config.path_length)
+        return HierarchicalPolicy(ground_truth, self.load_controller(ctx), high, low, high_bound, self.config.path_length)

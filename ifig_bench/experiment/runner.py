@@ -1,5 +1,6 @@
 """One experiment run: config -> env factory -> training phases (each timed, checkpointed,
-resumable) -> evaluation on the task's fixed evaluation set -> run directory (run_dir.py).
+resumable) -> evaluation on the task's fixed evaluation set -> run directory (run_dir.py). What a
+method is, trains and costs comes from its registry record (ifig_bench/methods/__init__.py).
 
 Timing per phase: wall-clock, env steps, and the split of the wall-clock between simulation
 (``env.unwrapped.timing["physics_s"]``), rendering (``render_s``) and learning (the rest:
@@ -24,14 +25,16 @@ from tqdm.auto import tqdm
 import ifig_bench
 from ifig_bench.env import ENV_ID
 from ifig_bench.evaluation import EpisodeRecord, EvaluationResult, run_episode
+from ifig_bench.experiment.presets import Preset, upgrade_preset_dict
+from ifig_bench.experiment.run_dir import EVALUATE, EVALUATION_FILE, EVALUATION_TIMING_FILE, RunDir
+from ifig_bench.files import atomic_write_csv, atomic_write_json, read_csv, read_json
 from ifig_bench.methods import get_method
-from ifig_bench.presets import Preset
-from ifig_bench.run_dir import RunDir, atomic_write_csv, atomic_write_json, read_csv, read_json
 from tasks import spec
 from tasks.evaluation_set import evaluation_set
 
-#: Gradient updates per second on 2 CPU cores (ENGINE_NOTES and smoke runs), for estimates only.
-UPDATE_RATES = {"sac_400_300": 120.0, "sac_128_128": 350.0, "vae": 60.0}
+#: Gradient updates per second on 2 CPU cores (docs/results/speed.md and smoke runs), for estimates only;
+#: ``sac_cnn`` is Pixel Flat's CNN SAC with separate actor and critic CNNs.
+UPDATE_RATES = {"sac_400_300": 120.0, "sac_128_128": 350.0, "sac_cnn": 9.0, "vae": 60.0}
 #: Fraction of the rendered-env rate left once IFIG encodes every frame and runs its policies.
 IFIG_OVERHEAD = 0.6
 
@@ -75,8 +78,9 @@ def make_env(task: str, backend: str, include_image: bool):
 
 
 class PhaseContext:
-    """What a trainer's phase may use: the env factory (tracked for timing), curves,
-    checkpoints, outputs of earlier phases, progress bars, pictures.
+    """What a trainer's phase may use: its budget (``budget``: the preset's for the method), the
+    env factory (tracked for timing), curves, checkpoints, outputs of earlier phases, progress
+    bars, pictures.
 
     Models and checkpoints are read from the run's directory (``config.run_dir``); envs are made
     on ``env_backend``, the run's own engine unless given (a transfer evaluates a run's policy
@@ -86,6 +90,7 @@ class PhaseContext:
     def __init__(self, config: RunConfig, phase: str, progress: bool, env_backend: str | None = None):
         self.config, self.phase, self.show_progress = config, phase, progress
         self.task, self.seed, self.preset = config.task, config.seed, config.preset
+        self.budget = config.preset.budget(config.method)
         self.backend = env_backend or config.backend
         self.run_dir = config.run_dir
         self._envs: list = []
@@ -132,12 +137,12 @@ class PhaseContext:
         return point[1]
 
     def figure_reconstructions(self, vae, images, name: str) -> None:
-        from ifig_bench.figures import save_reconstructions
+        from ifig_bench.experiment.figures import save_reconstructions
 
         save_reconstructions(vae, images, self.run_dir.figures / name)
 
     def figure_imagined_goals(self, rows, name: str) -> None:
-        from ifig_bench.figures import save_imagined_goals
+        from ifig_bench.experiment.figures import save_imagined_goals
 
         save_imagined_goals(rows, self.run_dir.figures / name)
 
@@ -150,14 +155,29 @@ def resolved_config(config: RunConfig, trainer, describe: dict | None) -> dict:
     }
 
 
+#: The preset's fields every run shares (its budgets are compared for the run's method only).
+SHARED_PRESET_FIELDS = ("name", "seeds", "eval_episodes", "figure_episodes")
+
+
+def _as_json(value):
+    return json.loads(json.dumps(value))
+
+
 def check_compatible(stored: dict, config: RunConfig, trainer) -> None:
-    """A stored run may be resumed (or skipped as done) only with the same preset and method settings."""
+    """A stored run may be resumed (or skipped as done) only with the same preset (its shared
+    fields and the method's budget) and method settings. A stored preset of the older flat
+    format is read as today's (``upgrade_preset_dict``)."""
     root = config.run_dir.root
     wanted = config.preset.to_dict()
-    have = stored.get("preset", {})
-    # A field the stored run does not have was added to Preset after it started (a new method's
-    # budget): the run cannot have used it, so it is no conflict.
-    diffs = [k for k in wanted if k in have and have[k] != wanted[k]]
+    have = upgrade_preset_dict(stored.get("preset", {}))
+    # A field or budget the stored run does not have was added after it started: the run cannot
+    # have used it, so it is no conflict.
+    diffs = [k for k in SHARED_PRESET_FIELDS if k in have and have[k] != wanted[k]]
+    key = get_method(config.method).budget_key
+    stored_budget = have.get("budgets", {}).get(key)
+    if stored_budget is not None and _as_json(stored_budget) != _as_json(wanted["budgets"].get(key)):
+        have[f"budget of {key}"], wanted[f"budget of {key}"] = stored_budget, wanted["budgets"].get(key)
+        diffs.append(f"budget of {key}")
     if diffs:
         detail = ", ".join(f"{k}={have.get(k)!r} (asked {wanted[k]!r})" for k in diffs[:4])
         raise ValueError(
@@ -209,8 +229,7 @@ def _run_one_locked(config: RunConfig, *, resume: bool, progress: bool, echo) ->
     import torch
 
     torch.set_num_threads(TORCH_THREADS)
-    method = get_method(config.method)
-    trainer = method.make_trainer()
+    trainer = get_method(config.method).trainer()
     rd = config.run_dir
     stored = read_json(rd.config_path)
     if stored is not None:
@@ -232,42 +251,40 @@ def _run_one_locked(config: RunConfig, *, resume: bool, progress: bool, echo) ->
         finally:
             env.close()
         atomic_write_json(rd.config_path, resolved_config(config, trainer, describe))
-        rd.write_status(state="running", phase=None, completed_phases=[], error=None)
+        rd.start()
         echo(f"[start] {config.label()} -> {rd.root}")
 
     timings = read_json(rd.timings_path, default={})
-    status = rd.status()
-    completed = list(status.get("completed_phases", []))
+    completed = rd.completed_phases()
     try:
         for phase in trainer.phases:
             if phase in completed:
                 continue
-            rd.write_status(state="running", phase=phase, error=None)
+            rd.begin_phase(phase)
             ctx = PhaseContext(config, phase, progress)
             trainer.run_phase(phase, ctx)
             timings[phase] = ctx.timing()
             atomic_write_json(rd.timings_path, timings)
-            completed.append(phase)
-            rd.write_status(completed_phases=completed)
-        rd.write_status(state="running", phase="evaluate", error=None)
+            rd.phase_done(phase)
+        rd.begin_phase(EVALUATE)
         result, eval_timing = evaluate_run_policy(config, trainer, backend=config.backend, out_dir=rd.root,
-                                                  timing_name="evaluation_timing.json", progress=progress)
+                                                  timing_name=EVALUATION_TIMING_FILE, progress=progress)
     except Exception as exc:
-        from ifig_bench.agents.vae import NonFiniteLoss
+        from ifig_bench.methods.vae import NonFiniteLoss
 
         if isinstance(exc, NonFiniteLoss):
-            rd.write_status(state="failed", error=str(exc))
+            rd.fail(str(exc))
             raise RunFailed(f"{config.label()} stopped: {exc}. The last checkpoint and the state at the failure are in "
                             f"{rd.root} (status.json says which phase); a lower learning rate or another seed may help") from exc
-        rd.write_status(error=f"{type(exc).__name__}: {exc}")
+        rd.interrupted(f"{type(exc).__name__}: {exc}")
         raise
-    timings["evaluate"] = eval_timing
+    timings[EVALUATE] = eval_timing
     atomic_write_json(rd.timings_path, timings)
     metrics = {**result.summary(), "seed": config.seed, "preset": config.preset.name,
-               "eval_set_size": spec.EVAL_SET_SIZE, "train_wall_s": sum(t["wall_s"] for k, t in timings.items() if k != "evaluate"),
+               "eval_set_size": spec.EVAL_SET_SIZE, "train_wall_s": sum(t["wall_s"] for k, t in timings.items() if k != EVALUATE),
                "total_wall_s": sum(t["wall_s"] for t in timings.values())}
     atomic_write_json(rd.metrics_path, metrics)
-    rd.write_status(state="done", phase=None, completed_phases=completed + ["evaluate"], error=None)
+    rd.finish()
     echo(f"[done] {config.label()}: error {result.error_cm:.2f} cm, success {result.success_rate:.1f} % "
          f"over {len(result.episodes)} episodes, {metrics['total_wall_s']:.0f} s")
     return metrics
@@ -284,7 +301,7 @@ def evaluate_run_policy(config: RunConfig, trainer, *, backend: str, out_dir: Pa
     kept, so a killed evaluation continues where it stopped. ``figures``: let the trainer draw
     its evaluation pictures (into the run's figures/). Returns the result and the timing.
     """
-    evaluation_path, timing_path = Path(out_dir) / "evaluation.csv", Path(out_dir) / timing_name
+    evaluation_path, timing_path = Path(out_dir) / EVALUATION_FILE, Path(out_dir) / timing_name
     ctx = PhaseContext(config, "", progress, env_backend=backend)
     ctx._offset.update(read_json(timing_path, default={}))
     episodes = evaluation_set(config.task)[: config.preset.eval_episodes]
@@ -337,12 +354,13 @@ def measure_env_rates(task: str, backend: str, steps: int = 30) -> dict:
 
 
 def estimate_seconds(config: RunConfig, rates: dict) -> float:
-    trainer = get_method(config.method).make_trainer()
+    method = get_method(config.method)
+    trainer = method.trainer()
     seconds = 0.0
-    for phase in trainer.plan(config.preset):
+    for phase in trainer.plan(config.preset.budget(config.method)):
         rate = rates["image"] * (IFIG_OVERHEAD if phase["phase"] != "explore" else 1.0)
         seconds += phase["env_steps"] / rate
         seconds += sum(n / UPDATE_RATES.get(kind, 100.0) for kind, n in phase["updates"].items())
-    eval_steps = config.preset.eval_episodes * spec.MAX_EPISODE_STEPS * (0.5 if config.method == "oracle" else 1.0)
+    eval_steps = config.preset.eval_episodes * spec.MAX_EPISODE_STEPS * method.eval_step_fraction
     seconds += eval_steps / (rates["image"] * IFIG_OVERHEAD if trainer.needs_images else rates["state"])
     return seconds

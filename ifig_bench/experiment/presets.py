@@ -1,0 +1,180 @@
+"""Experiment scales: ``smoke`` (the whole pipeline in minutes), ``quick`` (a meaningful
+experiment of tens of minutes per method on 2 cores) and ``paper`` (the paper's scale, for a
+cluster).
+
+A preset is a few shared numbers (seeds, evaluation episodes) and a budget per trained method,
+of the type its registry record names (ifig_bench/methods/budgets.py documents every field).
+Budgets are counted in env steps (one step = 0.1 s of simulated time, TASK_SPEC) and gradient
+updates; measured rates on 2 cores (docs/results/speed.md, and ``run``'s own warm-up): about 170 env
+steps/s with the 48x48 image rendered, about 120 SAC updates/s for a 400-300 MLP, about 9 for
+Pixel Flat's CNN SAC with separate actor and critic CNNs.
+
+The baselines get the same env-step budget as IFIG in every preset (``IFIGBudget.env_steps()``:
+50k in ``quick``, 960k in ``paper``), so Table 1 compares methods at equal experience.
+
+Run directories made before budgets were grouped per method store the preset as one flat dict
+(``gt_flat_steps``, ``controller_updates_per_step``, ...): :func:`upgrade_preset_dict` reads
+those too.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+from ifig_bench.methods import get_method
+from ifig_bench.methods.budgets import GTHierBudget, IFIGBudget, SACBudget, budget_from_dict
+from tasks import spec
+
+
+@dataclass(frozen=True)
+class Preset:
+    """One experiment scale. Every field is recorded in the run's config.json."""
+
+    name: str
+    #: Training seeds when ``--seeds`` is not given.
+    seeds: int
+    #: Evaluation episodes: the first N of the task's fixed evaluation set (TASK_SPEC: all 100).
+    eval_episodes: int
+    #: Evaluation episodes pictured (initial image, decoded latent goals, final image).
+    figure_episodes: int
+    #: Method name -> its budget (a method's record says which name it spends, ``budget_key``).
+    budgets: dict = field(default_factory=dict, hash=False)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def budget(self, method: str):
+        """The budget of ``method`` (None for a reference row, which trains nothing)."""
+        record = get_method(method)
+        if not record.trains:
+            return None
+        try:
+            return self.budgets[record.budget_key]
+        except KeyError:
+            raise ValueError(f"preset {self.name!r} has no budget for {record.budget_key!r}") from None
+
+
+PRESETS: dict[str, Preset] = {
+    # Every phase runs and writes every file; the numbers are no result. The evaluation uses
+    # the first 20 of the 100 fixed episodes (an IFIG episode is 250 rendered steps, about 1.5 s
+    # here, so all 100 on both tasks would alone take 5 minutes).
+    "smoke": Preset(name="smoke", seeds=1, eval_episodes=20, figure_episodes=2, budgets={
+        "pixel-flat": SACBudget(steps=500, learning_starts=100, utd=0.25, buffer_size=500, checkpoint_every=250),
+        "gt-flat": SACBudget(steps=1_000, learning_starts=100, utd=1, buffer_size=1_000, checkpoint_every=500),
+        "gt-hier": GTHierBudget(
+            controller=SACBudget(steps=1_500, learning_starts=100, utd=1, buffer_size=1_500, checkpoint_every=500),
+            high=SACBudget(steps=20, learning_starts=10, utd=2, checkpoint_every=10)),
+        "ifig": IFIGBudget(
+            explore_steps=500, vae_updates=150,
+            controller=SACBudget(steps=500, learning_starts=100, utd=1),
+            skewfit_rounds=2, vae_finetune_updates=20,
+            meta=SACBudget(steps=20, learning_starts=10, utd=2, checkpoint_every=10)),
+    }),
+    # About 15 minutes per task for IFIG on 2 cores: the controller gets 20k steps (Skew-Fit's
+    # pusher needs ~450k for 4 cm puck accuracy, so expect hand reaching, little pushing), the
+    # meta-controller 1,000 decisions (100 episodes), evaluation all 100 episodes.
+    "quick": Preset(name="quick", seeds=1, eval_episodes=spec.EVAL_SET_SIZE, figure_episodes=3, budgets={
+        # Baselines: IFIG's 50k env steps each. Pixel Flat at 0.25 updates per step (12k CNN updates,
+        # ~25 min of updates + ~5 min of rendering): the CNN SAC is the slowest learner here (about 9
+        # updates/s on 2 cores); the ground-truth SACs are cheap and get 1.
+        "pixel-flat": SACBudget(steps=50_000, learning_starts=1_000, utd=0.25, buffer_size=50_000, checkpoint_every=10_000),
+        "gt-flat": SACBudget(steps=50_000, learning_starts=1_000, utd=1, buffer_size=50_000, checkpoint_every=10_000),
+        "gt-hier": GTHierBudget(
+            controller=SACBudget(steps=25_000, learning_starts=1_000, utd=1, buffer_size=25_000, checkpoint_every=5_000),
+            high=SACBudget(steps=1_000, learning_starts=100, utd=4, checkpoint_every=200)),
+        "ifig": IFIGBudget(
+            explore_steps=5_000, vae_updates=3_000,
+            controller=SACBudget(steps=20_000, learning_starts=1_000, utd=1),
+            skewfit_rounds=3, vae_finetune_updates=500,
+            meta=SACBudget(steps=1_000, learning_starts=100, utd=4, checkpoint_every=200)),
+    }),
+    # The paper's scale (Skew-Fit's pusher: ~450k env steps for the controller); for a cluster.
+    "paper": Preset(name="paper", seeds=3, eval_episodes=spec.EVAL_SET_SIZE, figure_episodes=3, budgets={
+        # Baselines: IFIG's 960k env steps each, one update per step; 1M-transition buffers hold a
+        # whole run. Pixel Flat's stores uint8 images twice per transition (SB3's dict buffer keeps obs
+        # and next obs): about 13.9 kB per transition, so 13.9 GB of RAM (and as much disk per checkpoint).
+        "pixel-flat": SACBudget(steps=960_000, learning_starts=10_000, utd=1, buffer_size=1_000_000,
+                                checkpoint_every=50_000),
+        "gt-flat": SACBudget(steps=960_000, learning_starts=10_000, utd=1, buffer_size=1_000_000, checkpoint_every=50_000),
+        "gt-hier": GTHierBudget(
+            controller=SACBudget(steps=460_000, learning_starts=10_000, utd=1, buffer_size=460_000,
+                                 checkpoint_every=50_000),
+            high=SACBudget(steps=20_000, learning_starts=1_000, utd=1, checkpoint_every=1_000)),
+        "ifig": IFIGBudget(
+            explore_steps=10_000, vae_updates=20_000,
+            controller=SACBudget(steps=450_000, learning_starts=10_000, utd=1),
+            skewfit_rounds=15, vae_finetune_updates=1_000,
+            meta=SACBudget(steps=20_000, learning_starts=1_000, utd=1, checkpoint_every=1_000)),
+    }),
+}
+
+DEFAULT_PRESET = "quick"
+
+
+def get_preset(name: str) -> Preset:
+    try:
+        return PRESETS[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown preset {name!r}; allowed: {', '.join(PRESETS)}") from None
+
+
+# -- run directories of the older, flat format ------------------------------------------------
+def _legacy_sac(values: dict, steps: str, learning_starts: str, utd: str, buffer_size: str | None = None,
+                checkpoint_every: str | None = None) -> dict | None:
+    keys = [steps, learning_starts, utd] + [k for k in (buffer_size, checkpoint_every) if k]
+    if not all(k in values for k in keys):
+        return None
+    return {"steps": values[steps], "learning_starts": values[learning_starts], "utd": values[utd],
+            "buffer_size": values[buffer_size] if buffer_size else None,
+            "checkpoint_every": values[checkpoint_every] if checkpoint_every else None}
+
+
+def _legacy_budgets(values: dict) -> dict:
+    """The per-method budgets of a flat preset dict, for the methods whose fields it has."""
+    out = {}
+    for method, prefix in (("pixel-flat", "pixel_flat"), ("gt-flat", "gt_flat")):
+        budget = _legacy_sac(values, f"{prefix}_steps", f"{prefix}_learning_starts", f"{prefix}_utd",
+                             f"{prefix}_buffer_size", f"{prefix}_checkpoint_every")
+        if budget is not None:
+            out[method] = budget
+    controller = _legacy_sac(values, "gt_hier_controller_steps", "gt_hier_controller_learning_starts",
+                             "gt_hier_controller_utd", "gt_hier_controller_buffer_size",
+                             "gt_hier_controller_checkpoint_every")
+    high = _legacy_sac(values, "gt_hier_high_steps", "gt_hier_high_learning_starts", "gt_hier_high_utd",
+                       checkpoint_every="gt_hier_high_checkpoint_every")
+    if controller is not None and high is not None:
+        out["gt-hier"] = {"controller": controller, "high": high}
+    controller = _legacy_sac(values, "controller_steps", "controller_learning_starts", "controller_updates_per_step")
+    meta = _legacy_sac(values, "meta_steps", "meta_learning_starts", "meta_updates_per_step",
+                       checkpoint_every="meta_checkpoint_every")
+    own = ("explore_steps", "vae_updates", "skewfit_rounds", "vae_finetune_updates")
+    if controller is not None and meta is not None and all(k in values for k in own):
+        out["ifig"] = {"explore_steps": values["explore_steps"], "vae_updates": values["vae_updates"],
+                       "controller": controller, "skewfit_rounds": values["skewfit_rounds"],
+                       "vae_finetune_updates": values["vae_finetune_updates"], "meta": meta}
+    return out
+
+
+def upgrade_preset_dict(values: dict) -> dict:
+    """A stored preset (config.json's ``preset``) in today's form: ``name``, ``seeds``,
+    ``eval_episodes``, ``figure_episodes`` (those it has) and ``budgets``. A run made before budgets
+    were grouped per method stored one flat dict: its fields are regrouped."""
+    if "budgets" in values:
+        return dict(values)
+    shared = {k: values[k] for k in ("name", "seeds", "eval_episodes", "figure_episodes") if k in values}
+    return {**shared, "budgets": _legacy_budgets(values)}
+
+
+def preset_from_dict(values: dict) -> Preset:
+    """A Preset from a stored preset of either format (budgets of unknown methods are dropped)."""
+    values = upgrade_preset_dict(values)
+    budgets = {}
+    for name, budget in values.get("budgets", {}).items():
+        try:
+            budget_type = get_method(name).budget_type
+        except ValueError:
+            continue
+        if budget_type is not None:
+            budgets[name] = budget_from_dict(budget_type, budget)
+    return Preset(name=values["name"], seeds=values["seeds"], eval_episodes=values["eval_episodes"],
+                  figure_episodes=values.get("figure_episodes", 3), budgets=budgets)

@@ -1,0 +1,202 @@
+"""The method registry: one :class:`Method` record per method, and everything else reads it.
+
+``run`` and ``sweep`` train and evaluate every method listed here unless ``--method`` picks
+some; ``evaluate`` scores the ones that need no training; tables and plots take their order,
+labels, colours and learning curves from here; the runner's estimate takes the budget and the
+evaluation length. Importing this module imports no torch: trainers are built by their
+factories, on first use.
+
+A trained method's trainer has ``phases`` (names, run in order, each resumable),
+``run_phase(name, ctx)`` (``ctx.budget`` is the preset's budget for the method),
+``make_policy(ctx)`` (the evaluation policy, ``reset``/``act``), ``needs_images`` (whether the
+evaluation env renders), ``plan(budget)`` (env steps and updates per phase by update kind, for
+the estimate), ``hyperparameters()`` (for config.json), ``parameter_counts(task)`` and
+optionally ``figures(ctx, env, policy, episodes)``.
+
+The reference rows need no training: ``oracle`` (scripted pusher on ground truth, the task's
+upper bound on that backend), ``still`` (zero action, the error of doing nothing) and
+``random`` (uniform random actions, seeded). The paper's baselines are "pixel-flat", "gt-flat"
+and "gt-hier".
+
+A variant of a method is one more record: its hyperparameters as overrides of the method's
+config, and the budget it spends, e.g.::
+
+    "gt-flat-400": Method("gt-flat-400", "GT Flat 400-300", "GT Flat with a 400-300 MLP", "tab:olive",
+                          make_trainer=partial(_gt_flat, "gt-flat-400", net_arch=(400, 300)),
+                          budget_type=SACBudget, budget_of="gt-flat", curve=_flat_curve("gt-flat-400")),
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+from ifig_bench.methods.budgets import GTHierBudget, IFIGBudget, SACBudget
+from ifig_bench.methods.reference import OraclePolicy, RandomPolicy, StillPolicy
+
+#: The paper's Figure 5 divides the flat methods' env steps by this.
+FLAT_STEP_DIVISOR = 10
+
+
+@dataclass(frozen=True)
+class CurveSource:
+    """Where a method's top-level learning curve is and how its steps map onto Figure 5's axis."""
+
+    #: ``curves/<name>.csv`` of the run directory
+    name: str
+    #: the column counting the trained policy's steps
+    x_column: str
+    #: Figure 5's x = x_column / x_divisor
+    x_divisor: float = 1.0
+
+
+@dataclass(frozen=True)
+class Method:
+    """One method, everything the runner, sweep, tables and plots need to know of it."""
+
+    #: Its name on the command line and in run directories.
+    name: str
+    #: Its name in figures ("GT Hier.").
+    label: str
+    #: One line: what it is.
+    description: str
+    #: Its matplotlib colour in figures.
+    colour: str
+    #: A trained method: () -> its trainer (see the module docstring).
+    make_trainer: Callable[[], object] | None = None
+    #: A reference row: (task, seed) -> its evaluation policy.
+    make_policy: Callable[[str, int], object] | None = None
+    #: A trained method: the type of its budget in the presets (ifig_bench/methods/budgets.py).
+    budget_type: type | None = None
+    #: The method whose budget it spends in each preset (a variant's base method); itself if None.
+    budget_of: str | None = None
+    #: A trained method: where its top-level learning curve is (Figure 5).
+    curve: CurveSource | None = None
+    #: Its result does not depend on the seed (no training, no randomness): ``sweep`` runs its first
+    #: seed only, and the cross-engine verdict needs one seed per engine.
+    seed_free: bool = False
+    #: Share of the 250 steps an evaluation episode takes on average (the estimate; the Oracle
+    #: succeeds, and so stops, early).
+    eval_step_fraction: float = 1.0
+    #: A picture each run draws into its figures/ that ``plot`` lines up across engines, and its
+    #: caption (IFIG's imagined goals, paper Figure 6).
+    picture: str | None = None
+    picture_caption: str = ""
+
+    def __post_init__(self):
+        if (self.make_trainer is None) == (self.make_policy is None):
+            raise ValueError(f"method {self.name!r}: give make_trainer (trained) or make_policy (reference), one of them")
+        if self.trains and (self.budget_type is None or self.curve is None):
+            raise ValueError(f"trained method {self.name!r} needs a budget_type and a curve")
+
+    @property
+    def trains(self) -> bool:
+        return self.make_trainer is not None
+
+    @property
+    def budget_key(self) -> str:
+        """The key of its budget in ``Preset.budgets``."""
+        return self.budget_of or self.name
+
+    def trainer(self):
+        """Its trainer; a reference row's has no phases and makes its policy."""
+        return self.make_trainer() if self.trains else ReferenceTrainer(self)
+
+    def parameter_counts(self, task: str) -> dict:
+        """Parameters of its networks on ``task`` (none for a reference row)."""
+        return self.trainer().parameter_counts(task)
+
+
+class ReferenceTrainer:
+    """The runner's view of a reference row: nothing to train, a policy to evaluate."""
+
+    phases: tuple[str, ...] = ()
+    needs_images = False
+
+    def __init__(self, method: Method):
+        self.method = method
+        self.name = method.name
+
+    def hyperparameters(self) -> dict:
+        return {}
+
+    def parameter_counts(self, task: str) -> dict:
+        return {}
+
+    def plan(self, budget) -> list[dict]:
+        return []
+
+    def make_policy(self, ctx):
+        return self.method.make_policy(ctx.task, ctx.seed)
+
+
+# -- trainer factories (torch and SB3 are imported only when a method runs) --------------------
+def _pixel_flat(name: str = "pixel-flat", **overrides):
+    from ifig_bench.methods.flat_sac import IMAGE_INSTRUCTION, FlatSACTrainer, PixelFlatConfig
+
+    return FlatSACTrainer(name, IMAGE_INSTRUCTION, PixelFlatConfig(**overrides))
+
+
+def _gt_flat(name: str = "gt-flat", **overrides):
+    from ifig_bench.methods.flat_sac import STATE_INSTRUCTION, FlatSACTrainer, GTFlatConfig
+
+    return FlatSACTrainer(name, STATE_INSTRUCTION, GTFlatConfig(**overrides))
+
+
+def _gt_hier(**overrides):
+    from ifig_bench.methods.gt_hier import GTHierConfig, GTHierTrainer
+
+    return GTHierTrainer(GTHierConfig(**overrides))
+
+
+def _ifig(**overrides):
+    from ifig_bench.methods.ifig import IFIGConfig, IFIGTrainer
+
+    return IFIGTrainer(IFIGConfig(**overrides))
+
+
+def _flat_curve(name: str) -> CurveSource:
+    """A flat SAC's curve: ``curves/<name with _>.csv`` per episode, env steps / 10 on Figure 5."""
+    return CurveSource(name.replace("-", "_"), "env_step", FLAT_STEP_DIVISOR)
+
+
+#: In the paper's Table 1 order: the baselines, IFIG, then the reference rows.
+METHODS: dict[str, Method] = {m.name: m for m in (
+    Method("pixel-flat", "Pixel Flat", "Pixel Flat: SAC from [image; instruction] (CNN 32/64/64 + FC 64-64)",
+           "tab:orange", make_trainer=_pixel_flat, budget_type=SACBudget, curve=_flat_curve("pixel-flat")),
+    Method("gt-flat", "GT Flat", "GT Flat: SAC from ground-truth [state; instruction] (MLP 256)",
+           "tab:green", make_trainer=_gt_flat, budget_type=SACBudget, curve=_flat_curve("gt-flat")),
+    Method("gt-hier", "GT Hier.", "GT Hierarchical: state-goal controller (HER) + high level choosing 6-d goal states",
+           "tab:purple", make_trainer=_gt_hier, budget_type=GTHierBudget, curve=CurveSource("high_level", "decision")),
+    Method("ifig", "IFIG", "IFIG: beta-VAE + Skew-Fit goal-reaching controller + meta-controller imagining latent goals",
+           "tab:blue", make_trainer=_ifig, budget_type=IFIGBudget, curve=CurveSource("meta", "meta_step"),
+           picture="imagined_goals.png", picture_caption="imagined goals"),
+    Method("oracle", "Oracle", "scripted pusher on ground truth (upper bound)", "tab:gray",
+           make_policy=lambda task, seed: OraclePolicy(task), seed_free=True, eval_step_fraction=0.5),
+    Method("still", "Still", "zero action (the error of doing nothing)", "tab:brown",
+           make_policy=lambda task, seed: StillPolicy(), seed_free=True),
+    Method("random", "Random", "uniform random actions, seeded (the level of acting blindly)", "tab:olive",
+           make_policy=lambda task, seed: RandomPolicy(seed)),
+)}
+
+
+def available_methods() -> list[str]:
+    return list(METHODS)
+
+
+def get_method(name: str) -> Method:
+    try:
+        return METHODS[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown method {name!r}; allowed: {', '.join(METHODS)}") from None
+
+
+def order_methods(names) -> list[str]:
+    """``names`` in the registry's order (the paper's Table 1), then any unknown ones by name."""
+    present = set(names)
+    return [m for m in METHODS if m in present] + sorted(present - set(METHODS))
+
+
+def label(name: str) -> str:
+    """A method's figure label (its name when it is not registered)."""
+    return METHODS[name].label if name in METHODS else name

@@ -1,0 +1,254 @@
+"""The paper's flat baselines: SAC straight from an observation to actions, trained on the task
+reward every step, 250-step episodes. One trainer, two observation maps:
+
+* GT Flat (:data:`STATE_INSTRUCTION`): the ground-truth vector [state; L(l)], an MLP, no image
+  rendered. :class:`StateInstructionObservation` is a three-line observation wrapper giving the
+  fixed order [state; L(l)] (gymnasium's FlattenObservation would order the keys alphabetically,
+  [L(l); state]; the explicit order is the one the paper writes).
+* Pixel Flat (:data:`IMAGE_INSTRUCTION`): ``image`` and ``instruction`` (gymnasium's
+  FilterObservation drops the ground-truth state). SB3 does the dict replay buffer with uint8
+  images, the channel-last -> channel-first transpose and the /255 scaling; hand-written is only
+  :class:`PixelInstructionExtractor`, because the spec's CNN (filters 32/64/64, kernels 5/3/3,
+  strides 3/1/1) with the instruction concatenated to the flattened features is none of SB3's
+  built-in extractors (NatureCNN has other layers and a linear layer of its own).
+
+SB3 does the learning; the checkpointed loop is :func:`~ifig_bench.methods.sac.train_sac_phase`.
+Budget: one :class:`~ifig_bench.methods.budgets.SACBudget`. A variant (another net, another
+learning rate) is one config instance and one registry record.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Callable
+
+import gymnasium as gym
+import numpy as np
+import torch
+from gymnasium import spaces
+from gymnasium.wrappers import FilterObservation
+from stable_baselines3 import SAC
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from torch import nn
+
+from ifig_bench.env import STATE_BOUND
+from ifig_bench.methods.budgets import SACBudget
+from ifig_bench.methods.sac import act_deterministic, per_task, sac_counts, sac_policy, train_sac_phase, utd_schedule
+from tasks import spec
+from tasks.instructions import encoding_dim
+
+#: Fixed observations (from fixed reset seeds) on which the policy's change is recorded.
+PROBE_SEEDS = tuple(range(900, 908))
+#: The observation keys Pixel Flat sees.
+KEYS = ("image", "instruction")
+
+
+# -- GT Flat's observation ---------------------------------------------------------------------
+def state_instruction(observation) -> np.ndarray:
+    """[state (6); L(l)] as float32."""
+    return np.concatenate([observation["state"], observation["instruction"]]).astype(np.float32)
+
+
+def state_instruction_space(task: str) -> spaces.Box:
+    n = encoding_dim(task)
+    low = np.concatenate([np.full(6, -STATE_BOUND), np.zeros(n)]).astype(np.float32)
+    high = np.concatenate([np.full(6, STATE_BOUND), np.ones(n)]).astype(np.float32)
+    return spaces.Box(low, high, dtype=np.float32)
+
+
+class StateInstructionObservation(gym.ObservationWrapper):
+    """The env's dict observation as the vector [state; L(l)]."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.observation_space = state_instruction_space(env.unwrapped.task)
+
+    def observation(self, observation):
+        return state_instruction(observation)
+
+
+# -- Pixel Flat's observation ------------------------------------------------------------------
+class PixelInstructionExtractor(BaseFeaturesExtractor):
+    """features = [flatten(CNN(image / 255)); instruction] (SB3 scales and transposes the image)."""
+
+    def __init__(self, observation_space: spaces.Dict, filters=(32, 64, 64), kernels=(5, 3, 3), strides=(3, 1, 1)):
+        image = observation_space["image"]  # channel-first: SB3's VecTransposeImage has run
+        layers, channels = [], image.shape[0]
+        for f, k, s in zip(filters, kernels, strides):
+            layers += [nn.Conv2d(channels, f, kernel_size=k, stride=s), nn.ReLU()]
+            channels = f
+        cnn = nn.Sequential(*layers, nn.Flatten())
+        with torch.no_grad():
+            flat = int(cnn(torch.zeros(1, *image.shape)).shape[1])
+        super().__init__(observation_space, features_dim=flat + observation_space["instruction"].shape[0])
+        self.cnn = cnn
+        self.flat_dim = flat
+
+    def forward(self, observations: dict[str, torch.Tensor]) -> torch.Tensor:
+        return torch.cat([self.cnn(observations["image"]), observations["instruction"]], dim=1)
+
+
+def policy_observation_space(task: str) -> spaces.Dict:
+    """The observation space as SB3's policy sees it (image channel-first)."""
+    cam = spec.CAMERA
+    return spaces.Dict({"image": spaces.Box(0, 255, (3, cam.height, cam.width), np.uint8),
+                        "instruction": spaces.Box(0.0, 1.0, (encoding_dim(task),), np.float32)})
+
+
+def image_and_instruction(observation) -> dict:
+    """What Pixel Flat sees of the raw observation."""
+    return {k: observation[k] for k in KEYS}
+
+
+@dataclass(frozen=True)
+class ObservationMap:
+    """What a flat SAC sees of the env, in training (``wrap``) and in evaluation (``select``)."""
+
+    #: Whether the env renders the image.
+    needs_images: bool
+    #: The training env: the raw env wrapped to give this observation.
+    wrap: Callable[[gym.Env], gym.Env]
+    #: The same observation picked from the raw env's observation, for the evaluation policy.
+    select: Callable[[dict], object]
+    #: The observation space SB3's policy is built on (parameter counts).
+    policy_space: Callable[[str], spaces.Space]
+    #: SB3's policy class name.
+    sb3_policy: str
+    #: How the progress bar describes the phase.
+    describe: str
+    #: The runner's update-rate class of one gradient update (estimates, ifig_bench/experiment/runner.py).
+    update_kind: str
+
+
+STATE_INSTRUCTION = ObservationMap(
+    needs_images=False, wrap=StateInstructionObservation, select=state_instruction,
+    policy_space=state_instruction_space, sb3_policy="MlpPolicy", describe="SAC on ground truth", update_kind="sac_400_300")
+IMAGE_INSTRUCTION = ObservationMap(
+    needs_images=True, wrap=lambda env: FilterObservation(env, list(KEYS)), select=image_and_instruction,
+    policy_space=policy_observation_space, sb3_policy="MultiInputPolicy", describe="SAC from pixels",
+    update_kind="sac_cnn")
+
+
+# -- hyperparameters ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class GTFlatConfig:
+    """GT Flat's hyperparameters: TASK_SPEC "Agents" (the paper's values) unless noted."""
+
+    #: TASK_SPEC: "MLP 256". Read as one hidden layer of 256 units: the spec writes deeper nets
+    #: layer by layer ("400-300", "128-128", "FC 64-64").
+    net_arch: tuple[int, ...] = (256,)
+    #: TASK_SPEC: SAC lr 3e-3 (policy, critics and entropy coefficient).
+    learning_rate: float = 3e-3
+    #: TASK_SPEC: batch 64.
+    batch_size: int = 64
+    #: Discount. Not in the TASK_SPEC for the baselines; IFIG's value, also SB3's default.
+    gamma: float = 0.99
+    #: Target network update rate. Not in the TASK_SPEC for the baselines; IFIG's value, also SB3's default.
+    tau: float = 0.005
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def policy_kwargs(self) -> dict:
+        return {"net_arch": list(self.net_arch)}
+
+
+@dataclass(frozen=True)
+class PixelFlatConfig:
+    """Pixel Flat's hyperparameters: TASK_SPEC "Agents" (the paper's values) unless noted."""
+
+    #: TASK_SPEC: CNN filters 32, 64, 64 (ReLU after each, no padding).
+    filters: tuple[int, ...] = (32, 64, 64)
+    #: TASK_SPEC: CNN kernels 5, 3, 3.
+    kernels: tuple[int, ...] = (5, 3, 3)
+    #: TASK_SPEC: CNN strides 3, 1, 1.
+    strides: tuple[int, ...] = (3, 1, 1)
+    #: TASK_SPEC: instruction concatenated to the flattened features, then FC 64-64.
+    net_arch: tuple[int, ...] = (64, 64)
+    #: TASK_SPEC: SAC lr 3e-4 (policy, critics and entropy coefficient).
+    learning_rate: float = 3e-4
+    #: TASK_SPEC: batch 64.
+    batch_size: int = 64
+    #: Discount. Not in the TASK_SPEC for the baselines; IFIG's value (TASK_SPEC), also SB3's default.
+    gamma: float = 0.99
+    #: Target network update rate. Not in the TASK_SPEC for the baselines; IFIG's value, also SB3's default.
+    tau: float = 0.005
+    #: Separate CNNs for actor and critics (SB3's default). Sharing is faster (13-14 vs 9
+    #: updates/s, measured on 2 cores) but SB3 then trains the shared CNN with the actor's loss only (the
+    #: critics' TD error never reaches it), a weaker pixel learner; the paper says nothing about
+    #: sharing, so we keep each network's own CNN and buy speed with the update-to-data ratio.
+    share_features_extractor: bool = False
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def policy_kwargs(self) -> dict:
+        return {"net_arch": list(self.net_arch), "features_extractor_class": PixelInstructionExtractor,
+                "features_extractor_kwargs": {"filters": self.filters, "kernels": self.kernels, "strides": self.strides},
+                "share_features_extractor": self.share_features_extractor}
+
+
+# -- the trainer -------------------------------------------------------------------------------
+class FlatSACPolicy:
+    """A trained SAC actor acting on the raw env's observation, deterministic (the mean action):
+    ``observe`` picks from the raw observation what the model was trained on."""
+
+    def __init__(self, model: SAC, observe: Callable):
+        self.model, self.observe = model, observe
+
+    def reset(self, observation, info) -> None:
+        pass
+
+    def act(self, observation, info) -> np.ndarray:
+        return act_deterministic(self.model, self.observe(observation))
+
+
+class FlatSACTrainer:
+    """One phase, ``train``: SB3 SAC on ``observation``'s view of the env. The model is
+    ``<name with _>.zip`` and the learning curve ``curves/<name with _>.csv``."""
+
+    phases = ("train",)
+
+    def __init__(self, name: str, observation: ObservationMap, config):
+        self.name, self.observation, self.config = name, observation, config
+        self.curve_name = name.replace("-", "_")
+        self.model_file = f"{self.curve_name}.zip"
+        self.needs_images = observation.needs_images
+
+    def policy_kwargs(self) -> dict:
+        return self.config.policy_kwargs()
+
+    def parameter_counts(self, task: str) -> dict:
+        policy = sac_policy(self.observation.policy_space(task), spaces.Box(-1.0, 1.0, (spec.ACTION_DIM,), np.float32),
+                            self.policy_kwargs(), multi_input=self.observation.sb3_policy == "MultiInputPolicy")
+        return sac_counts(policy)
+
+    def hyperparameters(self) -> dict:
+        return {**self.config.to_dict(), "parameter_counts": per_task(self.parameter_counts)}
+
+    def plan(self, budget: SACBudget) -> list[dict]:
+        return [{"phase": "train", "env_steps": budget.steps, "updates": {self.observation.update_kind: budget.updates()}}]
+
+    def run_phase(self, phase: str, ctx) -> None:
+        c, b = self.config, ctx.budget
+        torch.manual_seed(ctx.seed)
+        env = self.observation.wrap(ctx.make_env(include_image=self.observation.needs_images))
+        probe = [env.reset(seed=s)[0] for s in PROBE_SEEDS]
+        train_freq, gradient_steps = utd_schedule(b.utd)
+
+        def build() -> SAC:
+            return SAC(self.observation.sb3_policy, env, learning_rate=c.learning_rate, buffer_size=b.replay_capacity,
+                       learning_starts=b.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
+                       train_freq=train_freq, gradient_steps=gradient_steps, policy_kwargs=self.policy_kwargs(),
+                       seed=ctx.seed, device="cpu", verbose=0)
+
+        train_sac_phase(ctx, env=env, build=build, total_steps=b.steps, checkpoint_every=b.checkpoint_every,
+                        model_file=self.model_file, curve=self.curve_name,
+                        desc=f"{self.name} ({self.observation.describe})", probe=probe)
+        env.close()
+
+    def load_model(self, ctx) -> SAC:
+        return SAC.load(ctx.output("train") / self.model_file, device="cpu", custom_objects={"buffer_size": 1})
+
+    def make_policy(self, ctx) -> FlatSACPolicy:
+        return FlatSACPolicy(self.load_model(ctx), self.observation.select)

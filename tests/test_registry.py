@@ -1,0 +1,151 @@
+"""The method registry and the presets: every record has what tables, plots, the runner and sweep
+need; the Random reference row; presets give every trained method a budget of its type; a
+config.json of the older flat format still loads (the shim)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import fields
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from ifig_bench.cli import main
+from ifig_bench.env import ENV_ID
+from ifig_bench.experiment.presets import PRESETS, get_preset, preset_from_dict, upgrade_preset_dict
+from ifig_bench.experiment.runner import RunConfig, check_compatible, estimate_seconds
+from ifig_bench.experiment.sweep import Grid
+from ifig_bench.methods import METHODS, Method, get_method
+from ifig_bench.methods.budgets import SACBudget
+from ifig_bench.methods.reference import RandomPolicy
+from tasks.evaluation_set import evaluation_set
+
+#: A config.json as runs made before budgets were grouped per method wrote it (a smoke GT Flat run
+#: on MuJoCo; versions and the engine description left out).
+OLD_CONFIG = Path(__file__).parent / "data" / "old_format_config.json"
+RATES = {"image": 100.0, "state": 400.0}
+
+
+@pytest.mark.parametrize("name", list(METHODS))
+def test_every_record_has_what_its_readers_need(name, tmp_path):
+    method = get_method(name)
+    assert method.name == name and method.label and method.description and method.colour.startswith("tab:")
+    trainer = method.trainer()
+    json.dumps(trainer.hyperparameters())  # config.json
+    assert isinstance(trainer.needs_images, bool)
+    for preset in PRESETS.values():
+        config = RunConfig("single", "mujoco", name, 0, preset, tmp_path)
+        assert estimate_seconds(config, RATES) > 0  # the runner's estimate
+        budget = preset.budget(name)
+        if method.trains:
+            assert isinstance(budget, method.budget_type), (preset.name, name)
+            assert trainer.plan(budget) and [p["phase"] for p in trainer.plan(budget)] == list(trainer.phases)
+        else:
+            assert budget is None and trainer.phases == () and trainer.plan(budget) == []
+    if method.trains:  # the plots' learning curve and the parameter count of config.json
+        assert method.curve is not None and method.curve.name and method.curve.x_column
+        assert method.parameter_counts("multi")["trained_total"] > 0
+    else:  # evaluate, and the runner, make its policy from the record
+        policy = method.make_policy("multi", 0)
+        env = gym.make(ENV_ID, task="multi", backend="mujoco", include_image=False)
+        try:
+            observation, info = env.reset(options=evaluation_set("multi")[0].reset_options())
+            policy.reset(observation, info)
+            action = policy.act(observation, info)
+            assert action.shape == (2,) and env.action_space.contains(action)
+        finally:
+            env.close()
+    # sweep: a seed-free method runs its first seed only, every other method all of them
+    grid = Grid(["mujoco"], ["single"], [name], [0, 1, 2], "smoke", tmp_path)
+    assert [c.seed for c in grid.cells()] == ([0] if method.seed_free else [0, 1, 2])
+
+
+def test_a_record_must_be_trained_or_a_reference_with_what_that_needs():
+    with pytest.raises(ValueError, match="one of them"):
+        Method("x", "X", "x", "tab:red")
+    with pytest.raises(ValueError, match="budget_type and a curve"):
+        Method("x", "X", "x", "tab:red", make_trainer=lambda: None)
+
+
+def test_random_is_uniform_seeded_per_episode_and_resumable():
+    episodes = evaluation_set("single")[:2]
+    infos = [{"instruction": e.instruction.text, "goals": {"blue": [0.1 * k, 0.6]}} for k, e in enumerate(episodes)]
+
+    def actions(seed, info, n=200):
+        policy = RandomPolicy(seed)
+        policy.reset({}, info)
+        return np.stack([policy.act({}, info) for _ in range(n)])
+
+    first = actions(0, infos[0])
+    assert first.dtype == np.float32 and first.min() >= -1 and first.max() <= 1 and first.std() > 0.5
+    np.testing.assert_array_equal(first, actions(0, infos[0]))  # the same episode, the same actions
+    assert not np.array_equal(first, actions(1, infos[0]))  # the seed matters
+    assert not np.array_equal(first, actions(0, infos[1]))  # so does the episode
+    # a policy that ran another episode first acts the same (a resumed evaluation)
+    policy = RandomPolicy(0)
+    policy.reset({}, infos[1])
+    policy.act({}, infos[1])
+    policy.reset({}, infos[0])
+    np.testing.assert_array_equal(np.stack([policy.act({}, infos[0]) for _ in range(200)]), first)
+
+
+def test_random_appears_in_evaluate(capsys):
+    assert main(["evaluate", "--backend", "mujoco", "--task", "single", "--method", "random", "--seed", "3",
+                 "--episodes", "2", "--json", "--no-progress"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["method"] == "random" and result["episodes"] == 2 and np.isfinite(result["error_cm"])
+
+
+# -- presets and the shim for older run directories ---------------------------------------------
+
+def test_presets_give_each_sac_phase_one_budget_type_and_the_baselines_ifigs_env_steps():
+    for preset in PRESETS.values():
+        b = preset.budgets
+        for sac in (b["pixel-flat"], b["gt-flat"], b["gt-hier"].controller, b["gt-hier"].high, b["ifig"].controller,
+                    b["ifig"].meta):
+            assert isinstance(sac, SACBudget) and sac.steps > sac.learning_starts >= 0
+        if preset.name != "smoke":
+            assert b["pixel-flat"].steps == b["gt-flat"].steps == b["ifig"].env_steps()
+    assert [f.name for f in fields(PRESETS["quick"])] == ["name", "seeds", "eval_episodes", "figure_episodes", "budgets"]
+
+
+def test_a_preset_survives_its_config_json_round_trip():
+    for preset in PRESETS.values():
+        assert preset_from_dict(json.loads(json.dumps(preset.to_dict()))) == preset
+
+
+def test_an_old_flat_config_json_loads_as_todays_preset(tmp_path):
+    stored = json.loads(OLD_CONFIG.read_text())
+    assert "gt_flat_steps" in stored["preset"] and "budgets" not in stored["preset"]
+    assert preset_from_dict(stored["preset"]) == get_preset("smoke")
+    upgraded = upgrade_preset_dict(stored["preset"])
+    assert upgraded["budgets"]["gt-hier"]["high"] == {"steps": 20, "learning_starts": 10, "utd": 2, "buffer_size": None,
+                                                      "checkpoint_every": 10}
+    # an old run is the same run to the runner: it may be skipped or resumed with today's smoke preset ...
+    config = RunConfig("single", "mujoco", "gt-flat", 0, get_preset("smoke"), tmp_path)
+    check_compatible(stored, config, get_method("gt-flat").trainer())
+    # ... and not with another one
+    with pytest.raises(ValueError, match="started with preset 'smoke'"):
+        check_compatible(stored, RunConfig("single", "mujoco", "gt-flat", 0, get_preset("quick"), tmp_path),
+                         get_method("gt-flat").trainer())
+
+
+def test_an_old_flat_preset_missing_a_newer_methods_fields_keeps_what_it_has():
+    stored = json.loads(OLD_CONFIG.read_text())["preset"]
+    older = {k: v for k, v in stored.items() if not k.startswith("gt_hier_")}
+    budgets = upgrade_preset_dict(older)["budgets"]
+    assert "gt-hier" not in budgets and set(budgets) == {"pixel-flat", "gt-flat", "ifig"}
+
+
+def test_table_reads_a_runs_directory_of_the_old_format(tmp_path, capsys):
+    run = tmp_path / "runs" / "single" / "mujoco" / "gt-flat" / "seed0"
+    run.mkdir(parents=True)
+    (run / "config.json").write_text(OLD_CONFIG.read_text())
+    (run / "status.json").write_text(json.dumps({"state": "done"}))
+    (run / "metrics.json").write_text(json.dumps({"episodes": 20, "error_cm": 9.5, "success_rate": 5.0,
+                                                  "physics_faults": 0, "train_wall_s": 1.0, "total_wall_s": 2.0}))
+    assert main(["table", "--runs-dir", str(tmp_path / "runs"), "--preset", "smoke"]) == 0
+    out = capsys.readouterr().out
+    assert "gt-flat" in out and "9.50" in out
