@@ -9,6 +9,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from tasks.evaluation_set import EvaluationEpisode, evaluation_set
+from tasks.instructions import FAMILIES, parse_instruction
 from tasks.scoring import error_cm
 
 
@@ -33,6 +34,20 @@ class EpisodeRecord:
     final_distances: dict[str, float]
 
 
+def family_scores(task: str, episodes: Iterable[tuple[str, float, bool]]) -> dict[str, dict]:
+    """Error (cm), success (%) and episode count per instruction family (tasks.instructions.FAMILIES)
+    of ``(instruction, error_cm, success)`` episodes, for the families that occur: what a method
+    learnt, not only how much."""
+    episodes = list(episodes)
+    out = {}
+    for family in FAMILIES:
+        chosen = [(e, bool(s)) for i, e, s in episodes if parse_instruction(i, task).family == family]
+        if chosen:
+            out[family] = {"episodes": len(chosen), "error_cm": float(np.mean([e for e, _ in chosen])),
+                           "success_rate": 100.0 * float(np.mean([s for _, s in chosen]))}
+    return out
+
+
 @dataclass
 class EvaluationResult:
     task: str
@@ -54,6 +69,10 @@ class EvaluationResult:
     def physics_faults(self) -> int:
         return int(sum(e.physics_fault for e in self.episodes))
 
+    def per_family(self) -> dict[str, dict]:
+        """:func:`family_scores` of the episodes."""
+        return family_scores(self.task, [(e.instruction, e.error_cm, e.success) for e in self.episodes])
+
     def summary(self) -> dict:
         return {
             "task": self.task,
@@ -63,6 +82,7 @@ class EvaluationResult:
             "error_cm": self.error_cm,
             "success_rate": self.success_rate,
             "physics_faults": self.physics_faults,
+            "per_family": self.per_family(),
         }
 
     def to_dict(self) -> dict:

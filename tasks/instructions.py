@@ -32,6 +32,10 @@ DIRECTIONS: dict[str, tuple[float, float]] = {
     "WEST": (-1.0, 0.0),
 }
 RELATIONS = tuple(DIRECTIONS) + ("ON", "NEAR", "AWAY")
+#: Instruction families, for reporting what a method learnt (``Instruction.family``): ARM ... SELF;
+#: a puck relative to its own start (BLUE NORTH SELF); a puck relative to another object (BLUE ON
+#: LANDMARK, GREEN NEAR BLUE).
+FAMILIES = ("arm", "puck-self", "puck-relative")
 #: Token -> scene object name.
 ENTITY_OBJECT = {"BLUE": "blue", "GREEN": "green", "LANDMARK": "landmark", "ARM": "hand"}
 
@@ -56,6 +60,14 @@ class Instruction:
     def moved_object(self) -> str:
         """Scene object the instruction moves ("hand" for ARM)."""
         return ENTITY_OBJECT[self.entity]
+
+    @property
+    def family(self) -> str:
+        """Which of :data:`FAMILIES` the instruction belongs to: the arm's own move, a puck moved
+        relative to its own start, or a puck placed relative to another object."""
+        if self.entity == "ARM":
+            return "arm"
+        return "puck-self" if self.reference == "SELF" else "puck-relative"
 
     @property
     def reference_object(self) -> str | None:

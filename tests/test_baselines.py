@@ -22,7 +22,10 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import DictReplayBuffer
 
 from backends.registry import available_backends
-from ifig_bench.methods.gt_hier import StateGoalEnv, state_goal_box
+from ifig_bench.methods.gt_hier import (CONTROLLER_EVAL_GOALS, HAND_BEHIND_PUCK, StateGoalEnv, controller_goal_set,
+                                        reachable_goal)
+from ifig_bench.methods.state_coordinates import SCALE, movable_box, movable_indices, movable_objects, normalise
+from tasks.layout import sample_layout
 from ifig_bench.methods.flat_sac import policy_observation_space
 from ifig_bench.methods.ifig import ifig_counts
 from ifig_bench.methods.budgets import GTHierBudget, SACBudget
@@ -216,12 +219,11 @@ def test_utd_schedule():
             utd_schedule(budget.utd)
 
 
-def test_state_goal_env_rewards_distance_to_the_goal_state_and_resets_every_ten_paths():
+def test_state_goal_env_rewards_distance_to_the_goal_and_resets_every_ten_paths():
     base = gym.make(ENV_ID, task="multi", backend="mujoco", include_image=False)
     env = StateGoalEnv(base, seed=0, path_length=5, paths_per_reset=2)
-    low, high = state_goal_box("multi")
     obs, _ = env.reset()
-    assert np.all(obs["desired_goal"] >= low) and np.all(obs["desired_goal"] <= high)
+    assert obs["observation"].shape == (6,) and obs["desired_goal"].shape == (6,)  # hand, blue, green
     layouts = []
     for path in range(4):
         layouts.append(base.unwrapped.layout)
@@ -229,11 +231,59 @@ def test_state_goal_env_rewards_distance_to_the_goal_state_and_resets_every_ten_
             obs, r, terminated, truncated, info = env.step(np.array([0.5, -0.5], np.float32))
             assert not terminated and truncated == (t == 4)
             assert np.isclose(r, -np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"]), atol=1e-5)
+            np.testing.assert_allclose(obs["achieved_goal"], normalise(base.unwrapped.backend.state().vector("multi")),
+                                       atol=1e-5)
         obs, _ = env.reset()
     assert layouts[0] is layouts[1] and layouts[1] is not layouts[2] and layouts[2] is layouts[3]
     batch = env.compute_reward(np.zeros((3, 6)), np.ones((3, 6)), [{}] * 3)
     np.testing.assert_allclose(batch, -np.sqrt(6), rtol=1e-6)
     env.close()
+
+
+def test_the_landmark_is_in_no_goal_and_controller_goals_move_one_object_a_reachable_distance():
+    assert movable_objects("single") == ("hand", "blue") and list(movable_indices("single")) == [0, 1, 2, 3]
+    assert movable_objects("multi") == ("hand", "blue", "green") and list(movable_indices("multi")) == [0, 1, 2, 3, 4, 5]
+    rng = np.random.default_rng(0)
+    low, high = movable_box("multi")
+    for _ in range(200):
+        state = sample_layout("multi", rng).state_vector()
+        goal = reachable_goal(state, "multi", rng, 0.15)
+        assert np.all(goal >= low - 1e-9) and np.all(goal <= high + 1e-9)
+        moved = np.linalg.norm(goal.reshape(3, 2) - state.reshape(3, 2), axis=1)
+        pucks_moved = moved[1:] > 1e-9
+        assert pucks_moved.sum() <= 1  # at most one puck moves; the other stays
+        if pucks_moved.any():
+            puck = 1 + int(np.argmax(pucks_moved))
+            assert moved[puck] <= 0.15 + 1e-9
+            # the hand's goal is just behind the puck's goal, along the push
+            push = goal.reshape(3, 2)[puck] - state.reshape(3, 2)[puck]
+            behind = goal.reshape(3, 2)[puck] - HAND_BEHIND_PUCK * push / np.linalg.norm(push)
+            assert np.allclose(goal[:2], np.clip(behind, low[:2], high[:2]))
+        else:
+            assert moved[0] <= 0.15 + 1e-9
+
+
+def test_relative_goals_zero_action_means_stay_and_steps_are_bounded():
+    trainer = get_method("gt-hier").trainer()
+    goal_map = trainer.goal_map("single")
+    state = sample_layout("single", np.random.default_rng(3)).state_vector()
+    code = normalise(state)
+    assert goal_map.action_space.shape == (4,)  # hand and blue; the landmark is left out
+    np.testing.assert_allclose(goal_map(code, np.zeros(4)), code[:4], atol=1e-6)
+    step = goal_map(code, np.array([1.0, 0.0, 0.0, -1.0])) - code[:4]
+    cap = trainer.config.high_goal_step / SCALE
+    low, high = normalise(movable_box("single")[0]), normalise(movable_box("single")[1])
+    np.testing.assert_allclose(step, np.clip(code[:4] + [cap, 0, 0, -cap], low, high) - code[:4], atol=1e-5)
+    assert np.all(goal_map(code, 50 * np.ones(4)) <= high + 1e-6)  # actions are clipped to [-1, 1], goals to the box
+
+
+def test_controller_goal_set_is_fixed_and_reproducible():
+    first, second = controller_goal_set("multi"), controller_goal_set("multi")
+    assert len(first) == CONTROLLER_EVAL_GOALS
+    assert [g.entity for g in first[:3]] == ["hand", "blue", "green"]
+    for a, b in zip(first, second):
+        assert a.layout == b.layout and a.entity == b.entity and np.array_equal(a.goal, b.goal)
+    assert controller_goal_set("single")[0].layout.task == "single"
 
 
 # -- kill -9 and resume -------------------------------------------------------------------------

@@ -123,9 +123,14 @@ def test_an_old_flat_config_json_loads_as_todays_preset(tmp_path):
     upgraded = upgrade_preset_dict(stored["preset"])
     assert upgraded["budgets"]["gt-hier"]["high"] == {"steps": 20, "learning_starts": 10, "utd": 2, "buffer_size": None,
                                                       "checkpoint_every": 10}
-    # an old run is the same run to the runner: it may be skipped or resumed with today's smoke preset ...
+    # an old run of today's settings is the same run to the runner: it may be skipped or resumed
+    # with today's smoke preset ...
     config = RunConfig("single", "mujoco", "gt-flat", 0, get_preset("smoke"), tmp_path)
-    check_compatible(stored, config, get_method("gt-flat").trainer())
+    trainer = get_method("gt-flat").trainer()
+    with pytest.raises(ValueError, match="other gt-flat hyperparameters"):  # (the stored ones are older)
+        check_compatible(stored, config, trainer)
+    stored["hyperparameters"] = json.loads(json.dumps(trainer.hyperparameters()))
+    check_compatible(stored, config, trainer)
     # ... and not with another one
     with pytest.raises(ValueError, match="started with preset 'smoke'"):
         check_compatible(stored, RunConfig("single", "mujoco", "gt-flat", 0, get_preset("quick"), tmp_path),

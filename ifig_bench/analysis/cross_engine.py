@@ -24,6 +24,7 @@ import pandas as pd
 from scipy import stats
 
 from ifig_bench.methods import METHODS, order_methods
+from tasks.instructions import FAMILIES
 
 #: The two Table 1 metrics, with their units in the tables.
 METRICS = {"error_cm": "cm", "success_rate": "%"}
@@ -97,6 +98,26 @@ def bootstrap_interval(values) -> tuple[float, float] | None:
                                  confidence_level=BOOTSTRAP_CONFIDENCE, method="BCa",
                                  rng=np.random.default_rng(BOOTSTRAP_RNG_SEED))
     return float(result.confidence_interval.low), float(result.confidence_interval.high)
+
+
+def summarise_families(runs: pd.DataFrame) -> pd.DataFrame:
+    """One row per (backend, task, method, instruction family) over the finished runs: mean and
+    sample std over seeds of the family's error (cm) and success (%) (collect_runs' ``<family>:``
+    columns). A method that beats Still overall by solving only the ARM instructions shows it here."""
+    check_single_preset(runs)
+    rows = []
+    for (backend, task, method), group in finished(runs).groupby(["backend", "task", "method"], sort=True):
+        for family in FAMILIES:
+            errors = group[f"{family}:error_cm"].dropna().to_numpy(dtype=np.float64)
+            if not len(errors):
+                continue
+            successes = group[f"{family}:success_rate"].dropna().to_numpy(dtype=np.float64)
+            rows.append({"backend": backend, "task": task, "method": method, "family": family, "n": len(errors),
+                         "error_cm_mean": float(errors.mean()), "error_cm_std": _seed_std(errors),
+                         "success_rate_mean": float(successes.mean()), "success_rate_std": _seed_std(successes)})
+    columns = ["backend", "task", "method", "family", "n", "error_cm_mean", "error_cm_std", "success_rate_mean",
+               "success_rate_std"]
+    return pd.DataFrame(rows, columns=columns)
 
 
 def _seed_std(values: np.ndarray) -> float:

@@ -39,7 +39,8 @@ from backends.registry import available_backends  # noqa: E402
 from ifig_bench.methods import FLAT_STEP_DIVISOR, METHODS, order_methods  # noqa: E402
 from ifig_bench.methods import label as method_label  # noqa: E402
 from ifig_bench.experiment.presets import PRESETS  # noqa: E402
-from ifig_bench.analysis.results import collect_existing_runs, read_curve  # noqa: E402
+from ifig_bench.analysis.results import (base_method, collect_existing_runs, read_curve,  # noqa: E402
+                                         separate_configurations)
 from ifig_bench.files import atomic_write_via  # noqa: E402
 from ifig_bench.experiment.run_dir import FIGURES_DIR  # noqa: E402
 
@@ -73,7 +74,7 @@ def engine_order(backends) -> list[str]:
 def learning_curve(run_path, method: str) -> pd.DataFrame:
     """One row per training episode of the run's top-level policy: ``x`` (Figure 5's training
     steps) and ``cumulative_distance`` (-episode_return, m); empty when nothing was logged."""
-    source = METHODS[method].curve
+    source = METHODS[base_method(method)].curve
     raw = read_curve(run_path, source.name)
     if raw.empty:
         return pd.DataFrame({"x": [], "cumulative_distance": []})
@@ -130,7 +131,7 @@ def gather_learning_curves(task_runs: pd.DataFrame) -> tuple[list[MethodCurve], 
     method that has logged episodes, finished or not (unfinished ones are noted), grouped by
     (engine, method). Returns the lines and notes on what was left out or cut short."""
     lines, notes = [], []
-    trained = task_runs[task_runs["method"].isin([m.name for m in METHODS.values() if m.curve is not None])]
+    trained = task_runs[task_runs["method"].map(base_method).isin([m.name for m in METHODS.values() if m.curve is not None])]
     for (backend, method), group in trained.groupby(["backend", "method"]):
         curves, seeds, unfinished = [], [], []
         for run in group.sort_values("seed").itertuples():
@@ -242,7 +243,7 @@ def draw_learning_curves(lines: list[MethodCurve], engines: list[str], title: st
         on_engine = {line.method: line for line in lines if line.backend == engine}
         for method in method_order(on_engine):
             line = on_engine[method]
-            colour = METHODS[method].colour if method in METHODS else None
+            colour = METHODS[base_method(method)].colour if base_method(method) in METHODS else None
             ax.plot(line.summary["x"], line.summary["mean"], color=colour, label=line.label,
                     linestyle="--" if line.unfinished_seeds else "-")
             if len(line.seeds) > 1:
@@ -332,6 +333,7 @@ def plot_runs(runs_dir, output, preset: str | None = None, tasks=("single", "mul
     runs_dir = Path(runs_dir)
     runs = collect_existing_runs(runs_dir)
     runs, preset = select_preset(runs, runs_dir, preset)
+    runs, configuration_notes = separate_configurations(runs)
     output = Path(output)
     try:
         output.mkdir(parents=True, exist_ok=True)
@@ -339,7 +341,7 @@ def plot_runs(runs_dir, output, preset: str | None = None, tasks=("single", "mul
         raise ValueError(f"cannot create the output folder {str(output)!r} ({exc.strerror or exc})") from None
     engines = engine_order(runs["backend"])
     seeds = expected_seeds(runs, preset)
-    report = PlotReport()
+    report = PlotReport(notes=list(configuration_notes))
     for task in tasks:
         task_runs = runs[runs["task"] == task]
         if task_runs.empty:

@@ -13,14 +13,21 @@ from pathlib import Path
 
 import pandas as pd
 
-from ifig_bench.experiment.run_dir import (CONFIG_FILE, METRICS_FILE, STATUS_FILE, TIMINGS_FILE, curve_path,
+from ifig_bench.evaluation import family_scores
+from ifig_bench.experiment.run_dir import (CONFIG_FILE, EVALUATION_FILE, METRICS_FILE, STATUS_FILE, TIMINGS_FILE, curve_path,
                                            iter_run_dirs)
+from ifig_bench.experiment.fingerprint import fingerprint_of_config
 from ifig_bench.experiment.transfer import TRANSFER_DIR
-from ifig_bench.files import read_json
+from ifig_bench.files import read_csv, read_json
+from tasks.instructions import FAMILIES
 
 #: Columns of :func:`collect_runs`.
-RUN_COLUMNS = ["task", "backend", "method", "seed", "state", "preset", "eval_episodes", "episodes", "error_cm",
+RUN_COLUMNS = ["task", "backend", "method", "seed", "state", "preset", "fingerprint", "eval_episodes", "episodes", "error_cm",
                "success_rate", "physics_faults", "train_wall_s", "total_wall_s", "env_steps", "error", "path"]
+#: Per instruction family (tasks.instructions.FAMILIES), columns ``<family>:error_cm`` and
+#: ``<family>:success_rate`` of :func:`collect_runs` (NaN where the family did not occur).
+FAMILY_COLUMNS = [f"{family}:{metric}" for family in FAMILIES for metric in ("error_cm", "success_rate")]
+RUN_COLUMNS += FAMILY_COLUMNS
 #: Columns of :func:`collect_phase_timings`.
 PHASE_COLUMNS = ["task", "backend", "method", "seed", "phase", "wall_s", "env_steps", "physics_s", "render_s",
                  "learning_s"]
@@ -55,17 +62,56 @@ def collect_runs(runs_dir, preset: str | None = None) -> pd.DataFrame:
         task, backend, method = folder.parts[-4], folder.parts[-3], folder.parts[-2]
         row = {"task": config.get("task", task), "backend": config.get("backend", backend),
                "method": config.get("method", method), "seed": config.get("seed", _seed_of(folder)),
-               "state": state, "preset": run_preset, "eval_episodes": config.get("preset", {}).get("eval_episodes"),
+               "state": state, "preset": run_preset, "fingerprint": fingerprint_of_config(config), "eval_episodes": config.get("preset", {}).get("eval_episodes"),
                "error": status.get("error"), "path": str(folder),
                "env_steps": sum(int(t.get("env_steps", 0)) for k, t in timings.items() if k != "evaluate")}
         if state == "done":
             row.update({k: metrics.get(k) for k in ("episodes", "error_cm", "success_rate", "physics_faults",
                                                      "train_wall_s", "total_wall_s")})
+            row.update(_family_columns(folder, row["task"], metrics))
         rows.append(row)
     frame = pd.DataFrame(rows, columns=RUN_COLUMNS)
-    for column in ("error_cm", "success_rate", "train_wall_s", "total_wall_s"):
+    for column in ("error_cm", "success_rate", "train_wall_s", "total_wall_s", *FAMILY_COLUMNS):
         frame[column] = frame[column].astype(float)
     return frame
+
+
+#: Joins a method's name and a fingerprint prefix where one method has runs of several configurations.
+CONFIGURATION_SEPARATOR = "@"
+
+
+def base_method(name: str) -> str:
+    """The registry name of a (possibly configuration-labelled, ``gt-flat@1a2b3c``) method."""
+    return str(name).split(CONFIGURATION_SEPARATOR)[0]
+
+
+def separate_configurations(runs: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
+    """Runs of one method made with different configurations (fingerprints) are never averaged:
+    where a method has several, each configuration becomes its own row, ``<method>@<fingerprint
+    prefix>``. Returns the relabelled runs and one line per split method saying so. Runs of one
+    configuration keep their method's name."""
+    runs = runs.copy()
+    notes = []
+    for method, group in runs.groupby("method", sort=True):
+        prints = group["fingerprint"].fillna("unknown")
+        if prints.nunique() <= 1:
+            continue
+        counts = prints.value_counts()
+        runs.loc[group.index, "method"] = [f"{method}{CONFIGURATION_SEPARATOR}{str(p)[:6]}" for p in prints]
+        notes.append(f"{method}: runs of {len(counts)} configurations are kept apart, never averaged "
+                     f"(fingerprint: runs) " + ", ".join(f"{str(p)[:6]}: {n}" for p, n in counts.items()))
+    return runs, notes
+
+
+def _family_columns(folder: Path, task: str, metrics: dict) -> dict:
+    """A finished run's per-family scores: from metrics.json, or for runs made before it stored
+    them, from its evaluation.csv (every episode's instruction, error and success)."""
+    families = metrics.get("per_family")
+    if families is None:
+        rows = read_csv(folder / EVALUATION_FILE)
+        families = family_scores(task, [(r["instruction"], float(r["error_cm"]), bool(int(r["success"]))) for r in rows])
+    return {f"{family}:{metric}": scores[metric] for family, scores in families.items()
+            for metric in ("error_cm", "success_rate")}
 
 
 def collect_existing_runs(runs_dir, preset: str | None = None) -> pd.DataFrame:

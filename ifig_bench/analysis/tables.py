@@ -22,8 +22,9 @@ from rich.table import Table
 
 from ifig_bench.analysis import cross_engine
 from ifig_bench.methods import METHODS
+from tasks.instructions import FAMILIES
 from ifig_bench.analysis.results import (collect_existing_runs, collect_image_agreement, collect_phase_timings, collect_runs,
-                                collect_sweeps, collect_transfers)
+                                         collect_sweeps, collect_transfers, separate_configurations)
 
 #: Row order: the registry's (the paper's models first, then the reference rows).
 ROW_ORDER = tuple(METHODS)
@@ -102,7 +103,7 @@ def table_1_frame(summary: pd.DataFrame, backend: str) -> pd.DataFrame:
 
 def table_1(runs_dir, backend: str, methods=None, preset: str | None = None) -> Table | None:
     """A rich Table in the paper's Table 1 shape for ``backend`` (None when there are no results)."""
-    runs = collect_runs(runs_dir, preset)
+    runs, _ = separate_configurations(collect_runs(runs_dir, preset))
     runs = runs[runs["backend"] == backend]
     if methods is not None:
         runs = runs[runs["method"].isin(list(methods))]
@@ -164,6 +165,31 @@ def _table_1_sections(summary: pd.DataFrame) -> list[Section]:
         note = f"{TABLE_1_CAPTION}; {', '.join(map(str, episodes))} evaluation episodes."
         sections.append(Section(f"Table 1 on {backend}", table_1_frame(summary, backend), data, note))
     return sections
+
+
+def _family_section(families: pd.DataFrame) -> Section:
+    """Error and success per instruction family, engines side by side: what each method learnt."""
+    rows = []
+    engines = sorted(families["backend"].unique())
+    for task in _ordered(families["task"], TASK_ORDER):
+        for method in _ordered(families.loc[families["task"] == task, "method"]):
+            for family in FAMILIES:
+                chosen = families[(families["task"] == task) & (families["method"] == method) & (families["family"] == family)]
+                if chosen.empty:
+                    continue
+                row = {"task": task, "method": method, "family": family}
+                for engine in engines:
+                    match = chosen[chosen["backend"] == engine]
+                    if match.empty:
+                        row[engine] = "-"
+                        continue
+                    m = match.iloc[0]
+                    spread = (f" +- {m.error_cm_std:.2f}", f" +- {m.success_rate_std:.1f}") if m.n > 1 else ("", "")
+                    row[engine] = f"{m.error_cm_mean:.2f}{spread[0]} cm / {m.success_rate_mean:.1f}{spread[1]} %"
+                rows.append(row)
+    return Section("Per instruction family (error / success, mean +- std over seeds)", pd.DataFrame(rows), families,
+                   "arm: ARM <dir> SELF; puck-self: a puck moved relative to its own start; puck-relative: a puck "
+                   "placed relative to another object. Every other puck is scored too (its goal: stay).")
 
 
 def _timing_sections(runs: pd.DataFrame, phases: pd.DataFrame) -> list[Section]:
@@ -307,15 +333,16 @@ def build_report(runs_dir, preset: str | None = None) -> list[Report]:
     chosen = [preset] if preset is not None else present
     reports = []
     for name in chosen:
-        runs = collect_runs(runs_dir, name)
+        runs, configuration_notes = separate_configurations(collect_runs(runs_dir, name))
         summary = cross_engine.summarise(runs)
-        header = _header(runs, name, runs_dir)
+        header = _header(runs, name, runs_dir) + configuration_notes
         if preset is None and len(present) > 1:
             header.insert(0, f"several presets present ({', '.join(present)}): one report each, never averaged "
                              f"together; pick one with --preset")
         report = Report(header)
         if not summary.empty:
             report.sections += _table_1_sections(summary)
+            report.sections.append(_family_section(cross_engine.summarise_families(runs)))
             report.sections.append(_verdict_section(summary))
             report.sections.append(_rank_section(summary))
             report.sections += _timing_sections(runs, collect_phase_timings(runs_dir, name))

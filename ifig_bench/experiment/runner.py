@@ -25,6 +25,7 @@ from tqdm.auto import tqdm
 import ifig_bench
 from ifig_bench.env import ENV_ID
 from ifig_bench.evaluation import EpisodeRecord, EvaluationResult, run_episode
+from ifig_bench.experiment.fingerprint import budget_entry, configuration_fingerprint
 from ifig_bench.experiment.presets import Preset, upgrade_preset_dict
 from ifig_bench.experiment.run_dir import EVALUATE, EVALUATION_FILE, EVALUATION_TIMING_FILE, RunDir
 from ifig_bench.files import atomic_write_csv, atomic_write_json, read_csv, read_json
@@ -148,9 +149,12 @@ class PhaseContext:
 
 
 def resolved_config(config: RunConfig, trainer, describe: dict | None) -> dict:
+    preset = _as_json(config.preset.to_dict())
+    hyperparameters = _as_json(trainer.hyperparameters())
     return {
         "task": config.task, "backend": config.backend, "method": config.method, "seed": config.seed,
-        "preset": config.preset.to_dict(), "hyperparameters": trainer.hyperparameters(),
+        "fingerprint": configuration_fingerprint(config.method, hyperparameters, budget_entry(config.method, preset)),
+        "preset": preset, "hyperparameters": hyperparameters,
         "versions": library_versions(), "backend_describe": describe, "command": sys.argv,
     }
 
@@ -283,6 +287,8 @@ def _run_one_locked(config: RunConfig, *, resume: bool, progress: bool, echo) ->
     metrics = {**result.summary(), "seed": config.seed, "preset": config.preset.name,
                "eval_set_size": spec.EVAL_SET_SIZE, "train_wall_s": sum(t["wall_s"] for k, t in timings.items() if k != EVALUATE),
                "total_wall_s": sum(t["wall_s"] for t in timings.values())}
+    if hasattr(trainer, "run_metrics"):  # a method's own figures (GT Hier: its controller's goal reaching)
+        metrics.update(trainer.run_metrics(rd.root))
     atomic_write_json(rd.metrics_path, metrics)
     rd.finish()
     echo(f"[done] {config.label()}: error {result.error_cm:.2f} cm, success {result.success_rate:.1f} % "

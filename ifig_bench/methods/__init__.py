@@ -143,6 +143,12 @@ def _gt_flat(name: str = "gt-flat", **overrides):
     return FlatSACTrainer(name, STATE_INSTRUCTION, GTFlatConfig(**overrides))
 
 
+def _gt_flat_goal(name: str = "gt-flat-goal", **overrides):
+    from ifig_bench.methods.flat_sac import STATE_INSTRUCTION_GOAL, FlatSACTrainer, GTFlatConfig
+
+    return FlatSACTrainer(name, STATE_INSTRUCTION_GOAL, GTFlatConfig(**overrides))
+
+
 def _gt_hier(**overrides):
     from ifig_bench.methods.gt_hier import GTHierConfig, GTHierTrainer
 
@@ -164,8 +170,11 @@ def _flat_curve(name: str) -> CurveSource:
 METHODS: dict[str, Method] = {m.name: m for m in (
     Method("pixel-flat", "Pixel Flat", "Pixel Flat: SAC from [image; instruction] (CNN 32/64/64 + FC 64-64)",
            "tab:orange", make_trainer=_pixel_flat, budget_type=SACBudget, curve=_flat_curve("pixel-flat")),
-    Method("gt-flat", "GT Flat", "GT Flat: SAC from ground-truth [state; instruction] (MLP 256)",
+    Method("gt-flat", "GT Flat", "GT Flat: SAC from ground-truth [state; instruction] (MLP 256-256)",
            "tab:green", make_trainer=_gt_flat, budget_type=SACBudget, curve=_flat_curve("gt-flat")),
+    Method("gt-flat-goal", "GT Flat + goal", "GT Flat that also sees each scored object's goal offset (not the paper's; "
+           "shows what the paper's observation withholds)", "tab:cyan", make_trainer=_gt_flat_goal, budget_type=SACBudget,
+           budget_of="gt-flat", curve=_flat_curve("gt-flat-goal")),
     Method("gt-hier", "GT Hier.", "GT Hierarchical: state-goal controller (HER) + high level choosing 6-d goal states",
            "tab:purple", make_trainer=_gt_hier, budget_type=GTHierBudget, curve=CurveSource("high_level", "decision")),
     Method("ifig", "IFIG", "IFIG: beta-VAE + Skew-Fit goal-reaching controller + meta-controller imagining latent goals",

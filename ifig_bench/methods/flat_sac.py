@@ -26,13 +26,14 @@ import gymnasium as gym
 import numpy as np
 import torch
 from gymnasium import spaces
-from gymnasium.wrappers import FilterObservation
+from gymnasium.wrappers import FilterObservation, TransformReward
 from stable_baselines3 import SAC
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
 from ifig_bench.env import STATE_BOUND
 from ifig_bench.methods.budgets import SACBudget
+from ifig_bench.methods.state_coordinates import SCALE, normalise
 from ifig_bench.methods.sac import act_deterministic, per_task, sac_counts, sac_policy, train_sac_phase, utd_schedule
 from tasks import spec
 from tasks.instructions import encoding_dim
@@ -44,20 +45,24 @@ KEYS = ("image", "instruction")
 
 
 # -- GT Flat's observation ---------------------------------------------------------------------
-def state_instruction(observation) -> np.ndarray:
-    """[state (6); L(l)] as float32."""
-    return np.concatenate([observation["state"], observation["instruction"]]).astype(np.float32)
+def state_instruction(observation, info=None) -> np.ndarray:
+    """[normalised state (6); L(l)] as float32 (positions in state_coordinates' units)."""
+    return np.concatenate([normalise(observation["state"]), observation["instruction"]]).astype(np.float32)
+
+
+#: Bound of a normalised state coordinate: the env's STATE_BOUND (m) in normalised units, with room.
+_NORMALISED_BOUND = (STATE_BOUND + 1.0) / SCALE
 
 
 def state_instruction_space(task: str) -> spaces.Box:
     n = encoding_dim(task)
-    low = np.concatenate([np.full(6, -STATE_BOUND), np.zeros(n)]).astype(np.float32)
-    high = np.concatenate([np.full(6, STATE_BOUND), np.ones(n)]).astype(np.float32)
+    low = np.concatenate([np.full(6, -_NORMALISED_BOUND), np.zeros(n)]).astype(np.float32)
+    high = np.concatenate([np.full(6, _NORMALISED_BOUND), np.ones(n)]).astype(np.float32)
     return spaces.Box(low, high, dtype=np.float32)
 
 
 class StateInstructionObservation(gym.ObservationWrapper):
-    """The env's dict observation as the vector [state; L(l)]."""
+    """The env's dict observation as the vector [normalised state; L(l)]."""
 
     def __init__(self, env: gym.Env):
         super().__init__(env)
@@ -65,6 +70,47 @@ class StateInstructionObservation(gym.ObservationWrapper):
 
     def observation(self, observation):
         return state_instruction(observation)
+
+
+# -- GT Flat + goal's observation (a variant, not the paper's baseline) ------------------------
+#: The objects whose goal offsets the variant sees, in the state's order. The third slot is the
+#: green puck in the multi task; in the single task it is the landmark, never scored, so zero.
+GOAL_OBJECTS = ("hand", "blue", "green")
+
+
+def state_instruction_goal(observation, info) -> np.ndarray:
+    """[normalised state (6); L(l); goal - position of hand, A, B (6, normalised; zero for an object
+    that is not scored: the hand under a puck instruction, the landmark)]. The goals are the
+    instruction's meaning (info["goals"], tasks.goals): what the paper's flat agent must infer."""
+    state = np.asarray(observation["state"], np.float64).reshape(3, 2)
+    goals = info["goals"]
+    offsets = np.zeros((3, 2))
+    for k, name in enumerate(GOAL_OBJECTS):
+        if name in goals:
+            offsets[k] = (np.asarray(goals[name], np.float64) - state[k]) / SCALE
+    return np.concatenate([state_instruction(observation), offsets.reshape(-1).astype(np.float32)]).astype(np.float32)
+
+
+def state_instruction_goal_space(task: str) -> spaces.Box:
+    base = state_instruction_space(task)
+    return spaces.Box(np.concatenate([base.low, np.full(6, -_NORMALISED_BOUND)]).astype(np.float32),
+                      np.concatenate([base.high, np.full(6, _NORMALISED_BOUND)]).astype(np.float32), dtype=np.float32)
+
+
+class StateInstructionGoalObservation(gym.Wrapper):
+    """The env's observation as :func:`state_instruction_goal` (it needs the step's info)."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.observation_space = state_instruction_goal_space(env.unwrapped.task)
+
+    def reset(self, **kwargs):
+        observation, info = self.env.reset(**kwargs)
+        return state_instruction_goal(observation, info), info
+
+    def step(self, action):
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        return state_instruction_goal(observation, info), reward, terminated, truncated, info
 
 
 # -- Pixel Flat's observation ------------------------------------------------------------------
@@ -95,7 +141,7 @@ def policy_observation_space(task: str) -> spaces.Dict:
                         "instruction": spaces.Box(0.0, 1.0, (encoding_dim(task),), np.float32)})
 
 
-def image_and_instruction(observation) -> dict:
+def image_and_instruction(observation, info=None) -> dict:
     """What Pixel Flat sees of the raw observation."""
     return {k: observation[k] for k in KEYS}
 
@@ -108,8 +154,8 @@ class ObservationMap:
     needs_images: bool
     #: The training env: the raw env wrapped to give this observation.
     wrap: Callable[[gym.Env], gym.Env]
-    #: The same observation picked from the raw env's observation, for the evaluation policy.
-    select: Callable[[dict], object]
+    #: The same observation picked from the raw env's (observation, info), for the evaluation policy.
+    select: Callable[[dict, dict], object]
     #: The observation space SB3's policy is built on (parameter counts).
     policy_space: Callable[[str], spaces.Space]
     #: SB3's policy class name.
@@ -123,6 +169,10 @@ class ObservationMap:
 STATE_INSTRUCTION = ObservationMap(
     needs_images=False, wrap=StateInstructionObservation, select=state_instruction,
     policy_space=state_instruction_space, sb3_policy="MlpPolicy", describe="SAC on ground truth", update_kind="sac_400_300")
+STATE_INSTRUCTION_GOAL = ObservationMap(
+    needs_images=False, wrap=StateInstructionGoalObservation, select=state_instruction_goal,
+    policy_space=state_instruction_goal_space, sb3_policy="MlpPolicy", describe="SAC on ground truth and its goals",
+    update_kind="sac_400_300")
 IMAGE_INSTRUCTION = ObservationMap(
     needs_images=True, wrap=lambda env: FilterObservation(env, list(KEYS)), select=image_and_instruction,
     policy_space=policy_observation_space, sb3_policy="MultiInputPolicy", describe="SAC from pixels",
@@ -132,19 +182,24 @@ IMAGE_INSTRUCTION = ObservationMap(
 # -- hyperparameters ---------------------------------------------------------------------------
 @dataclass(frozen=True)
 class GTFlatConfig:
-    """GT Flat's hyperparameters: TASK_SPEC "Agents" (the paper's values) unless noted."""
+    """GT Flat's hyperparameters: TASK_SPEC "Agents" (the paper's values) unless noted; every
+    departure is in docs/methods.md with the run that shows it. Inputs are always normalised
+    (state_coordinates.py)."""
 
-    #: TASK_SPEC: "MLP 256". Read as one hidden layer of 256 units: the spec writes deeper nets
-    #: layer by layer ("400-300", "128-128", "FC 64-64").
-    net_arch: tuple[int, ...] = (256,)
-    #: TASK_SPEC: SAC lr 3e-3 (policy, critics and entropy coefficient).
-    learning_rate: float = 3e-3
+    #: TASK_SPEC: "2-layer MLP with 256 hidden units": two hidden layers of 256.
+    net_arch: tuple[int, ...] = (256, 256)
+    #: SAC learning rate (policy, critics and entropy coefficient). TASK_SPEC: 3e-3; 1e-3 here
+    #: (rlkit's; docs/methods.md).
+    learning_rate: float = 1e-3
     #: TASK_SPEC: batch 64.
     batch_size: int = 64
     #: Discount. Not in the TASK_SPEC for the baselines; IFIG's value, also SB3's default.
     gamma: float = 0.99
     #: Target network update rate. Not in the TASK_SPEC for the baselines; IFIG's value, also SB3's default.
     tau: float = 0.005
+    #: The task reward (-0.1 to -0.3 per step, metres) times this is what SAC learns from; curves
+    #: log the task's own return. Not in the paper (docs/methods.md).
+    reward_scale: float = 10.0
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -200,7 +255,7 @@ class FlatSACPolicy:
         pass
 
     def act(self, observation, info) -> np.ndarray:
-        return act_deterministic(self.model, self.observe(observation))
+        return act_deterministic(self.model, self.observe(observation, info))
 
 
 class FlatSACTrainer:
@@ -233,6 +288,9 @@ class FlatSACTrainer:
         c, b = self.config, ctx.budget
         torch.manual_seed(ctx.seed)
         env = self.observation.wrap(ctx.make_env(include_image=self.observation.needs_images))
+        reward_scale = getattr(c, "reward_scale", 1.0)
+        if reward_scale != 1.0:
+            env = TransformReward(env, lambda r: reward_scale * r)
         probe = [env.reset(seed=s)[0] for s in PROBE_SEEDS]
         train_freq, gradient_steps = utd_schedule(b.utd)
 
@@ -244,7 +302,7 @@ class FlatSACTrainer:
 
         train_sac_phase(ctx, env=env, build=build, total_steps=b.steps, checkpoint_every=b.checkpoint_every,
                         model_file=self.model_file, curve=self.curve_name,
-                        desc=f"{self.name} ({self.observation.describe})", probe=probe)
+                        desc=f"{self.name} ({self.observation.describe})", probe=probe, return_scale=reward_scale)
         env.close()
 
     def load_model(self, ctx) -> SAC:

@@ -6,6 +6,9 @@ steps, a frozen goal-reaching controller acts toward it.
   returns the sum of the task rewards; 10 goals per episode. ``encode`` is the hook that makes
   the two methods: IFIG's VAE (z = encoder mean of the image; goals are latents), or GT
   Hierarchical's ground truth (the 6-d state; goals are states).
+* How an action becomes a goal is the second hook: :class:`AbsoluteGoals` (the action is the goal,
+  in a box: IFIG's latent goals) or :class:`RelativeGoals` (the goal is the current code of the
+  movable entities plus a bounded step, so the zero action means "stay where you are": GT Hier).
 * :class:`GoalReachingController`: a trained SB3 goal-conditioned SAC, (code, goal) -> action.
 * :class:`HierarchicalPolicy`: both levels on the raw env, for evaluation.
 
@@ -30,23 +33,53 @@ CONTROLLER_PATH_LENGTH = 25
 GOALS_PER_EPISODE = spec.MAX_EPISODE_STEPS // CONTROLLER_PATH_LENGTH  # 10
 
 
+class AbsoluteGoals:
+    """The action is the goal, clipped to the box ``[low, high]``."""
+
+    def __init__(self, low, high):
+        self.low, self.high = np.asarray(low, np.float32), np.asarray(high, np.float32)
+        self.action_space = spaces.Box(self.low, self.high, self.low.shape, np.float32)
+
+    def __call__(self, code, action) -> np.ndarray:
+        return np.clip(np.asarray(action, np.float32), self.low, self.high)
+
+
+class RelativeGoals:
+    """goal = clip(code[entries] + max_step * action, low, high), action in [-1, 1]^k: the goal
+    moves the coded entities ``entries`` (indices into the code) by at most ``max_step`` each
+    coordinate, and the zero action keeps them where they are. What the code holds that no
+    goal names (a landmark nothing can move) is left out of the goal."""
+
+    def __init__(self, entries, max_step: float, low, high):
+        self.entries = np.asarray(entries, int)
+        self.max_step = float(max_step)
+        self.low, self.high = np.asarray(low, np.float32), np.asarray(high, np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (len(self.entries),), np.float32)
+
+    def __call__(self, code, action) -> np.ndarray:
+        step = self.max_step * np.clip(np.asarray(action, np.float32), -1.0, 1.0)
+        return np.clip(np.asarray(code, np.float32)[self.entries] + step, self.low, self.high).astype(np.float32)
+
+
 class GoalChoosingEnv(gym.Wrapper):
     """The high level's MDP over a frozen controller.
 
     ``encode(observation)`` is what the high level and the controller see of the raw
-    observation; ``observation_space`` is the space of ``[encode(o); L(l)]``; goals are clipped
-    to ``[goal_low, goal_high]``. ``info`` of a step adds the goal and the code's distance to it.
+    observation; ``observation_space`` is the space of ``[encode(o); L(l)]``; ``goals`` turns an
+    action into a goal (:class:`AbsoluteGoals`, :class:`RelativeGoals`) and gives the action
+    space. ``info`` of a step adds the goal and the achieved code's distance to it
+    (``achieved(code)``: the part of the code the goal names; all of it by default).
     """
 
     def __init__(self, env: gym.Env, encode: Callable[[dict], np.ndarray],
-                 controller: Callable[[np.ndarray, np.ndarray], np.ndarray], goal_low, goal_high,
+                 controller: Callable[[np.ndarray, np.ndarray], np.ndarray], goals,
                  observation_space: spaces.Box, *, goal_steps: int = CONTROLLER_PATH_LENGTH,
-                 goals_per_episode: int = GOALS_PER_EPISODE):
+                 goals_per_episode: int = GOALS_PER_EPISODE, achieved: Callable[[np.ndarray], np.ndarray] | None = None):
         super().__init__(env)
-        self.encode, self.controller = encode, controller
+        self.encode, self.controller, self.goals = encode, controller, goals
+        self.achieved = achieved or (lambda code: code)
         self.observation_space = observation_space
-        low, high = np.asarray(goal_low, np.float32), np.asarray(goal_high, np.float32)
-        self.action_space = spaces.Box(low, high, low.shape, np.float32)
+        self.action_space = goals.action_space
         self.goal_steps, self.goals_per_episode = goal_steps, goals_per_episode
         self._code = self._instruction = None
         self._goals = 0
@@ -64,7 +97,7 @@ class GoalChoosingEnv(gym.Wrapper):
         return self._obs(), info
 
     def step(self, action):
-        goal = np.clip(np.asarray(action, np.float32), self.action_space.low, self.action_space.high)
+        goal = self.goals(self._code, action)
         total, terminated, truncated, info = 0.0, False, False, self.last_info
         for _ in range(self.goal_steps):
             obs, r, terminated, truncated, info = self.env.step(self.controller(self._code, goal))
@@ -75,31 +108,34 @@ class GoalChoosingEnv(gym.Wrapper):
         self._goals += 1
         truncated = bool(truncated or (not terminated and self._goals >= self.goals_per_episode))
         self.last_info = info
-        distance = float(np.linalg.norm(np.asarray(self._code, np.float32) - goal))
+        distance = float(np.linalg.norm(np.asarray(self.achieved(self._code), np.float32) - goal))
         return self._obs(), total, bool(terminated), truncated, {**info, "goal": goal, "goal_distance": distance}
 
 
 class GoalReachingController:
     """The frozen controller: (code, goal) -> action, from an SB3 SAC trained on a goal env
-    (``{observation: c, achieved_goal: c, desired_goal: g}``)."""
+    (``{observation: c, achieved_goal: achieved(c), desired_goal: g}``; ``achieved`` is the part of
+    the code a goal names, all of it by default)."""
 
-    def __init__(self, model):
+    def __init__(self, model, achieved: Callable[[np.ndarray], np.ndarray] | None = None):
         self.model = model
+        self.achieved = achieved or (lambda code: code)
 
     def __call__(self, code, goal) -> np.ndarray:
         c = np.asarray(code, np.float32)
-        return act_deterministic(self.model, {"observation": c, "achieved_goal": c, "desired_goal": np.asarray(goal, np.float32)})
+        return act_deterministic(self.model, {"observation": c, "achieved_goal": np.asarray(self.achieved(c), np.float32),
+                                              "desired_goal": np.asarray(goal, np.float32)})
 
 
 class HierarchicalPolicy:
-    """Both levels on the raw env: every ``goal_steps`` steps the high level chooses a goal from
-    ``[encode(o_t); L(l)]`` (clipped to ``[low, high]``), and the controller acts toward it.
-    ``goals`` keeps the episode's goals (IFIG pictures them)."""
+    """Both levels on the raw env: every ``goal_steps`` steps the high level chooses an action from
+    ``[encode(o_t); L(l)]``, ``goal_map`` makes it a goal (as in :class:`GoalChoosingEnv`), and the
+    controller acts toward it. ``goals`` keeps the episode's goals (IFIG pictures them)."""
 
     def __init__(self, encode: Callable[[dict], np.ndarray], controller: GoalReachingController, high_level,
-                 low, high, goal_steps: int):
+                 goal_map, goal_steps: int):
         self.encode, self.controller, self.high_level = encode, controller, high_level
-        self.low, self.high, self.goal_steps = low, high, goal_steps
+        self.goal_map, self.goal_steps = goal_map, goal_steps
         self.goals: list[np.ndarray] = []
         self._t = 0
         self._goal = None
@@ -111,7 +147,7 @@ class HierarchicalPolicy:
         code = self.encode(observation)
         if self._t % self.goal_steps == 0:
             high_obs = np.concatenate([code, np.asarray(observation["instruction"], np.float32)]).astype(np.float32)
-            self._goal = np.clip(act_deterministic(self.high_level, high_obs), self.low, self.high)
+            self._goal = self.goal_map(code, act_deterministic(self.high_level, high_obs))
             self.goals.append(self._goal.copy())
         self._t += 1
         return self.controller(code, self._goal)

@@ -2,29 +2,29 @@
 
 Phases, each resumable (ifig_bench/methods/sac.py):
 
-1. ``controller``: a task-agnostic goal-reaching controller in state space. SB3 SAC (MLP 128)
-   with HerReplayBuffer ("future" relabelling) on :class:`StateGoalEnv`: observation
-   ``{observation: s, achieved_goal: s, desired_goal: s_g}`` with 6-d goal states, reward
-   ``-|s' - s_g|``, 25-step paths, the task env reset every 10 paths (250 steps). It never sees the
-   instruction or the task reward.
-2. ``high``: the high level, SB3 SAC (MLP 256) on IFIG's goal-choosing MDP
+1. ``controller``: a task-agnostic goal-reaching controller in state space. SB3 SAC (MLP
+   256-256) with HerReplayBuffer ("future" relabelling) on :class:`StateGoalEnv`: observation the
+   normalised 6-d state, goals the normalised positions of the objects that can move (hand and
+   pucks; the landmark is in no goal), reward ``-|g_achieved - g|``, 25-step paths toward goals a
+   path can reach (:func:`reachable_goal`), the task env reset every 10 paths (250 steps). It
+   never sees the instruction or the task reward. After training it is measured alone on a fixed
+   goal set (:func:`controller_goal_set`, :func:`evaluate_controller`): ``metrics.json`` ->
+   ``controller_evaluation``.
+2. ``high``: the high level, SB3 SAC (MLP 128-128) on IFIG's goal-choosing MDP
    (:class:`~ifig_bench.methods.goal_choosing.GoalChoosingEnv`) with the ground-truth state as its
-   encoder: observation [state; L(l)], action a 6-d goal state, one step = 25 frozen-controller
-   steps toward it with the summed task reward, 10 goals per episode.
+   encoder: observation [state; L(l)], action a bounded step of the movable objects' positions
+   (:class:`~ifig_bench.methods.goal_choosing.RelativeGoals`: the zero action means "stay"), one
+   step = 25 frozen-controller steps toward the goal with the summed task reward, 10 goals per
+   episode.
 
 Hand-written: :class:`StateGoalEnv`, the ground-truth twin of IFIG's ``LatentGoalEnv``
 (ifig_bench/methods/skewfit.py), which reads images through the VAE and keeps a Skew-Fit frame
-pool.
-
-Training goals of the controller: uniform in the box the states occupy (hand workspace x the task's
-sampling region of object A x that of object B), the same box the high level's goals live in.
-Coordinates the hand cannot change (the landmark) make part of such a goal unreachable; HER's
-relabelled goals (4 of every 5 samples) come from states actually reached and carry the real
-landmark position, and the high level learns to ask for it.
+pool. Departures from the paper and why: docs/methods.md.
 """
 
 from __future__ import annotations
 
+import zlib
 from dataclasses import asdict, dataclass
 
 import gymnasium as gym
@@ -34,100 +34,208 @@ from gymnasium import spaces
 from stable_baselines3 import SAC, HerReplayBuffer
 from stable_baselines3.common.buffers import DictReplayBuffer
 
+from ifig_bench.files import atomic_write_json, read_json
 from ifig_bench.methods.budgets import GTHierBudget
-from ifig_bench.methods.flat_sac import state_instruction_space
 from ifig_bench.methods.goal_choosing import (
-    CONTROLLER_PATH_LENGTH, GOALS_PER_EPISODE, GoalChoosingEnv, GoalReachingController, HierarchicalPolicy,
+    CONTROLLER_PATH_LENGTH, GOALS_PER_EPISODE, GoalChoosingEnv, GoalReachingController, HierarchicalPolicy, RelativeGoals,
 )
 from ifig_bench.methods.sac import per_task, sac_counts, sac_policy, train_sac_phase, utd_schedule
+from ifig_bench.methods.state_coordinates import SCALE, movable_box, movable_indices, movable_objects, normalise
 from tasks import spec
+from tasks.instructions import encoding_dim
+from tasks.layout import Layout, sample_layout
 
 PROBE_SEEDS = tuple(range(900, 908))
 STATE_DIM = 6
-
-
-def state_goal_box(task: str) -> tuple[np.ndarray, np.ndarray]:
-    """(low, high) of 6-d states [hand; A; B]: the hand workspace and the objects' sampling regions."""
-    boxes = [spec.HAND_WORKSPACE] + [spec.get_task(task).sampling_regions[o] for o in spec.get_task(task).objects]
-    low = np.array([[b.x_min, b.y_min] for b in boxes], np.float32).reshape(-1)
-    high = np.array([[b.x_max, b.y_max] for b in boxes], np.float32).reshape(-1)
-    return low, high
+#: The hand stands this far behind a puck's goal in a controller goal (m): puck radius plus the
+#: gripper's half-width, rounded, so the goal is a state a push ends in.
+HAND_BEHIND_PUCK = 0.06
+#: Seed of the fixed controller-evaluation goals (its own stream, disjoint from the training
+#: streams and from the evaluation set's EVAL_SET_SEED), how many, and how far each moves its
+#: entity (m).
+CONTROLLER_EVAL_SEED = 424_242
+CONTROLLER_EVAL_GOALS = 30
+CONTROLLER_EVAL_DISTANCE = 0.10
 
 
 def state_reward(achieved, desired) -> np.ndarray:
-    """-|s - s_g| (Euclidean over the 6-d state), batched over leading axes."""
+    """-|g_achieved - g| (Euclidean over the goal coordinates), batched over leading axes."""
     return -np.linalg.norm(np.asarray(achieved, np.float32) - np.asarray(desired, np.float32), axis=-1).astype(np.float32)
 
 
+def moved_goal(state, task: str, entity: int, displacement) -> np.ndarray:
+    """A goal (metres, movable objects, state_coordinates.movable_indices order) that moves movable
+    object ``entity`` by ``displacement`` from ``state`` (clipped to its goal box) and keeps the
+    others; when the object is a puck, the hand's goal is HAND_BEHIND_PUCK behind the puck's goal
+    along the push (where a push ends)."""
+    low, high = movable_box(task)
+    goal = np.asarray(state, np.float64)[movable_indices(task)].copy()
+    start = goal[2 * entity:2 * entity + 2].copy()
+    goal[2 * entity:2 * entity + 2] = start + np.asarray(displacement, np.float64)
+    goal = np.clip(goal, low, high)
+    push = goal[2 * entity:2 * entity + 2] - start
+    if entity > 0 and np.linalg.norm(push) > 1e-9:
+        goal[0:2] = goal[2 * entity:2 * entity + 2] - HAND_BEHIND_PUCK * push / np.linalg.norm(push)
+        goal = np.clip(goal, low, high)
+    return goal
+
+
+def reachable_goal(state, task: str, rng: np.random.Generator, max_distance: float) -> np.ndarray:
+    """A controller training goal a 25-step path can reach: one movable object, drawn uniformly,
+    moved by a vector uniform in the disc of radius ``max_distance`` (:func:`moved_goal`)."""
+    entity = int(rng.integers(len(movable_objects(task))))
+    radius, angle = max_distance * np.sqrt(rng.uniform()), rng.uniform(0.0, 2 * np.pi)
+    return moved_goal(state, task, entity, radius * np.array([np.cos(angle), np.sin(angle)]))
+
+
 class StateGoalEnv(gym.Wrapper):
-    """The controller's MDP on the ground-truth state (SB3's goal-env convention, for HER)."""
+    """The controller's MDP on the ground-truth state (SB3's goal-env convention, for HER):
+    observation the normalised 6-d state, achieved and desired goals the normalised positions of
+    the movable objects (state_coordinates.py; the landmark, which nothing moves, is in no goal);
+    reward -|achieved - desired| in normalised units; 25-step paths toward :func:`reachable_goal`
+    goals, the task env reset every 10 paths."""
 
     def __init__(self, env: gym.Env, *, seed: int = 0, path_length: int = CONTROLLER_PATH_LENGTH,
-                 paths_per_reset: int = GOALS_PER_EPISODE):
+                 paths_per_reset: int = GOALS_PER_EPISODE, max_goal_distance: float = 0.15):
         super().__init__(env)
-        self.low, self.high = state_goal_box(env.unwrapped.task)
-        box = spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32)
-        self.observation_space = spaces.Dict({"observation": box, "achieved_goal": box, "desired_goal": box})
+        self.task = env.unwrapped.task
+        self.index = movable_indices(self.task)
+        goal_box = spaces.Box(-np.inf, np.inf, (len(self.index),), np.float32)
+        self.observation_space = spaces.Dict({"observation": spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32),
+                                              "achieved_goal": goal_box, "desired_goal": goal_box})
         self.action_space = env.action_space
-        self.path_length, self.paths_per_reset = path_length, paths_per_reset
+        self.path_length, self.paths_per_reset, self.max_goal_distance = path_length, paths_per_reset, max_goal_distance
         self.rng = np.random.default_rng(seed)
         self._needs_reset, self._paths, self._t = True, 0, 0
         self._s = self._goal = None
 
     def _obs(self) -> dict[str, np.ndarray]:
-        return {"observation": self._s.copy(), "achieved_goal": self._s.copy(), "desired_goal": self._goal.copy()}
+        code = normalise(self._s)
+        return {"observation": code, "achieved_goal": code[self.index], "desired_goal": normalise(self._goal)}
 
     def reset(self, *, seed=None, options=None):
         if self._needs_reset or self._paths >= self.paths_per_reset:
             obs, _ = self.env.reset(seed=int(self.rng.integers(2**31)) if seed is None else seed)
-            self._s = np.asarray(obs["state"], np.float32)
+            self._s = np.asarray(obs["state"], np.float64)
             self._needs_reset, self._paths = False, 0
-        self._goal = self.rng.uniform(self.low, self.high).astype(np.float32)
+        self._goal = reachable_goal(self._s, self.task, self.rng, self.max_goal_distance)
         self._t = 0
         return self._obs(), {}
 
     def step(self, action):
         obs, _, terminated, truncated, info = self.env.step(action)  # task reward and success ignored
-        self._s = np.asarray(obs["state"], np.float32)
+        self._s = np.asarray(obs["state"], np.float64)
         self._t += 1
-        distance = float(np.linalg.norm(self._s - self._goal))
+        observation = self._obs()
+        distance = float(np.linalg.norm(observation["achieved_goal"] - observation["desired_goal"]))
         done = self._t >= self.path_length or terminated or truncated
         if terminated or truncated:
             self._needs_reset = True
         if done:
             self._paths += 1
         # no terminal state in the goal-reaching MDP: every end is a time limit
-        return self._obs(), -distance, False, bool(done), {"distance": distance,
+        return observation, -distance, False, bool(done), {"distance": distance,
                                                            "physics_fault": bool(info.get("physics_fault", False))}
 
     def compute_reward(self, achieved_goal, desired_goal, info):
         return state_reward(achieved_goal, desired_goal)
 
 
+@dataclass(frozen=True)
+class ControllerGoal:
+    """One fixed goal of the controller evaluation: a layout, the movable object it moves, and
+    the goal (metres, movable objects)."""
+
+    layout: Layout
+    entity: str
+    goal: np.ndarray
+
+
+def controller_goal_set(task: str, size: int = CONTROLLER_EVAL_GOALS) -> list[ControllerGoal]:
+    """The fixed, reproducible goals on which a goal-reaching controller is measured: layouts
+    from CONTROLLER_EVAL_SEED, the moved object cycling over the movable ones, each moved by
+    CONTROLLER_EVAL_DISTANCE in a random direction (:func:`moved_goal`)."""
+    rng = np.random.default_rng([CONTROLLER_EVAL_SEED, zlib.crc32(task.encode())])
+    objects = movable_objects(task)
+    out = []
+    for k in range(size):
+        layout = sample_layout(task, rng)
+        angle = rng.uniform(0.0, 2 * np.pi)
+        entity = k % len(objects)
+        goal = moved_goal(layout.state_vector(), task, entity, CONTROLLER_EVAL_DISTANCE * np.array([np.cos(angle), np.sin(angle)]))
+        out.append(ControllerGoal(layout, objects[entity], goal))
+    return out
+
+
+def evaluate_controller(controller, env: gym.Env, goals: list[ControllerGoal],
+                        path_length: int = CONTROLLER_PATH_LENGTH) -> dict:
+    """The controller alone on the fixed goals: one 25-step path from each layout. Per kind of
+    moved object ("hand", "puck"): the moved object's final and start distance to its goal (cm),
+    and the mean final distance of the other movable objects to theirs (cm)."""
+    task = env.unwrapped.task
+    index, objects = movable_indices(task), movable_objects(task)
+    rows: dict[str, list] = {"hand": [], "puck": []}
+    for g in goals:
+        obs, _ = env.reset(options={"layout": g.layout.to_dict()})
+        start = np.asarray(obs["state"], np.float64)[index].reshape(-1, 2)
+        for _ in range(path_length):
+            obs, _, terminated, truncated, _ = env.step(controller(normalise(obs["state"]), normalise(g.goal)))
+            if terminated or truncated:
+                break
+        final = np.asarray(obs["state"], np.float64)[index].reshape(-1, 2)
+        goal, e = g.goal.reshape(-1, 2), objects.index(g.entity)
+        others = [float(np.linalg.norm(final[j] - goal[j])) for j in range(len(objects)) if j != e]
+        rows["hand" if g.entity == "hand" else "puck"].append(
+            (100 * float(np.linalg.norm(final[e] - goal[e])), 100 * float(np.linalg.norm(start[e] - goal[e])),
+             100 * float(np.mean(others))))
+    return {kind: {"goals": len(v), "final_distance_cm": float(np.mean([r[0] for r in v])),
+                   "start_distance_cm": float(np.mean([r[1] for r in v])),
+                   "others_distance_cm": float(np.mean([r[2] for r in v]))} for kind, v in rows.items() if v}
+
+
 def ground_truth(observation) -> np.ndarray:
-    """The goal-choosing level's view of an observation: the 6-d state."""
-    return observation["state"]
+    """The goal-choosing level's and the controller's view of an observation: the 6-d state in
+    normalised units (state_coordinates.py)."""
+    return normalise(observation["state"])
+
+
+def high_level_observation_space(task: str) -> spaces.Box:
+    """[normalised state (6); L(l)]."""
+    n = encoding_dim(task)
+    low = np.concatenate([np.full(STATE_DIM, -np.inf), np.zeros(n)]).astype(np.float32)
+    high = np.concatenate([np.full(STATE_DIM, np.inf), np.ones(n)]).astype(np.float32)
+    return spaces.Box(low, high, dtype=np.float32)
 
 
 @dataclass(frozen=True)
 class GTHierConfig:
-    """GT Hierarchical's hyperparameters: TASK_SPEC "Agents" (the paper's values) unless noted."""
+    """GT Hierarchical's hyperparameters: TASK_SPEC "Agents" (the paper's values) unless noted;
+    every departure is in docs/methods.md with the run that shows it."""
 
-    #: TASK_SPEC: low level MLP 128 (one hidden layer: the spec writes deeper nets layer by
-    #: layer, "400-300").
-    controller_net: tuple[int, ...] = (128,)
-    #: TASK_SPEC: high level MLP 256 (one hidden layer).
-    high_net: tuple[int, ...] = (256,)
-    #: TASK_SPEC: SAC lr 5e-3 (both levels).
-    learning_rate: float = 5e-3
+    #: TASK_SPEC: low level "2-layer MLP with 256 hidden units": two hidden layers of 256.
+    controller_net: tuple[int, ...] = (256, 256)
+    #: TASK_SPEC: high level "2-layer MLP with 128 hidden units": two hidden layers of 128.
+    high_net: tuple[int, ...] = (128, 128)
+    #: SAC learning rate of both levels (policy, critics and entropy coefficient). TASK_SPEC: 5e-3;
+    #: 1e-3 here (rlkit's, docs/methods.md).
+    learning_rate: float = 1e-3
     #: TASK_SPEC: batch 64 (both levels).
     batch_size: int = 64
-    #: Discount. Not in the TASK_SPEC for the baselines; IFIG's value.
-    gamma: float = 0.99
+    #: The controller's discount: its paths are 25 steps, a horizon of about 20 (docs/methods.md);
+    #: the TASK_SPEC gives IFIG's 0.99.
+    controller_gamma: float = 0.95
+    #: The high level's discount over its 10 decisions per episode (docs/methods.md); TASK_SPEC 0.99.
+    high_gamma: float = 0.9
     #: Target network update rate. Not in the TASK_SPEC for the baselines; IFIG's value.
     tau: float = 0.005
     #: HER: relabelled goals per real transition, from the trajectory's future (as IFIG).
     her_goals_per_transition: int = 4
+    #: The controller's training goals move one movable object by at most this (m), a puck's with
+    #: the hand behind it (:func:`reachable_goal`); the paper's goals are not described.
+    controller_goal_distance: float = 0.15
+    #: The high level's goal: the movable objects' current positions plus at most this (m) per
+    #: coordinate (the zero action: stay where you are); the paper's goals are absolute states.
+    high_goal_step: float = 0.15
     #: TASK_SPEC: 25 controller steps per goal.
     path_length: int = CONTROLLER_PATH_LENGTH
     #: TASK_SPEC: 10 goals per episode.
@@ -142,17 +250,25 @@ class GTHierTrainer:
     phases = ("controller", "high")
     needs_images = False
     controller_file, high_file = "controller.zip", "high_level.zip"
+    #: The controller's goal-reaching figures (:func:`evaluate_controller`), written after its phase.
+    controller_evaluation_file = "controller_evaluation.json"
 
     def __init__(self, config: GTHierConfig = GTHierConfig()):
         self.config = config
 
+    def goal_map(self, task: str) -> RelativeGoals:
+        """The high level's action -> goal: the movable objects' normalised positions plus at most
+        ``high_goal_step`` metres per coordinate, clipped to their goal boxes."""
+        low, high = movable_box(task)
+        return RelativeGoals(movable_indices(task), self.config.high_goal_step / SCALE, normalise(low), normalise(high))
+
     def parameter_counts(self, task: str) -> dict:
-        box = spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32)
-        controller = sac_policy(spaces.Dict({"observation": box, "achieved_goal": box, "desired_goal": box}),
+        goal = spaces.Box(-np.inf, np.inf, (len(movable_indices(task)),), np.float32)
+        controller = sac_policy(spaces.Dict({"observation": spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32),
+                                             "achieved_goal": goal, "desired_goal": goal}),
                                 spaces.Box(-1.0, 1.0, (spec.ACTION_DIM,), np.float32),
                                 {"net_arch": list(self.config.controller_net)}, multi_input=True)
-        low, high = state_goal_box(task)
-        high_level = sac_policy(state_instruction_space(task), spaces.Box(low, high, dtype=np.float32),
+        high_level = sac_policy(high_level_observation_space(task), self.goal_map(task).action_space,
                                 {"net_arch": list(self.config.high_net)})
         out = {"controller": sac_counts(controller), "high_level": sac_counts(high_level)}
         out["trained_total"] = out["controller"]["trained_total"] + out["high_level"]["trained_total"]
@@ -175,43 +291,62 @@ class GTHierTrainer:
         c, p = self.config, ctx.budget.controller
         torch.manual_seed(ctx.seed)
         base = ctx.make_env(include_image=False)
-        low, high = state_goal_box(ctx.task)
         rng = np.random.default_rng([ctx.seed, 11])
         probe = []
         for s in PROBE_SEEDS:
-            state = np.asarray(base.reset(seed=s)[0]["state"], np.float32)
-            probe.append({"observation": state, "achieved_goal": state,
-                          "desired_goal": rng.uniform(low, high).astype(np.float32)})
+            state = np.asarray(base.reset(seed=s)[0]["state"], np.float64)
+            code = normalise(state)
+            probe.append({"observation": code, "achieved_goal": code[movable_indices(ctx.task)],
+                          "desired_goal": normalise(reachable_goal(state, ctx.task, rng, c.controller_goal_distance))})
         resume = ctx.resume_point()
         env = StateGoalEnv(base, seed=int(np.random.default_rng([ctx.seed, 12, 0 if resume is None else resume[0]]).integers(2**31)),
-                           path_length=c.path_length, paths_per_reset=c.goals_per_episode)
+                           path_length=c.path_length, paths_per_reset=c.goals_per_episode,
+                           max_goal_distance=c.controller_goal_distance)
         train_freq, gradient_steps = utd_schedule(p.utd)
 
         def build() -> SAC:
             return SAC("MultiInputPolicy", env, learning_rate=c.learning_rate, buffer_size=p.replay_capacity,
-                       learning_starts=p.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
+                       learning_starts=p.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.controller_gamma,
                        train_freq=train_freq, gradient_steps=gradient_steps, replay_buffer_class=HerReplayBuffer,
                        replay_buffer_kwargs={"n_sampled_goal": c.her_goals_per_transition, "goal_selection_strategy": "future"},
                        policy_kwargs={"net_arch": list(c.controller_net)}, seed=ctx.seed, device="cpu", verbose=0)
 
-        train_sac_phase(ctx, env=env, build=build, total_steps=p.steps,
-                        checkpoint_every=p.checkpoint_every, model_file=self.controller_file,
-                        curve="controller", desc="gt-hier controller (goal reaching, HER)",
-                        episode_fields=lambda info: {"final_distance": info.get("distance")}, probe=probe)
+        model = train_sac_phase(ctx, env=env, build=build, total_steps=p.steps,
+                                checkpoint_every=p.checkpoint_every, model_file=self.controller_file,
+                                curve="controller", desc="gt-hier controller (goal reaching, HER)",
+                                episode_fields=lambda info: {"final_distance": info.get("distance")}, probe=probe)
         env.close()
+        evaluation_env = ctx.make_env(include_image=False)
+        try:
+            figures = evaluate_controller(GoalReachingController(model, achieved=self.achieved(ctx.task)), evaluation_env, controller_goal_set(ctx.task),
+                                          c.path_length)
+        finally:
+            evaluation_env.close()
+        atomic_write_json(ctx.run_dir.root / self.controller_evaluation_file, figures)
+
+    def run_metrics(self, run_root) -> dict:
+        """What the run's metrics.json adds for this method: the controller's goal reaching."""
+        return {"controller_evaluation": read_json(run_root / self.controller_evaluation_file, default=None)}
 
     def load_controller(self, ctx) -> GoalReachingController:
         # for acting only: no HER buffer (which needs an env), a one-slot plain buffer instead
         model = SAC.load(ctx.output("controller") / self.controller_file, device="cpu", custom_objects={
             "replay_buffer_class": DictReplayBuffer, "replay_buffer_kwargs": {}, "buffer_size": 1})
-        return GoalReachingController(model)
+        return GoalReachingController(model, achieved=self.achieved(ctx.task))
+
+    def achieved(self, task: str):
+        """The part of the normalised state a goal names: the movable objects' positions."""
+        index = movable_indices(task)
+        return lambda code: np.asarray(code)[index]
 
     def goal_choosing_env(self, env: gym.Env, controller) -> GoalChoosingEnv:
-        """The high level's MDP: observation [state; L(l)], action a goal state in the state box."""
+        """The high level's MDP: observation [normalised state; L(l)], action a bounded step of the
+        movable objects' positions (:meth:`goal_map`)."""
         task = env.unwrapped.task
-        low, high = state_goal_box(task)
-        return GoalChoosingEnv(env, ground_truth, controller, low, high, state_instruction_space(task),
-                               goal_steps=self.config.path_length, goals_per_episode=self.config.goals_per_episode)
+        goal_map = self.goal_map(task)
+        return GoalChoosingEnv(env, ground_truth, controller, goal_map, high_level_observation_space(task),
+                               goal_steps=self.config.path_length, goals_per_episode=self.config.goals_per_episode,
+                               achieved=self.achieved(task))
 
     def _phase_high(self, ctx) -> None:
         c, p = self.config, ctx.budget.high
@@ -222,7 +357,7 @@ class GTHierTrainer:
 
         def build() -> SAC:
             return SAC("MlpPolicy", env, learning_rate=c.learning_rate, buffer_size=p.replay_capacity,
-                       learning_starts=p.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
+                       learning_starts=p.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.high_gamma,
                        train_freq=train_freq, gradient_steps=gradient_steps,
                        policy_kwargs={"net_arch": list(c.high_net)}, seed=ctx.seed, device="cpu", verbose=0)
 
@@ -234,5 +369,5 @@ class GTHierTrainer:
 
     def make_policy(self, ctx) -> HierarchicalPolicy:
         high = SAC.load(ctx.output("high") / self.high_file, device="cpu", custom_objects={"buffer_size": 1})
-        low, high_bound = state_goal_box(ctx.task)
-        return HierarchicalPolicy(ground_truth, self.load_controller(ctx), high, low, high_bound, self.config.path_length)
+        return HierarchicalPolicy(ground_truth, self.load_controller(ctx), high, self.goal_map(ctx.task),
+                                  self.config.path_length)

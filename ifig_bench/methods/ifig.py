@@ -31,7 +31,7 @@ from stable_baselines3.common.buffers import DictReplayBuffer
 from ifig_bench.files import atomic_write_via
 from ifig_bench.methods.budgets import IFIGBudget
 from ifig_bench.methods.goal_choosing import (
-    CONTROLLER_PATH_LENGTH, GOALS_PER_EPISODE, GoalChoosingEnv, GoalReachingController, HierarchicalPolicy,
+    CONTROLLER_PATH_LENGTH, GOALS_PER_EPISODE, AbsoluteGoals, GoalChoosingEnv, GoalReachingController, HierarchicalPolicy,
 )
 from ifig_bench.methods.sac import (
     NonFiniteGuard, act_deterministic, count, sac_counts, sac_losses, sac_policy, train_sac_phase, utd_schedule,
@@ -84,8 +84,9 @@ def meta_controller_env(env, vae: BetaVAE, controller, low, high, *, goal_steps:
     if "image" not in env.observation_space.spaces:
         raise ValueError("the meta-controller needs an env made with include_image=True")
     d = vae.config.latent_dim + env.observation_space["instruction"].shape[0]
-    return GoalChoosingEnv(env, latent_encoder(vae), controller, low, high, spaces.Box(-np.inf, np.inf, (d,), np.float32),
-                           goal_steps=goal_steps, goals_per_episode=goals_per_episode)
+    return GoalChoosingEnv(env, latent_encoder(vae), controller, AbsoluteGoals(low, high),
+                           spaces.Box(-np.inf, np.inf, (d,), np.float32), goal_steps=goal_steps,
+                           goals_per_episode=goals_per_episode)
 
 
 #: Fixed (start, goal) pairs on which the controller is measured before training and after each round.
@@ -333,7 +334,7 @@ class IFIGTrainer:
     def make_policy(self, ctx) -> HierarchicalPolicy:
         vae, controller, low, high = self.load_controller(ctx)
         meta = SAC.load(ctx.output("meta") / "meta_controller.zip", device="cpu", custom_objects={"buffer_size": 1})
-        return HierarchicalPolicy(latent_encoder(vae), controller, meta, low, high, self.config.path_length)
+        return HierarchicalPolicy(latent_encoder(vae), controller, meta, AbsoluteGoals(low, high), self.config.path_length)
 
     def figures(self, ctx, env, policy, episodes) -> None:
         """Paper Figures 4 and 6: per episode the initial image, the decoded latent goals in

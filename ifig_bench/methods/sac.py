@@ -132,6 +132,7 @@ def train_sac_phase(
     step_key: str = "env_step",
     unit: str = "step",
     load_kwargs: dict | None = None,
+    return_scale: float = 1.0,
 ) -> SAC:
     """Train (or resume) ``build()``'s SAC model on ``env`` for ``total_steps`` steps of ``env``
     (``step_key`` names them in the curves), checkpointing every ``checkpoint_every``; returns the
@@ -161,7 +162,7 @@ def train_sac_phase(
     def log(callback) -> None:
         bar.update(1)
         step = callback.model.num_timesteps
-        state["return"] += float(callback.locals["rewards"][0])
+        state["return"] += float(callback.locals["rewards"][0]) / return_scale
         state["length"] += 1
         if step % loss_every == 0:
             current = sac_losses(callback.model)

@@ -1,0 +1,48 @@
+"""A run's configuration fingerprint: which settings made it, in 12 hex digits.
+
+Runs made by different code settings are never averaged together (``table`` keeps them apart).
+The fingerprint hashes what decides a method's result besides the seed and the engine: the
+method's name, its hyperparameters (config.json ``hyperparameters``, which every trainer writes
+from its config dataclass, parameter counts included) and the budget the preset gives it. It
+does not hash the task, the backend, the seed or library versions: runs that differ only in
+those are the same configuration, which is what the cross-engine comparison needs.
+
+``config.json`` stores it (``fingerprint``); for a run made before it was stored,
+:func:`fingerprint_of_config` computes it from the stored fields, so old and new runs of the
+same settings agree.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+from ifig_bench.experiment.presets import upgrade_preset_dict
+from ifig_bench.methods import METHODS
+
+#: Hex digits kept of the SHA-256.
+FINGERPRINT_LENGTH = 12
+
+
+def configuration_fingerprint(method: str, hyperparameters: dict, budget: dict | None) -> str:
+    """The fingerprint of ``method`` run with ``hyperparameters`` on ``budget`` (as JSON stores them)."""
+    canonical = json.dumps({"method": method, "hyperparameters": hyperparameters, "budget": budget},
+                           sort_keys=True, default=str)
+    return hashlib.sha256(canonical.encode()).hexdigest()[:FINGERPRINT_LENGTH]
+
+
+def budget_entry(method: str, preset: dict) -> dict | None:
+    """The stored preset's budget for ``method`` (its record's ``budget_key``), as JSON stores it."""
+    key = METHODS[method].budget_key if method in METHODS else method
+    return upgrade_preset_dict(preset).get("budgets", {}).get(key)
+
+
+def fingerprint_of_config(config: dict) -> str | None:
+    """The fingerprint a run's config.json records, or the one its stored settings give (runs made
+    before fingerprints were stored); None for an empty or unreadable config."""
+    if config.get("fingerprint"):
+        return str(config["fingerprint"])
+    if "method" not in config:
+        return None
+    return configuration_fingerprint(config["method"], config.get("hyperparameters", {}),
+                                     budget_entry(config["method"], config.get("preset", {})))
