@@ -1,33 +1,17 @@
 """MuJoCo reference backend: metaworld's Sawyer, a mocap-welded hand, the spec's pucks and camera.
 
-Scene
-    The arm, hand, fingers, meshes and mocap body come unchanged from the installed
-    ``metaworld`` package (``objects/assets/xyz_base.xml`` and its dependencies file). The
-    table, pucks, landmark, lights and camera are generated here from ``tasks.spec``; no
-    metaworld texture is used, so the picture can be matched on other engines.
+- Scene: the arm, hand, fingers, meshes and mocap body come unchanged from the installed
+  ``metaworld`` package; the table, pucks, landmark, lights and camera are generated here
+  from ``tasks.spec`` (no metaworld texture, so the picture can be matched on other engines).
+- Physics: dt 2 ms x 50 substeps, Newton, 50 iterations, elliptic cones, ``multiccd`` on
+  (without it a flat cylinder sinks ~1.2 cm into the table box and cannot be pushed).
+  Friction by MuJoCo's max-of-pair rule (``mujoco_tools.max_rule_frictions``).
+- Control: the hand is welded to a mocap body, the arm gravity-compensated; the hand height
+  is calibrated once at build so the closed gripper clears the table by HAND_CLEARANCE.
+- Rendering: one ``mujoco.Renderer`` per size, shadows and MSAA off: 4-6 ms per 48x48 frame.
 
-Physics
-    dt = 2 ms, 50 substeps per env step (0.1 s), Newton solver, 50 iterations, elliptic cones,
-    ``multiccd`` enabled: without it MuJoCo 3.3 gives a flat cylinder one contact on the table
-    box and the puck sinks ~1.2 cm, and the hand slides over it (ENGINE_NOTES).
-
-    Friction: MuJoCo combines a geom pair by the maximum of the two coefficients. To realise
-    the spec's effective pairs we set table = PUCK_TABLE_FRICTION, every hand collision geom
-    = HAND_PUCK_FRICTION and pucks = min of the two, so max(puck, table) and max(puck, hand)
-    are exactly the spec's values.
-
-Control
-    The hand body is welded to the mocap body (metaworld's weld, with the relpose and torque
-    scale metaworld writes at start); the arm is gravity-compensated so the weld holds the
-    hand at its command instead of letting it sag. A step moves the mocap to the commanded xy at the hand
-    height and runs the substeps; the fingers are held closed by metaworld's two position
-    actuators. The hand height is found once at build: the mocap z that puts the lowest point
-    of the closed gripper's collision geoms HAND_CLEARANCE above the table.
-
-Rendering
-    One ``mujoco.Renderer`` per image size, created once. Shadow map and MSAA are disabled in
-    the model (``shadowsize=0``, ``offsamples=0``, before the renderer exists) and shadows and
-    reflections are off in the scene: 4-6 ms per 48x48 frame on llvmpipe instead of 70-85 ms.
+docs/engines/mujoco.md has every setting, what was measured and why, and the engine facts
+(MuJoCo 3.3.0, metaworld 3.1.1) this module relies on.
 """
 
 from __future__ import annotations
@@ -37,17 +21,24 @@ from pathlib import Path
 
 import numpy as np
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # headless by default; a user's choice wins
-
-try:
+try:  # MUJOCO_GL is set: importing this module ran backends/__init__.py first
     import mujoco
 except ImportError as exc:  # pragma: no cover - mujoco is a dependency
     from backends.base import BackendUnavailable
 
     raise BackendUnavailable(f"the MuJoCo backend needs the 'mujoco' package ({exc})") from exc
 
-from backends.base import BackendUnavailable, PhysicalState
-from backends.mujoco_tools import SpecCameraRenderers, collision_geoms_below, lowest_point, place_objects
+from backends.base import BackendUnavailable
+from backends.mujoco_tools import (
+    TABLE_HALF_THICKNESS,
+    MujocoFamilyBackend,
+    collision_geoms_below,
+    describe_max_rule_frictions,
+    lowest_point,
+    max_rule_frictions,
+    place_objects,
+    set_hand_friction,
+)
 from tasks import spec
 from tasks.layout import Layout
 
@@ -104,13 +95,13 @@ def scene_xml(task: str) -> str:
     """The MJCF of one task's scene; metaworld's Sawyer is included by absolute path."""
     assets = metaworld_assets()
     definition = spec.get_task(task)
-    puck_friction = min(spec.PUCK_TABLE_FRICTION, spec.HAND_PUCK_FRICTION)
+    friction = max_rule_frictions()
     tx, ty = spec.TABLE_CENTER_XY
     hx, hy = spec.TABLE_HALF_SIZE_XY
     objects = []
     for obj in definition.objects:
         if obj in spec.PUCKS:
-            objects.append(_puck_xml(obj, puck_friction))
+            objects.append(_puck_xml(obj, friction["puck"]))
         else:  # the landmark: a flat visual square on a mocap body, so a layout can move it
             s = spec.LANDMARK_HALF_SIZE
             objects.append(
@@ -135,8 +126,9 @@ def scene_xml(task: str) -> str:
   </visual>
   <worldbody>
     <light directional="true" castshadow="false" diffuse="0.3 0.3 0.3" specular="0 0 0" pos="0 0.6 2" dir="0 0 -1"/>
-    <geom name="table" type="box" pos="{tx} {ty} {spec.TABLE_TOP_Z - 0.02}" size="{hx} {hy} 0.02"
-          rgba="{_rgba(spec.TABLE_RGB)}" friction="{spec.PUCK_TABLE_FRICTION} 0.005 0.0001" condim="3"
+    <geom name="table" type="box" pos="{tx} {ty} {spec.TABLE_TOP_Z - TABLE_HALF_THICKNESS}"
+          size="{hx} {hy} {TABLE_HALF_THICKNESS}" rgba="{_rgba(spec.TABLE_RGB)}"
+          friction="{friction["table"]} 0.005 0.0001" condim="3"
           contype="1" conaffinity="1"/>
     {_camera_xml()}
     <include file="{assets / 'objects/assets/xyz_base.xml'}"/>
@@ -172,14 +164,13 @@ def compile_scene(task: str) -> "mujoco.MjModel":
     return scene.compile()
 
 
-class MujocoBackend:
-    """The task's scene in MuJoCo (see the module docstring for every setting and why)."""
+class MujocoBackend(MujocoFamilyBackend):
+    """The task's scene in MuJoCo (docs/engines/mujoco.md: every setting and why)."""
 
     name = "mujoco"
 
     def __init__(self, task: str, render: bool = True):
-        self.task = task
-        self.definition = spec.get_task(task)
+        super().__init__(task, render)
         self.model = compile_scene(task)
         self.data = mujoco.MjData(self.model)
         self._hand_body = self.model.body("hand").id
@@ -187,23 +178,13 @@ class MujocoBackend:
         self._puck_bodies = {p: self.model.body(p).id for p in self.definition.pucks}
         self._puck_qpos = {p: self.model.jnt_qposadr[self.model.joint(f"{p}_joint").id] for p in self.definition.pucks}
         self._puck_qvel = {p: self.model.jnt_dofadr[self.model.joint(f"{p}_joint").id] for p in self.definition.pucks}
-        self._landmark_mocap = {
-            o: self.model.body(o).mocapid[0] for o in self.definition.objects if o not in spec.PUCKS
-        }
+        self._landmark_mocap = {o: self.model.body(o).mocapid[0] for o in self.landmark_names}
         self._hand_geoms = collision_geoms_below(self.model, self.model.body("right_hand").id)
-        self._set_hand_friction()
+        set_hand_friction(self.model, self._hand_geoms)
         self._arm_rest_qpos, self.hand_height = self._calibrate_hand()
-        self._renderers = SpecCameraRenderers(self.model, "spec_camera")
-        self._render_enabled = render
-        if render:
-            self._renderers.get(spec.CAMERA.width, spec.CAMERA.height)  # create once, up front
-        self._closed = False
+        self._open_renderers()
 
     # -- construction helpers ---------------------------------------------------------------
-    def _set_hand_friction(self) -> None:
-        for g in self._hand_geoms:
-            self.model.geom_friction[g, 0] = spec.HAND_PUCK_FRICTION
-
     def _lowest_hand_point(self) -> float:
         return lowest_point(self.model, self.data, self._hand_geoms)
 
@@ -229,10 +210,8 @@ class MujocoBackend:
         self.model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
         return self.data.qpos.copy(), float(z)
 
-    # -- Backend protocol -------------------------------------------------------------------
-    def set_layout(self, layout: Layout) -> None:
-        if layout.task != self.task:
-            raise ValueError(f"a {layout.task!r} layout cannot be set on a {self.task!r} backend")
+    # -- BackendBase hooks -------------------------------------------------------------------
+    def _place(self, layout: Layout) -> None:
         mujoco.mj_resetData(self.model, self.data)
         self.data.qpos[:] = self._arm_rest_qpos
         # Bring the arm to the layout's hand position with contacts off, so it cannot sweep
@@ -248,25 +227,15 @@ class MujocoBackend:
         self.data.time = 0.0
         mujoco.mj_forward(self.model, self.data)
 
-    def step(self, hand_target_xy) -> None:
+    def _step(self, hand_target_xy) -> None:
         self.data.mocap_pos[self._mocap] = [hand_target_xy[0], hand_target_xy[1], self.hand_height]
         mujoco.mj_step(self.model, self.data, nstep=SUBSTEPS)
 
-    def state(self) -> PhysicalState:
-        positions = {"hand": self.data.xpos[self._hand_body, :2].copy()}
-        heights, tilts = {}, {}
-        for puck, body in self._puck_bodies.items():
-            positions[puck] = self.data.xpos[body, :2].copy()
-            heights[puck] = float(self.data.xpos[body, 2])
-            tilts[puck] = float(np.arccos(np.clip(self.data.xmat[body, 8], -1.0, 1.0)))
-        for obj, mocap in self._landmark_mocap.items():
-            positions[obj] = self.data.mocap_pos[mocap, :2].copy()
-        return PhysicalState(positions, heights, tilts, float(self.data.xpos[self._hand_body, 2]))
+    def _hand_point(self) -> np.ndarray:
+        return self.data.xpos[self._hand_body]
 
-    def render(self, width: int | None = None, height: int | None = None) -> np.ndarray:
-        if not self._render_enabled:
-            raise RuntimeError("this backend was built with render=False")
-        return self._renderers.render(self.data, width, height)
+    def _release(self) -> None:
+        self._renderers.close()
 
     def describe(self) -> dict:
         return {
@@ -284,14 +253,7 @@ class MujocoBackend:
             "control": "mocap weld (solref 0.02 1, torquescale 5), arm gravity-compensated",
             "arm_joint_damping": ARM_JOINT_DAMPING,
             "hand_height": self.hand_height,
-            "friction_rule": "max of the pair",
-            "friction": {
-                "table": spec.PUCK_TABLE_FRICTION,
-                "puck": min(spec.PUCK_TABLE_FRICTION, spec.HAND_PUCK_FRICTION),
-                "hand": spec.HAND_PUCK_FRICTION,
-                "effective_puck_table": spec.PUCK_TABLE_FRICTION,
-                "effective_hand_puck": spec.HAND_PUCK_FRICTION,
-            },
+            **describe_max_rule_frictions("hand"),
             "render": {"shadowsize": 0, "offsamples": 0, "shadows": False, "reflections": False,
                        "gl": os.environ.get("MUJOCO_GL")},
         }
@@ -304,7 +266,7 @@ class MujocoBackend:
             mujoco.mj_step(self.model, self.data, nstep=SUBSTEPS)
 
         anchors = {"raw_step": raw_step}
-        if self._render_enabled:
+        if self.render_enabled:
             renderer = self._renderers.get(spec.CAMERA.width, spec.CAMERA.height)
 
             def raw_render():
@@ -313,15 +275,3 @@ class MujocoBackend:
 
             anchors["raw_render"] = raw_render
         return anchors
-
-    def close(self) -> None:
-        if getattr(self, "_closed", True):
-            return
-        self._renderers.close()
-        self._closed = True
-
-    def __del__(self):  # pragma: no cover - best effort
-        try:
-            self.close()
-        except Exception:
-            pass

@@ -1,7 +1,9 @@
-"""Pieces both MuJoCo-based backends need (ours on metaworld's Sawyer, and robosuite's): the
-spec-camera renderers with the fast settings, and the geometry of the hand's collision geoms.
-
-One module so the two backends render and measure the hand the same way.
+"""What both MuJoCo-based backends share (ours on metaworld's Sawyer, and robosuite's), each
+number once: the base class that reads their state and draws their picture, the friction rule
+that realises the spec's pairs under MuJoCo's max-of-pair combination, the table's thickness,
+the spec-camera renderers with the fast settings, the hand's collision geometry, and the mesh
+decimation (also used by PyBullet, which draws MuJoCo's meshes). docs/engines/mujoco.md says
+what was measured.
 """
 
 from __future__ import annotations
@@ -10,13 +12,63 @@ import atexit
 import os
 import weakref
 
+import mujoco  # MUJOCO_GL is set: importing this module ran backends/__init__.py first
 import numpy as np
 
-import backends  # noqa: F401  (MUJOCO_GL=egl unless the user chose)
-import mujoco
-
-from backends.base import BackendUnavailable, require_render_size
+from backends.base import BackendBase, BackendUnavailable, require_render_size
 from tasks import spec
+
+#: Half thickness (m) of the table box, whose top is spec.TABLE_TOP_Z, on every engine.
+TABLE_HALF_THICKNESS = 0.02
+
+
+def max_rule_frictions() -> dict[str, float]:
+    """Per-geom sliding friction whose pairwise MAXIMA (MuJoCo's rule for a geom pair) are the
+    spec's effective values: table = PUCK_TABLE_FRICTION, every hand collision geom =
+    HAND_PUCK_FRICTION, pucks = the min of the two, so max(puck, table) and max(puck, hand) are
+    exactly the spec's pairs (PyBullet multiplies instead: bullet_frictions there)."""
+    return {
+        "table": spec.PUCK_TABLE_FRICTION,
+        "puck": min(spec.PUCK_TABLE_FRICTION, spec.HAND_PUCK_FRICTION),
+        "hand": spec.HAND_PUCK_FRICTION,
+    }
+
+
+def describe_max_rule_frictions(hand_key: str = "hand") -> dict:
+    """The friction entries of a MuJoCo-family backend's ``describe()``."""
+    f = max_rule_frictions()
+    return {
+        "friction_rule": "max of the pair",
+        "friction": {
+            "table": f["table"],
+            "puck": f["puck"],
+            hand_key: f["hand"],
+            "effective_puck_table": max(f["puck"], f["table"]),
+            "effective_hand_puck": max(f["puck"], f["hand"]),
+        },
+    }
+
+
+def set_hand_friction(model, hand_geoms) -> None:
+    """Give every hand collision geom the hand's share of the max-of-pair rule."""
+    hand = max_rule_frictions()["hand"]
+    for g in hand_geoms:
+        model.geom_friction[g, 0] = hand
+
+
+def decimate(vertices: np.ndarray, faces: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
+    """Vertex clustering: snap vertices to a grid of ``cell``, merge each cell's vertices into
+    their mean, drop the triangles that collapse and the duplicates (keeping first copies in order)."""
+    keys = np.floor(vertices / cell).astype(np.int64)
+    _, inverse = np.unique(keys, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    counts = np.bincount(inverse).astype(np.float64)
+    merged = np.stack([np.bincount(inverse, weights=vertices[:, k]) for k in range(3)], axis=1) / counts[:, None]
+    snapped = inverse[faces]
+    keep = (snapped[:, 0] != snapped[:, 1]) & (snapped[:, 1] != snapped[:, 2]) & (snapped[:, 0] != snapped[:, 2])
+    snapped = snapped[keep]
+    _, first = np.unique(np.sort(snapped, axis=1), axis=0, return_index=True)
+    return merged, snapped[np.sort(first)]
 
 
 def collision_geoms_below(model, root: int) -> list[int]:
@@ -74,7 +126,7 @@ def _close_all() -> None:
 class SpecCameraRenderers:
     """``mujoco.Renderer``s of one model, one per image size, each created once, drawing the
     model camera ``camera`` with shadows and reflections off. The model itself must carry
-    ``shadowsize=0`` and ``offsamples=0`` before the first renderer exists (ENGINE_NOTES:
+    ``shadowsize=0`` and ``offsamples=0`` before the first renderer exists (docs/engines/mujoco.md:
     70-85 ms per 48x48 frame with metaworld's defaults, 4-6 ms without)."""
 
     def __init__(self, model, camera: str, scene_option=None):
@@ -123,3 +175,24 @@ class SpecCameraRenderers:
         for renderer in self._renderers.values():
             renderer.close()
         self._renderers.clear()
+
+
+class MujocoFamilyBackend(BackendBase):
+    """A backend whose engine is MuJoCo underneath: the state and the picture come from its
+    ``MjData`` the same way. Its build sets ``model``, ``data``, ``_puck_bodies`` (puck name ->
+    body id), ``_landmark_mocap`` (landmark name -> mocap id) and calls :meth:`_open_renderers`."""
+
+    def _open_renderers(self, scene_option=None) -> None:
+        self._renderers = SpecCameraRenderers(self.model, "spec_camera", scene_option)
+        if self.render_enabled:
+            self._renderers.get(spec.CAMERA.width, spec.CAMERA.height)  # create once, up front
+
+    def _puck_pose(self, puck: str):
+        body = self._puck_bodies[puck]
+        return self.data.xpos[body], self.data.xmat[body, 8]
+
+    def _landmark_xy(self, landmark: str) -> np.ndarray:
+        return self.data.mocap_pos[self._landmark_mocap[landmark], :2]
+
+    def _draw(self, width: int, height: int) -> np.ndarray:
+        return self._renderers.render(self.data, width, height)

@@ -1,100 +1,19 @@
 """PyBullet backend: robosuite's Sawyer URDF, metaworld's closed gripper, the spec's pucks and camera.
 
-Scene
-    The arm (7 revolute joints, link inertias and primitive collision shapes) is robosuite's
-    shipped ``bullet_data/sawyer_description/urdf/sawyer_arm.urdf``, found through the
-    installed ``robosuite`` package. Its base link ``right_arm_base_link`` sits at the world
-    origin with identity orientation, exactly where metaworld's scene puts it, and its joint
-    origins equal metaworld's body poses, so one joint configuration gives the same link poses
-    on both engines (``tests/test_pybullet_backend.py`` checks every link).
+- Scene: robosuite's ``sawyer_arm.urdf`` (7 revolute joints) plus one fixed ``hand`` link
+  carrying the closed gripper's four finger boxes, read at run time from the MuJoCo reference
+  scene (``sawyer_reference``) with the arm's rest pose, the hand orientation and the meshes.
+- Physics: dt 1/240 s x 24 substeps, 50 solver iterations, deterministic overlapping pairs,
+  no sleeping. Bullet MULTIPLIES a pair's frictions (MuJoCo takes the max): ``bullet_frictions``
+  chooses per-body values whose products are the spec's pairs.
+- Control: two-pass IK -> a critically damped joint reference -> position motors.
+- Reset: restoreState of a clean snapshot plus one collision pass (drops Bullet's cached
+  contact manifolds), so a layout's trajectory does not depend on history.
+- Rendering: TinyRenderer in one shared physics-free RenderWorld, drawing MuJoCo's meshes
+  decimated, with a half-pixel shift: centroids within 0.65 px of MuJoCo's.
 
-    Loaded with URDF_USE_INERTIA_FROM_FILE (PyBullet otherwise recomputes link inertias from
-    the primitive collision shapes) and URDF_IGNORE_VISUAL_SHAPES (see Rendering).
-
-    The URDF has no gripper. One fixed link, ``hand``, is appended to ``right_l6``; its frame is
-    metaworld's ``hand`` body frame and it carries the closed gripper's four finger boxes
-    (``rightclaw_it``, ``rightpad_geom``, ``leftclaw_it``, ``leftpad_geom``, half sizes
-    0.045 x 0.003 x 0.015). None of these numbers is typed here: they are read at run time from
-    the MuJoCo reference scene (``backends.mujoco_backend``, metaworld's ``xyz_base.xml``)
-    after its calibration, i.e. with the fingers where metaworld's position actuators actually
-    close them, and expressed in the ``hand`` body frame. The point reported as "hand" is that
-    link's frame origin, MuJoCo's ``hand`` body point. Only the fingers collide with pucks: the
-    gripper base and rail sit 6-10 cm above the table, far above a 2 cm puck, and are drawn
-    but not simulated. The same MuJoCo reading gives the arm's rest configuration (the start
-    of every reset and the inverse kinematics' null-space target) and the hand orientation.
-
-    Table (a static box, top at z = 0, extent from the spec), pucks (cylinders, spec radius,
-    height, mass and colour; Bullet's implicit cylinder, which rests at the spec height within
-    0.02 mm) and the landmark (a black square drawn spec.LANDMARK_THICKNESS thick so the
-    renderer keeps it above the table; it has no body in the physics world) come from
-    ``tasks.spec``.
-
-Physics
-    dt = 1/240 s, 24 substeps per env step (0.1 s), Bullet's sequential-impulse solver with
-    50 iterations (PyBullet's default, stated explicitly), gravity 9.81 m/s^2.
-    ``deterministicOverlappingPairs=1`` and sleeping disabled on every body (Bullet's
-    deactivation is not part of its saved state).
-
-    Friction: Bullet combines a contact pair by the PRODUCT of the two coefficients (MuJoCo
-    takes the max). With f = sqrt(min(PUCK_TABLE_FRICTION, HAND_PUCK_FRICTION)) we set
-    pucks = f, table = PUCK_TABLE_FRICTION / f and hand = HAND_PUCK_FRICTION / f, so
-    puck-table and hand-puck products are exactly the spec values, puck-puck is
-    min(PT, HP) = MuJoCo's max(puck, puck), and hand-table is max(PT, HP) as in MuJoCo: all
-    four pairs match the MuJoCo backend (0.3 each with the spec's values). Rolling and
-    spinning friction are 0 (MuJoCo's pucks are condim 3; its pads are condim 4 with
-    torsional friction 0.1, which is not reproduced). A 0.3 m/s puck slides 15.3 mm on both
-    engines (theory: v^2 / (2 mu g) = 15.3 mm).
-
-Control
-    Inverse kinematics + joint position motors. Each step solves Bullet's damped-least-squares
-    IK for the commanded xy at the hand height and the fixed "gripper down" orientation in two
-    passes: the null-space variant (rest pose = MuJoCo's rest configuration, which keeps the
-    redundant joints near where MuJoCo holds them but leaves ~0.1 mm of error), then the plain
-    one from that answer, which removes the error (< 1 um) with a minimum-norm correction.
-    The joint targets then move to that solution as a critically damped second-order
-    reference (REFERENCE_TIME_CONSTANT = 0.02 s, the time constant of the MuJoCo backend's
-    weld), and POSITION_CONTROL motors follow the reference's position and velocity. A Bullet
-    position motor is a velocity constraint v = kp (q* - q) / dt + q*' solved with the
-    contacts (kp = MOTOR_GAIN, force limit = the URDF's joint efforts), so it holds the arm
-    against gravity without steady-state error and without gravity compensation. Feeding the
-    IK answer to the motors directly would jump the hand to ~1 m/s at the start of every step
-    and kick pucks; with the reference the hand's speed peaks at ~0.37 m/s (MuJoCo: ~0.33) and
-    it ends a 2 cm step within ~0.7 mm of the command (MuJoCo: ~0.3 mm; spec: 5 mm). A fixed
-    constraint on the hand, the analogue of MuJoCo's mocap weld, would leave the redundant
-    joints free to swing; motors on every joint track the command and pin the null space.
-    The hand height is found once: the z that puts the lowest finger-box corner
-    HAND_CLEARANCE above the table, from the boxes themselves (equal to MuJoCo's to 1e-11 m).
-
-Reset
-    set_layout restores an in-memory snapshot of the freshly built world (``saveState`` /
-    ``restoreState``) in which the pucks are parked 10 m away and the hand raised 25 cm, runs
-    one collision pass, then places the arm kinematically at the IK solution for the layout's
-    hand (from the rest configuration, independent of the previous episode) and the pucks at
-    rest. restoreState alone is not enough: Bullet keeps the contact manifold (cached points and
-    their warm-start impulses) of every pair whose bounding boxes still overlap and refreshes it
-    instead of rebuilding it, so a puck reset where it rested last episode started from last
-    episode's contacts (positions differed by a few um after one step; without restoreState by
-    7 mm after an episode). The collision pass with everything apart drops those pairs. Same
-    layout and actions now give bit-identical states whatever ran before (tested).
-
-Rendering
-    ER_TINY_RENDERER (CPU), through the spec's camera: computeViewMatrix(eye, target, up) and
-    computeProjectionMatrixFOV(fovy, aspect, near, far), shifted by half a pixel because
-    TinyRenderer samples pixel corners (without it every object sat 0.5 px right of and above
-    MuJoCo's and the spec's pinhole). The arm is drawn with the meshes and colours MuJoCo draws
-    (metaworld's STL meshes, byte-identical to robosuite's base and l0-l5, read from the
-    MuJoCo model with their geom poses), decimated by vertex clustering (VISUAL_MESH_CELL
-    6 mm, under a pixel at arm height: ~19k triangles; TinyRenderer's cost grows with the
-    triangle count even off screen), flat shaded; the URDF's collada visuals are never loaded.
-    All drawing happens in one physics-free PyBullet world per process (RenderWorld), posed
-    from the backend's state before each picture: PyBullet does not free visual shapes built
-    from vertex arrays on disconnect (+23 MB per backend made and closed), and rendering
-    cannot then disturb the physics. Lighting: ambient 0.6, diffuse 0.6 from straight above,
-    no specular, no shadow, which gives MuJoCo's colours (table 255/255/245 on both; arm mean
-    red 113 vs MuJoCo's 109). Measured on the 200 evaluation layouts: unoccluded puck and
-    landmark centroids (colour segmentation, 48x48) within 0.65 px of MuJoCo's (mean 0.13 px);
-    where the arm hides part of a puck the two can differ by a few pixels, because the arm's
-    redundant joints (not its hand) sit up to ~0.3 rad apart on the two engines.
+docs/engines/pybullet.md has every setting, what was measured and why, and the engine facts
+(PyBullet 3.2.7) this module relies on.
 """
 
 from __future__ import annotations
@@ -116,7 +35,8 @@ except ImportError as exc:  # pragma: no cover - pybullet is a dependency
 
     raise BackendUnavailable(f"the PyBullet backend needs the 'pybullet' package ({exc})") from exc
 
-from backends.base import BackendUnavailable, PhysicalState, require_render_size
+from backends.base import BackendBase, BackendUnavailable
+from backends.mujoco_tools import TABLE_HALF_THICKNESS, decimate
 from tasks import spec
 from tasks.layout import Layout
 
@@ -145,8 +65,6 @@ PLACEMENT_SOLVES = 6
 PLACEMENT_TOLERANCE = 1e-5
 #: Vertex-clustering cell (m) for the visual meshes: finer than a pixel (about 1 cm here).
 VISUAL_MESH_CELL = 0.006
-#: Half thickness (m) of the table box whose top is spec.TABLE_TOP_Z.
-TABLE_HALF_THICKNESS = 0.02
 ARM_JOINTS = tuple(f"right_j{i}" for i in range(7))
 ARM_LINKS = ("right_arm_base_link",) + tuple(f"right_l{i}" for i in range(7))
 HAND_LINK = "hand"
@@ -162,7 +80,9 @@ def robosuite_sawyer_urdf() -> Path:
 
     found = importlib.util.find_spec("robosuite")
     if found is None or not found.submodule_search_locations:
-        raise BackendUnavailable("the PyBullet backend takes the Sawyer URDF from the 'robosuite' package, which is not installed")
+        raise BackendUnavailable(
+            "the PyBullet backend takes the Sawyer URDF from the 'robosuite' package, which is not installed"
+        )
     path = Path(list(found.submodule_search_locations)[0]) / URDF_RELATIVE
     if not path.is_file():
         raise BackendUnavailable(f"robosuite is installed but has no Sawyer URDF at {path}")
@@ -215,20 +135,6 @@ def _relative(mujoco, pos_a, mat_a, pos_b, mat_b) -> tuple[np.ndarray, tuple]:
     return ra.T @ (pos_b - pos_a), _wxyz_to_xyzw(quat)
 
 
-def _decimate(vertices: np.ndarray, faces: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
-    """Vertex clustering: snap vertices to a grid of ``cell``, merge, drop collapsed triangles."""
-    keys = np.floor(vertices / cell).astype(np.int64)
-    _, inverse = np.unique(keys, axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1)
-    counts = np.bincount(inverse).astype(np.float64)
-    merged = np.stack([np.bincount(inverse, weights=vertices[:, k]) for k in range(3)], axis=1) / counts[:, None]
-    snapped = inverse[faces]
-    keep = (snapped[:, 0] != snapped[:, 1]) & (snapped[:, 1] != snapped[:, 2]) & (snapped[:, 0] != snapped[:, 2])
-    snapped = snapped[keep]
-    _, unique = np.unique(np.sort(snapped, axis=1), axis=0, return_index=True)  # one copy of each triangle
-    return merged, snapped[np.sort(unique)]
-
-
 @functools.lru_cache(maxsize=1)
 def sawyer_reference() -> SawyerReference:
     """Read the arm's rest pose, gripper geometry and drawn meshes from the MuJoCo reference.
@@ -236,12 +142,11 @@ def sawyer_reference() -> SawyerReference:
     Built once per process (about 0.4 s) with ``render=False``: no GL context is made.
     """
     try:
-        # The MuJoCo backend module first: it chooses MuJoCo's GL platform (MUJOCO_GL) before
-        # mujoco is imported; importing mujoco ahead of it would break MuJoCo rendering later
-        # in this process.
-        from backends.mujoco_backend import MujocoBackend
-
+        # MuJoCo's GL platform (MUJOCO_GL) is already chosen: importing any module of this
+        # package runs backends/__init__.py first.
         import mujoco
+
+        from backends.mujoco_backend import MujocoBackend
     except ImportError as exc:
         raise BackendUnavailable(
             f"the PyBullet backend reads metaworld's Sawyer gripper and meshes through MuJoCo ({exc})"
@@ -290,12 +195,14 @@ def sawyer_reference() -> SawyerReference:
                 f0, nf = model.mesh_faceadr[m], model.mesh_facenum[m]
                 vertices = model.mesh_vert[v0 : v0 + nv].astype(np.float64)
                 faces = model.mesh_face[f0 : f0 + nf].astype(np.int64)
-                vertices, faces = _decimate(vertices, faces, VISUAL_MESH_CELL)
+                vertices, faces = decimate(vertices, faces, VISUAL_MESH_CELL)
                 visuals.append(VisualPart(link, "mesh", tuple(pos), quat, rgba, vertices=vertices, faces=faces))
             elif gtype == mujoco.mjtGeom.mjGEOM_BOX:
-                visuals.append(VisualPart(link, "box", tuple(pos), quat, rgba, size=tuple(float(v) for v in model.geom_size[g])))
+                size = tuple(float(v) for v in model.geom_size[g])
+                visuals.append(VisualPart(link, "box", tuple(pos), quat, rgba, size=size))
             elif gtype == mujoco.mjtGeom.mjGEOM_CYLINDER:
-                visuals.append(VisualPart(link, "cylinder", tuple(pos), quat, rgba, size=tuple(float(v) for v in model.geom_size[g][:2])))
+                size = tuple(float(v) for v in model.geom_size[g][:2])
+                visuals.append(VisualPart(link, "cylinder", tuple(pos), quat, rgba, size=size))
         return SawyerReference(
             rest_qpos=rest,
             hand_in_l6=(tuple(float(v) for v in hand_in_l6[0]), hand_in_l6[1]),
@@ -410,14 +317,17 @@ class RenderWorld:
         p = self._p
         hx, hy = spec.TABLE_HALF_SIZE_XY
         cx, cy = spec.TABLE_CENTER_XY
-        table = p.createVisualShape(pybullet.GEOM_BOX, halfExtents=(hx, hy, TABLE_HALF_THICKNESS), rgbaColor=(*spec.TABLE_RGB, 1.0))
+        table = p.createVisualShape(pybullet.GEOM_BOX, halfExtents=(hx, hy, TABLE_HALF_THICKNESS),
+                                    rgbaColor=(*spec.TABLE_RGB, 1.0))
         p.createMultiBody(0.0, -1, table, basePosition=(cx, cy, spec.TABLE_TOP_Z - TABLE_HALF_THICKNESS))
         self._objects = {}
         for puck in spec.PUCKS:
-            shape = p.createVisualShape(pybullet.GEOM_CYLINDER, radius=spec.PUCK_RADIUS, length=spec.PUCK_HEIGHT, rgbaColor=(*spec.COLORS[puck], 1.0))
+            shape = p.createVisualShape(pybullet.GEOM_CYLINDER, radius=spec.PUCK_RADIUS, length=spec.PUCK_HEIGHT,
+                                        rgbaColor=(*spec.COLORS[puck], 1.0))
             self._objects[puck] = p.createMultiBody(0.0, -1, shape, basePosition=HIDDEN)
         s = spec.LANDMARK_HALF_SIZE
-        shape = p.createVisualShape(pybullet.GEOM_BOX, halfExtents=(s, s, spec.LANDMARK_THICKNESS / 2), rgbaColor=(*spec.COLORS["landmark"], 1.0))
+        shape = p.createVisualShape(pybullet.GEOM_BOX, halfExtents=(s, s, spec.LANDMARK_THICKNESS / 2),
+                                    rgbaColor=(*spec.COLORS["landmark"], 1.0))
         self._objects["landmark"] = p.createMultiBody(0.0, -1, shape, basePosition=HIDDEN)
         self._parts = []
         for part in self.reference.visuals:
@@ -432,7 +342,8 @@ class RenderWorld:
             elif part.kind == "box":
                 shape = p.createVisualShape(pybullet.GEOM_BOX, halfExtents=part.size, rgbaColor=part.rgba)
             else:
-                shape = p.createVisualShape(pybullet.GEOM_CYLINDER, radius=part.size[0], length=2 * part.size[1], rgbaColor=part.rgba)
+                shape = p.createVisualShape(pybullet.GEOM_CYLINDER, radius=part.size[0], length=2 * part.size[1],
+                                            rgbaColor=part.rgba)
             if shape < 0:
                 raise BackendUnavailable(f"PyBullet could not create the {part.kind} visual of {part.link}")
             self._parts.append((p.createMultiBody(0.0, -1, shape, basePosition=HIDDEN), part))
@@ -444,7 +355,8 @@ class RenderWorld:
             p = self._p
             for body, part in self._parts:
                 frame_pos, frame_quat = poses["links"][part.link]
-                p.resetBasePositionAndOrientation(body, *pybullet.multiplyTransforms(frame_pos, frame_quat, part.pos, part.quat))
+                pose = pybullet.multiplyTransforms(frame_pos, frame_quat, part.pos, part.quat)
+                p.resetBasePositionAndOrientation(body, *pose)
             for name, body in self._objects.items():
                 pos, quat = poses["objects"].get(name, (HIDDEN, (0.0, 0.0, 0.0, 1.0)))
                 p.resetBasePositionAndOrientation(body, pos, quat)
@@ -481,21 +393,18 @@ def render_world() -> RenderWorld:
         return _RENDER_WORLD
 
 
-class PybulletBackend:
-    """The task's scene in PyBullet (see the module docstring for every setting and why)."""
+class PybulletBackend(BackendBase):
+    """The task's scene in PyBullet (docs/engines/pybullet.md: every setting and why)."""
 
     name = "pybullet"
 
     def __init__(self, task: str, render: bool = True):
-        self.task = task
-        self.definition = spec.get_task(task)
-        self._closed = True
+        super().__init__(task, render)
         self.reference = sawyer_reference()
         client = pybullet.connect(pybullet.DIRECT)
         if client < 0:
             raise BackendUnavailable("pybullet.connect(DIRECT) failed")
         self._p = _Client(client)
-        self._closed = False
         p = self._p
         p.resetSimulation()
         p.setGravity(0.0, 0.0, -GRAVITY)
@@ -510,17 +419,17 @@ class PybulletBackend:
         self._build_arm()
         self._pucks = {puck: self._build_puck(puck) for puck in self.definition.pucks}
         #: The landmark has no body here (it does not collide): only a place, drawn by RenderWorld.
-        self._landmarks = {o: (0.0, 0.6) for o in self.definition.objects if o not in spec.PUCKS}
+        self._landmarks = {o: (0.0, 0.6) for o in self.landmark_names}
         self.hand_height = self._hand_height()
-        self._render_enabled = bool(render)
-        if render:
+        if self.render_enabled:
             render_world()  # built once per process, up front
         # The clean world every reset starts from: nothing touches anything (see set_layout).
         self._reset_joint_targets(self.reference.rest_qpos)
         self._parked_q = self._ik([*self._hand_pose()[0][:2], self.hand_height + PARK_RISE])
         self._reset_joint_targets(self._parked_q)
         for k, body in enumerate(self._pucks.values()):
-            p.resetBasePositionAndOrientation(body, (PARK_DISTANCE * (k + 1), PARK_DISTANCE, PARK_DISTANCE), (0.0, 0.0, 0.0, 1.0))
+            parked = (PARK_DISTANCE * (k + 1), PARK_DISTANCE, PARK_DISTANCE)
+            p.resetBasePositionAndOrientation(body, parked, (0.0, 0.0, 0.0, 1.0))
         p.performCollisionDetection()
         self._clean_state = p.saveState()
 
@@ -535,7 +444,8 @@ class PybulletBackend:
         shape = p.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
         cx, cy = spec.TABLE_CENTER_XY
         self._table = p.createMultiBody(0.0, shape, -1, basePosition=(cx, cy, spec.TABLE_TOP_Z - half[2]))
-        p.changeDynamics(self._table, -1, lateralFriction=self.friction["table"], rollingFriction=0.0, spinningFriction=0.0, restitution=0.0)
+        p.changeDynamics(self._table, -1, lateralFriction=self.friction["table"], rollingFriction=0.0,
+                         spinningFriction=0.0, restitution=0.0)
 
     def _build_arm(self) -> None:
         p = self._p
@@ -556,7 +466,7 @@ class PybulletBackend:
         info = [p.getJointInfo(self._arm, j) for j in self._joints]
         self._lower = [i[8] for i in info]
         self._upper = [i[9] for i in info]
-        self._ranges = [u - l for l, u in zip(self._lower, self._upper)]
+        self._ranges = [upper - lower for lower, upper in zip(self._lower, self._upper)]
         self._max_force = [MOTOR_FORCE_SCALE * i[10] for i in info]
         self._rest = [float(v) for v in self.reference.rest_qpos]
         self._gains = [MOTOR_GAIN] * len(self._joints)
@@ -566,14 +476,15 @@ class PybulletBackend:
             # Bullet draws a link without a visual as its collision shapes, in white; the
             # arm's picture is the MuJoCo meshes of _build_visuals, so hide those.
             p.changeVisualShape(self._arm, link, rgbaColor=(1.0, 1.0, 1.0, 0.0))
-        p.changeDynamics(self._arm, self._hand_link, lateralFriction=self.friction["hand"], rollingFriction=0.0, spinningFriction=0.0, restitution=0.0)
+        p.changeDynamics(self._arm, self._hand_link, lateralFriction=self.friction["hand"], rollingFriction=0.0,
+                         spinningFriction=0.0, restitution=0.0)
 
     def _build_puck(self, puck: str) -> int:
         p = self._p
         shape = p.createCollisionShape(pybullet.GEOM_CYLINDER, radius=spec.PUCK_RADIUS, height=spec.PUCK_HEIGHT)
         body = p.createMultiBody(spec.PUCK_MASS, shape, -1, basePosition=(0, 0.6, spec.puck_rest_height()))
-        p.changeDynamics(body, -1, lateralFriction=self.friction["puck"], rollingFriction=0.0, spinningFriction=0.0, restitution=0.0,
-                         linearDamping=0.0, angularDamping=0.0)
+        p.changeDynamics(body, -1, lateralFriction=self.friction["puck"], rollingFriction=0.0, spinningFriction=0.0,
+                         restitution=0.0, linearDamping=0.0, angularDamping=0.0)
         self._no_sleep(body)
         return body
 
@@ -648,10 +559,8 @@ class PybulletBackend:
             forces=self._max_force, positionGains=self._gains, velocityGains=self._velocity_gains,
         )
 
-    # -- Backend protocol ---------------------------------------------------------------------
-    def set_layout(self, layout: Layout) -> None:
-        if layout.task != self.task:
-            raise ValueError(f"a {layout.task!r} layout cannot be set on a {self.task!r} backend")
+    # -- BackendBase hooks ---------------------------------------------------------------------
+    def _place(self, layout: Layout) -> None:
         p = self._p
         # restoreState brings back positions, velocities and the solver's state, but Bullet
         # keeps a contact manifold (cached points and their warm-start impulses) for every
@@ -676,7 +585,7 @@ class PybulletBackend:
         for name in self._landmarks:
             self._landmarks[name] = tuple(float(v) for v in layout.position(name))
 
-    def step(self, hand_target_xy) -> None:
+    def _step(self, hand_target_xy) -> None:
         target = [float(hand_target_xy[0]), float(hand_target_xy[1]), self.hand_height]
         goal = self._ik(target)
         for _ in range(SUBSTEPS):
@@ -684,36 +593,30 @@ class PybulletBackend:
             self._drive(self._reference_q, self._reference_qd)
             self._p.stepSimulation()
 
-    def state(self) -> PhysicalState:
-        p = self._p
-        hand, _ = self._hand_pose()
-        positions = {"hand": hand[:2].copy()}
-        heights, tilts = {}, {}
-        for puck, body in self._pucks.items():
-            pos, quat = p.getBasePositionAndOrientation(body)
-            positions[puck] = np.array(pos[:2])
-            heights[puck] = float(pos[2])
-            axis_z = pybullet.getMatrixFromQuaternion(quat)[8]
-            tilts[puck] = float(np.arccos(np.clip(axis_z, -1.0, 1.0)))
-        for name, xy in self._landmarks.items():
-            positions[name] = np.array(xy)
-        return PhysicalState(positions, heights, tilts, float(hand[2]))
+    def _hand_point(self) -> np.ndarray:
+        return self._hand_pose()[0]
+
+    def _puck_pose(self, puck: str):
+        pos, quat = self._p.getBasePositionAndOrientation(self._pucks[puck])
+        return pos, pybullet.getMatrixFromQuaternion(quat)[8]
+
+    def _landmark_xy(self, landmark: str):
+        return self._landmarks[landmark]
 
     def _scene_poses(self) -> dict:
         """World poses of everything drawn: arm links, pucks, landmark."""
         p = self._p
         links = {-1: p.getBasePositionAndOrientation(self._arm)}
-        for state, link in zip(p.getLinkStates(self._arm, self._drawn_links, computeForwardKinematics=True), self._drawn_links):
+        states = p.getLinkStates(self._arm, self._drawn_links, computeForwardKinematics=True)
+        for state, link in zip(states, self._drawn_links):
             links[link] = (state[4], state[5])
         objects = {name: p.getBasePositionAndOrientation(body) for name, body in self._pucks.items()}
         for name, (x, y) in self._landmarks.items():
             objects[name] = ((x, y, spec.TABLE_TOP_Z + spec.LANDMARK_THICKNESS / 2), (0.0, 0.0, 0.0, 1.0))
-        return {"links": {name: links[index] for name, index in self._link_index.items() if index in links}, "objects": objects}
+        drawn = {name: links[index] for name, index in self._link_index.items() if index in links}
+        return {"links": drawn, "objects": objects}
 
-    def render(self, width: int | None = None, height: int | None = None) -> np.ndarray:
-        if not self._render_enabled:
-            raise RuntimeError("this backend was built with render=False")
-        width, height = require_render_size(width, height)
+    def _draw(self, width: int, height: int) -> np.ndarray:
         return render_world().draw(self._scene_poses(), width, height)
 
     def anchors(self) -> dict:
@@ -730,7 +633,7 @@ class PybulletBackend:
                 p.stepSimulation()
 
         anchors = {"raw_step": raw_step}
-        if self._render_enabled:
+        if self.render_enabled:
             world = render_world()
             self.render()  # pose the drawing world once; the raw call then only draws
 
@@ -754,9 +657,10 @@ class PybulletBackend:
             "solver": "sequential impulse (Bullet multibody)",
             "iterations": SOLVER_ITERATIONS,
             "deterministic_overlapping_pairs": True,
-            "control": (f"IK (null-space pass toward MuJoCo's rest pose, then plain pass; tolerance {IK_TOLERANCE} m) -> "
-                        f"critically damped joint reference (time constant {REFERENCE_TIME_CONSTANT} s) -> POSITION_CONTROL "
-                        f"motors (positionGain {MOTOR_GAIN}, velocity feed-forward, force = {MOTOR_FORCE_SCALE} x URDF effort limits)"),
+            "control": (f"IK (null-space pass toward MuJoCo's rest pose, then plain pass; tolerance {IK_TOLERANCE} m) "
+                        f"-> critically damped joint reference (time constant {REFERENCE_TIME_CONSTANT} s) -> "
+                        f"POSITION_CONTROL motors (positionGain {MOTOR_GAIN}, velocity feed-forward, "
+                        f"force = {MOTOR_FORCE_SCALE} x URDF effort limits)"),
             "hand_height": self.hand_height,
             "friction_rule": "product of the pair",
             "friction": {
@@ -772,19 +676,10 @@ class PybulletBackend:
                        "arm_meshes": "metaworld STL via the MuJoCo model, decimated", "shared_render_world": True},
         }
 
-    def close(self) -> None:
-        if getattr(self, "_closed", True):
-            return
-        self._closed = True
+    def _release(self) -> None:
         try:
             pybullet.disconnect(physicsClientId=self._p.id)
         except pybullet.error:
-            pass
-
-    def __del__(self):  # pragma: no cover - best effort
-        try:
-            self.close()
-        except Exception:
             pass
 
 

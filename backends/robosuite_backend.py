@@ -1,138 +1,21 @@
 """robosuite backend: robosuite's own Sawyer, driven by its OSC position controller, in a scene
 built from the spec.
 
-Scene
-    The arm is robosuite's ``Sawyer`` robot model (its meshes, its torque actuators, its
-    ``RethinkMount`` pedestal) with its default ``RethinkGripper``. Everything else is ours,
-    generated from ``tasks.spec``: the arena (robosuite's empty arena stripped of its walls,
-    skybox, textures, lights and cameras, the floor a plain grey plane under the pedestal),
-    the table box (top at z = 0, colour TABLE_RGB), the two cylinder pucks (robosuite
-    ``CylinderObject``; mass exactly PUCK_MASS through the density), the landmark (a flat
-    visual-only black box on a mocap body, so a layout moves it without touching the model),
-    the lights and the spec camera.
+- Scene: robosuite's ``Sawyer`` (meshes, torque actuators, pedestal, RethinkGripper); arena,
+  table, pucks, landmark, lights and camera from ``tasks.spec``. The arm base stands where
+  metaworld's does (origin, table-top height, facing North), so the reach matches MuJoCo's.
+- Physics: robosuite's 2 ms timestep, control_freq 10 Hz (50 substeps per step), with
+  ``multiccd`` on, no air density/viscosity and MuJoCo's default puck contacts; friction by
+  MuJoCo's max-of-pair rule (``mujoco_tools.max_rule_frictions``).
+- Control: robosuite's OSC_POSITION, absolute world-frame goals, kp 2000, damping 0.8, full
+  operational-space inertia; the gripper held closed. Our step is robosuite's control loop
+  without observables, reward and horizon (bit-identical, tested).
+- Layouts: no hard reset; a layout is set directly (IK from the rest posture), independent of history.
+- Rendering: only the visual group, cheaper arm meshes (robosuite's Sawyer STLs) and a
+  decimated gripper: 29k triangles, ~2 ms per 48x48 frame instead of ~11 ms.
 
-    The Sawyer's arm base (``right_arm_base_link``) sits at the world origin at table-top
-    height, facing +y (North), exactly where metaworld puts the same arm in the MuJoCo
-    backend: the same reach over the same workspace on both engines. robosuite's own Lift
-    puts the robot behind the table's edge facing +x; we rotate it by +90 degrees about z.
-    From there the gripper reaches all of HAND_WORKSPACE at the spec hand height (checked by
-    IK at build, see ``_calibrate``, and by the tracking test).
-
-Physics
-    robosuite's model timestep, ``robosuite.macros.SIMULATION_TIMESTEP`` = 2 ms, and
-    ``control_freq`` = 10 Hz, so one env step is 50 substeps = spec.STEP_SECONDS. robosuite's
-    other options are kept (Newton solver, 100 iterations, elliptic cones, ``impratio`` 20,
-    Euler integrator) except:
-
-    - ``multiccd`` enabled: with MuJoCo 3.3's default collision a flat cylinder on the table box
-      gets one contact, sinks ~1.2 cm and the hand slides over it (ENGINE_NOTES; robosuite
-      shows the same).
-    - air ``density`` and ``viscosity`` 0 (robosuite's base.xml sets 1.2 and 2e-5): the spec's
-      pucks slide under friction only, as in the MuJoCo backend.
-    - puck contacts use MuJoCo's default ``solref`` 0.02 1 and no contact margin (robosuite's
-      CylinderObject sets solref 0.01 0.5, an underdamped contact, and a 1 mm margin on which a
-      resting puck floats 0.9 mm above the table).
-
-    Friction: MuJoCo combines a geom pair by the maximum of the two coefficients. We set the
-    table to PUCK_TABLE_FRICTION, every collision geom of the hand and gripper to
-    HAND_PUCK_FRICTION (robosuite's RethinkGripper ships finger pads with friction 0 and a base
-    with 1) and the pucks to the min of the two, so max(puck, table) and max(puck, gripper) are
-    exactly the spec's values.
-
-Control
-    robosuite's ``BASIC`` composite controller with the arm part ``OSC_POSITION`` (robosuite's
-    operational-space position controller, gravity and Coriolis compensated through
-    ``qfrc_bias``, nullspace posture torques toward the rest posture) and the gripper part
-    ``GRIP``, held closed. Changes from robosuite's default OSC_POSITION config, and why:
-
-    - ``input_type`` "absolute", ``input_ref_frame`` "world": a backend step receives an absolute
-      xy command; robosuite's default (a delta from the achieved position, scaled to 5 cm)
-      would accumulate lag into drift.
-    - goal update mode "desired": OSC_POSITION leaves the orientation goal unset; robosuite's
-      default mode re-reads it from the achieved orientation every step, which lets the hand
-      turn a little more on each push. With "desired" it stays the fixed pointing-down
-      orientation we set at every layout (see GRIPPER_YAW).
-    - ``uncouple_pos_ori`` False: robosuite's default decouples position and orientation with
-      separate task inertias, which ignores their coupling in the Sawyer's wrist; the arm then
-      answers a position step more slowly than its gains say (kp 1000: 9.5 mm short of a 2 cm
-      step after 0.1 s instead of the 3.5 mm a critically damped kp 1000 gives). With the full
-      operational-space inertia it follows the gains.
-    - ``kp`` OSC_KP = 2000 (robosuite: 150) and ``damping_ratio`` 0.8 (robosuite: 1). At kp 150
-      a 2 cm step is still 1.3 cm short after 0.1 s; the spec asks for 5 mm
-      (HAND_TRACKING_TOLERANCE). Measured over 2 cm moves from rest at a 5 x 5 grid of the
-      workspace in four directions: kp 1000 / 1.0: 6.2 mm worst; 2000 / 1.0: 5.0 mm;
-      2000 / 0.8: 4.4 mm worst, 1.2 mm mean, 0.4 mm after a second step, hand height within
-      1.7 mm; higher kp saturates the joint torque limits (80/40/9 N m) and gains nothing.
-
-    Gripper: robosuite's gripper action ramps by 0.2 per step from open, so a layout starts it
-    at its ramped-closed value and the fingers on their joint limits, where the closing
-    position targets (beyond the limits) hold them. Closed, the RethinkGripper is at puck
-    height a flat bar 39 mm wide and 10 mm deep; we turn it so the bar lies North-South
-    (GRIPPER_YAW).
-
-    The hand height is found once at build: the grip-site z that puts the lowest point of the
-    closed gripper's collision geoms HAND_CLEARANCE above the table. The state's "hand" is
-    robosuite's grip site (the gripper's centre point between the fingertips) projected on the
-    table, and ``hand_height`` is its z.
-
-Layouts (no hard reset)
-    robosuite rebuilds the whole XML on a hard reset (1-2 s, and every model edit is lost), so
-    the env is made with ``hard_reset=False`` and reset once; a layout is then set directly:
-    ``mj_resetData``, the arm joints from damped-least-squares IK on the grip site (position and
-    orientation, nullspace pulled to the rest posture, always started from that posture, so
-    the result depends on the layout alone), fingers closed, pucks' free joints, the landmark's
-    mocap, the controller goals. Same layout and same actions give a bit-identical trajectory
-    whatever ran before.
-
-Hot path
-    robosuite's ``env.step`` with ``lite_physics`` runs, per substep, ``mj_step1``,
-    ``Robot.control`` (composite controller: OSC torques and the gripper command, clipped to
-    the actuator ranges) and ``mj_step2``, and updates observables, reward and horizon around
-    it. Our step runs the same loop without the observables (the env defines none), reward
-    and horizon, and does once per step what cannot change within one: the goals (robosuite's
-    composite ``set_goal``), the controller origin (a fixed base) and the gripper command (a
-    constant target). robosuite's OSC ``run_controller`` still computes the arm torques every
-    substep; the result is bit-identical to ``Robot.control`` per substep (tested). Profile
-    (cProfile, 100 steps): OSC ``run_controller`` ~65 % of a step, ``mj_step1``/``mj_step2``
-    ~25 %.
-
-Rendering
-    One ``mujoco.Renderer`` per image size on robosuite's underlying MjModel, created once;
-    the spec camera is a model camera (eye, look-at axes, fovy from spec.CAMERA). The XML has
-    ``shadowsize=0`` and ``offsamples=0`` before the model is compiled, shadows and reflections
-    are off in the scene, and only geom group 1 (robosuite's visual group; our table, pucks and
-    landmark are in it) is drawn: robosuite's collision geoms (group 0), its eef-target mocap
-    markers (group 2) and all sites stay hidden. ``mujoco.Renderer`` returns rows top-down, so no
-    flip is needed (robosuite's own camera observables come upside down).
-
-    On llvmpipe a frame costs about 60 ns per triangle drawn, and robosuite's Sawyer has 290k
-    visual triangles (the table, pucks and landmark alone render in 0.4 ms). So the model draws
-    cheaper visual meshes, changed in the XML before it is compiled (``_edit_visual_meshes``);
-    only visual-only geoms (group 1, contype and conaffinity 0) change, on bodies that carry
-    explicit inertials, so masses, inertias, collision geoms and trajectories are bit-identical
-    to robosuite's model (checked: same model arrays, same 40-step pushing rollout):
-
-    - never visible (NEVER_VISIBLE_BODIES: pedestal, arm base, l0, l1, head): moved to geom
-      group 3, not drawn (tested against the camera's frustum over the workspace).
-    - arm links l2..l6: robosuite's 3-8 textured OBJ parts per link (117k triangles) moved to
-      group 4 (not drawn; robosuite's env looks them up by name) and replaced by one geom per
-      link with the Sawyer STL of that link that robosuite itself ships for its PyBullet URDF
-      (``bullet_data/sawyer_description/meshes``), coloured as metaworld's arm in the MuJoCo
-      backend (rgba 0.5 0.1 0.1): 19k triangles. l2..l5 are byte-identical to metaworld's
-      ``xyz_base/l*.stl`` that the MuJoCo and PyBullet backends draw; robosuite's l6 differs
-      from metaworld's (metaworld's sits 7 mm higher, into the RethinkGripper's mount) and
-      matches robosuite's l6 OBJ's bounds, so robosuite's is used. The link frames coincide:
-      robosuite's MJCF and metaworld's XML give the same link poses for the same joint angles
-      (to 1e-15), and the STLs' bounds in the link frame match those of robosuite's OBJ parts
-      to 3 mm, except at the lower ends of l4 and l5, where the OBJ parts reach 1 cm further.
-    - the RethinkGripper's visual meshes (65k triangles, about 4 ms a frame): decimated at
-      build by vertex clustering on a 3 mm grid (GRIPPER_MESH_CELL; meshes read by MuJoCo, written
-      back inline): 10k triangles, indistinguishable at 240 x 240.
-
-    Measured at 48 x 48 on this 2-core llvmpipe machine, same layout, one run: robosuite's
-    visuals with only pedestal, base, l0 and head hidden (190k triangles drawn) 10.6-11 ms per
-    frame; STL arm with robosuite's
-    gripper (84k) 5.9 ms; STL arm and decimated gripper (29k triangles) 2.0-2.2 ms.
+docs/engines/robosuite.md has every setting, what was measured and why, and the engine facts
+(robosuite 1.5.2 on MuJoCo 3.3.0) this module relies on.
 """
 
 from __future__ import annotations
@@ -145,12 +28,20 @@ from pathlib import Path
 
 import numpy as np
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # headless by default; a user's choice wins
-
-from backends.base import BackendUnavailable, PhysicalState  # noqa: E402
-from backends.mujoco_tools import SpecCameraRenderers, collision_geoms_below, lowest_point, place_objects  # noqa: E402
-from tasks import spec  # noqa: E402
-from tasks.layout import Layout  # noqa: E402
+from backends.base import BackendUnavailable
+from backends.mujoco_tools import (
+    TABLE_HALF_THICKNESS,
+    MujocoFamilyBackend,
+    collision_geoms_below,
+    decimate,
+    describe_max_rule_frictions,
+    lowest_point,
+    max_rule_frictions,
+    place_objects,
+    set_hand_friction,
+)
+from tasks import spec
+from tasks.layout import Layout
 
 try:
     import mujoco
@@ -171,7 +62,7 @@ TIMESTEP = float(robosuite_macros.SIMULATION_TIMESTEP)
 CONTROL_FREQ = int(round(1.0 / spec.STEP_SECONDS))
 SUBSTEPS = int(round(spec.STEP_SECONDS / TIMESTEP))
 #: OSC stiffness and damping ratio (robosuite: 150 and 1) and full operational-space
-#: decoupling (robosuite: uncoupled); measured in the module docstring, "Control".
+#: decoupling (robosuite: uncoupled); measured in docs/engines/robosuite.md, "Control".
 OSC_KP = 2000.0
 OSC_DAMPING_RATIO = 0.8
 UNCOUPLE_POS_ORI = False
@@ -190,8 +81,6 @@ _c, _s = np.cos(GRIPPER_YAW), np.sin(GRIPPER_YAW)
 GRIPPER_BASE_AXES = np.array([[_c, -_s, 0.0], [_s, _c, 0.0], [0.0, 0.0, 1.0]]) @ np.diag([1.0, -1.0, -1.0])
 #: robosuite's gripper command that closes the RethinkGripper (-1 opens).
 GRIPPER_CLOSE = 1.0
-#: Table box half thickness (its top is the spec's table top).
-TABLE_HALF_THICKNESS = 0.02
 #: Bodies the spec camera can never see, whose visual meshes are not drawn (geom group 3): the
 #: pedestal (under the table top, behind the table's South edge), the arm base, links l0 and l1
 #: and the head, all within 0.35 m of the base axis at the origin, while the camera's view at
@@ -238,21 +127,6 @@ def _is_visual(geom) -> bool:
     return geom.get("group") == "1" and geom.get("contype") == "0" and geom.get("conaffinity") == "0"
 
 
-def _decimate(vertices: np.ndarray, faces: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
-    """Vertex clustering: snap vertices to a grid of ``cell``, merge each cell's vertices into
-    their mean, drop the triangles that collapse and the duplicates."""
-    keys = np.floor(vertices / cell).astype(np.int64)
-    _, inverse = np.unique(keys, axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1)
-    counts = np.bincount(inverse).astype(np.float64)
-    merged = np.stack([np.bincount(inverse, weights=vertices[:, k]) for k in range(3)], axis=1) / counts[:, None]
-    snapped = inverse[faces]
-    keep = (snapped[:, 0] != snapped[:, 1]) & (snapped[:, 1] != snapped[:, 2]) & (snapped[:, 0] != snapped[:, 2])
-    snapped = snapped[keep]
-    _, first = np.unique(np.sort(snapped, axis=1), axis=0, return_index=True)
-    return merged, snapped[np.sort(first)]
-
-
 @functools.lru_cache(maxsize=None)
 def _decimated_mesh(file: str, scale: str | None, cell: float) -> tuple[str, str]:
     """A mesh file decimated, as the ``vertex`` and ``face`` attributes of an inline MJCF mesh.
@@ -269,7 +143,7 @@ def _decimated_mesh(file: str, scale: str | None, cell: float) -> tuple[str, str
     rot = np.zeros(9)
     mujoco.mju_quat2Mat(rot, model.geom_quat[0])
     vertices = model.mesh_vert.astype(np.float64) @ rot.reshape(3, 3).T + model.geom_pos[0]
-    vertices, faces = _decimate(vertices, model.mesh_face.astype(np.int64), cell)
+    vertices, faces = decimate(vertices, model.mesh_face.astype(np.int64), cell)
     return " ".join(f"{v:.6g}" for v in vertices.ravel()), " ".join(str(int(i)) for i in faces.ravel())
 
 
@@ -309,7 +183,7 @@ class SpecArena(Arena):
         table.append(
             new_geom(
                 name="table_geom", type="box", size=[hx, hy, TABLE_HALF_THICKNESS], rgba=_rgba(spec.TABLE_RGB),
-                friction=[spec.PUCK_TABLE_FRICTION, 0.005, 0.0001], condim=3, contype=1, conaffinity=1, group=1,
+                friction=[max_rule_frictions()["table"], 0.005, 0.0001], condim=3, contype=1, conaffinity=1, group=1,
             )
         )
         self.worldbody.append(table)
@@ -372,7 +246,7 @@ class PuckArrangementScene(ManipulationEnv):
         arena = SpecArena(self.task_definition.name, floor_z)
 
         r, h, m = spec.PUCK_RADIUS, spec.PUCK_HEIGHT, spec.PUCK_MASS
-        puck_friction = min(spec.PUCK_TABLE_FRICTION, spec.HAND_PUCK_FRICTION)
+        puck_friction = max_rule_frictions()["puck"]
         self.pucks = {
             name: CylinderObject(
                 name=name, size=[r, h / 2], density=m / (np.pi * r * r * h), rgba=[*spec.COLORS[name], 1.0],
@@ -421,7 +295,7 @@ class PuckArrangementScene(ManipulationEnv):
         self._edit_visual_meshes()
 
     def _edit_visual_meshes(self) -> None:
-        """Cheaper visual meshes (module docstring, "Rendering"): each visible arm link drawn with
+        """Cheaper visual meshes (docs/engines/robosuite.md, "Rendering"): each visible arm link drawn with
         the Sawyer's STL of that link instead of robosuite's OBJ parts, the gripper's meshes
         decimated. Only visual-only geoms change; their bodies carry explicit inertials, so
         masses, inertias and every collision geom stay as robosuite made them."""
@@ -437,7 +311,8 @@ class PuckArrangementScene(ManipulationEnv):
                         geom.set("group", str(REPLACED_GROUP))
                 mesh_name = f"{name}_stl"
                 asset.append(new_element("mesh", mesh_name, file=str(stl_dir / ARM_LINK_MESHES[name])))
-                body.append(new_element("geom", f"{name}_vis", type="mesh", mesh=mesh_name, rgba=array_to_string(ARM_RGBA),
+                body.append(new_element("geom", f"{name}_vis", type="mesh", mesh=mesh_name,
+                                        rgba=array_to_string(ARM_RGBA),
                                         contype="0", conaffinity="0", group="1"))
             elif name.startswith(GRIPPER_BODY_PREFIX):
                 for geom in body.findall("geom"):
@@ -465,18 +340,15 @@ class PuckArrangementScene(ManipulationEnv):
         return False
 
 
-class RobosuiteBackend:
-    """The task's scene in robosuite (see the module docstring for every setting and why)."""
+class RobosuiteBackend(MujocoFamilyBackend):
+    """The task's scene in robosuite (docs/engines/robosuite.md: every setting and why)."""
 
     name = "robosuite"
 
     def __init__(self, task: str, render: bool = True):
-        self.task = task
-        self.definition = spec.get_task(task)
-        self._closed = True
+        super().__init__(task, render)
         self.env = PuckArrangementScene(task)
         self.env.reset()  # once: builds robot, controllers and references (hard_reset=False keeps this model)
-        self._closed = False
         self.sim = self.env.sim
         self.model = self.sim.model._model
         self.data = self.sim.data._data
@@ -498,14 +370,11 @@ class RobosuiteBackend:
         for name, puck in self.env.pucks.items():
             self._puck_bodies[name] = self.model.body(puck.root_body).id
             self._puck_qpos[name] = self.model.jnt_qposadr[self.model.joint(puck.joints[0]).id]
-        self._landmark_mocap = {
-            o: self.model.body(o).mocapid[0] for o in self.definition.objects if o not in spec.PUCKS
-        }
+        self._landmark_mocap = {o: self.model.body(o).mocapid[0] for o in self.landmark_names}
         # The hand body that carries the gripper, and every collision geom on it or below it.
         gripper_base = self.model.body(gripper.root_body).id
         self._hand_geoms = collision_geoms_below(self.model, int(self.model.body_parentid[gripper_base]))
-        for g in self._hand_geoms:
-            self.model.geom_friction[g, 0] = spec.HAND_PUCK_FRICTION
+        set_hand_friction(self.model, self._hand_geoms)
         # Site orientation that puts the gripper base at GRIPPER_BASE_AXES.
         site_in_base = self.data.xmat[gripper_base].reshape(3, 3).T @ self.data.site_xmat[self._grip_site].reshape(3, 3)
         self.hand_orientation = GRIPPER_BASE_AXES @ site_in_base
@@ -518,10 +387,7 @@ class RobosuiteBackend:
         scene_option.geomgroup[:] = 0
         scene_option.geomgroup[1] = 1
         scene_option.sitegroup[:] = 0
-        self._renderers = SpecCameraRenderers(self.model, "spec_camera", scene_option)
-        self._render_enabled = render
-        if render:
-            self._renderers.get(spec.CAMERA.width, spec.CAMERA.height)  # create once, up front
+        self._open_renderers(scene_option)
 
     # -- construction helpers ---------------------------------------------------------------
     def _closed_gripper(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -577,7 +443,8 @@ class RobosuiteBackend:
             q = data.qpos[self._arm_qpos]
             data.qpos[self._arm_qpos] = q + step + IK_NULLSPACE_GAIN * nullspace @ (rest - q)
         else:
-            raise RuntimeError(f"robosuite backend: IK did not reach {target_pos.tolist()} (residual {np.linalg.norm(error):.2e})")
+            raise RuntimeError(f"robosuite backend: IK did not reach {target_pos.tolist()} "
+                               f"(residual {np.linalg.norm(error):.2e})")
         return data.qpos[self._arm_qpos].copy()
 
     def _calibrate(self) -> tuple[np.ndarray, float]:
@@ -600,10 +467,8 @@ class RobosuiteBackend:
         self.arm_controller.set_goal_update_mode("desired")
         return self._rest_qpos, float(z)
 
-    # -- Backend protocol -------------------------------------------------------------------
-    def set_layout(self, layout: Layout) -> None:
-        if layout.task != self.task:
-            raise ValueError(f"a {layout.task!r} layout cannot be set on a {self.task!r} backend")
+    # -- BackendBase hooks -------------------------------------------------------------------
+    def _place(self, layout: Layout) -> None:
         hand = np.array([*layout.hand, self.hand_height])
         arm_qpos = self._solve_ik(hand, self._rest_qpos)
         mujoco.mj_resetData(self.model, self.data)
@@ -619,7 +484,7 @@ class RobosuiteBackend:
         self.env.timestep = 0
         self.env.cur_time = 0.0
 
-    def step(self, hand_target_xy) -> None:
+    def _step(self, hand_target_xy) -> None:
         """robosuite's control loop (``Robot.control`` between ``mj_step1`` and ``mj_step2``), with
         the work that cannot change within a step done once per step: the goals (robosuite's
         composite ``set_goal``), the controller origin (the base is fixed) and the gripper command
@@ -640,22 +505,8 @@ class RobosuiteBackend:
             data.ctrl[self._gripper_actuators] = gripper_ctrl
             mujoco.mj_step2(model, data)
 
-    def state(self) -> PhysicalState:
-        site = self.data.site_xpos[self._grip_site]
-        positions = {"hand": site[:2].copy()}
-        heights, tilts = {}, {}
-        for puck, body in self._puck_bodies.items():
-            positions[puck] = self.data.xpos[body, :2].copy()
-            heights[puck] = float(self.data.xpos[body, 2])
-            tilts[puck] = float(np.arccos(np.clip(self.data.xmat[body, 8], -1.0, 1.0)))
-        for obj, mocap in self._landmark_mocap.items():
-            positions[obj] = self.data.mocap_pos[mocap, :2].copy()
-        return PhysicalState(positions, heights, tilts, float(site[2]))
-
-    def render(self, width: int | None = None, height: int | None = None) -> np.ndarray:
-        if not self._render_enabled:
-            raise RuntimeError("this backend was built with render=False")
-        return self._renderers.render(self.data, width, height)
+    def _hand_point(self) -> np.ndarray:
+        return self.data.site_xpos[self._grip_site]
 
     def describe(self) -> dict:
         c = self.arm_controller
@@ -688,14 +539,7 @@ class RobosuiteBackend:
             },
             "hand_height": self.hand_height,
             "hand_point": "grip site (gripper centre between the fingertips)",
-            "friction_rule": "max of the pair",
-            "friction": {
-                "table": spec.PUCK_TABLE_FRICTION,
-                "puck": min(spec.PUCK_TABLE_FRICTION, spec.HAND_PUCK_FRICTION),
-                "gripper": spec.HAND_PUCK_FRICTION,
-                "effective_puck_table": spec.PUCK_TABLE_FRICTION,
-                "effective_hand_puck": spec.HAND_PUCK_FRICTION,
-            },
+            **describe_max_rule_frictions("gripper"),
             "render": {"shadowsize": int(self.model.vis.quality.shadowsize),
                        "offsamples": int(self.model.vis.quality.offsamples),
                        "shadows": False, "reflections": False, "geom_groups": [1],
@@ -704,10 +548,11 @@ class RobosuiteBackend:
                            "arm": f"Sawyer STL meshes of links l2-l6 from robosuite's bullet_data "
                                   f"({sawyer_stl_dir()}), one geom per link, rgba {list(ARM_RGBA)}; "
                                   "l2-l5 byte-identical to metaworld's",
-                           "gripper": f"robosuite's RethinkGripper meshes decimated on a {GRIPPER_MESH_CELL * 1e3:g} mm grid",
+                           "gripper": "robosuite's RethinkGripper meshes decimated on a "
+                                      f"{GRIPPER_MESH_CELL * 1e3:g} mm grid",
                            "not_drawn": "pedestal, arm base, l0, l1, head (never in view); robosuite's arm OBJ parts",
                            "why": "llvmpipe pays ~60 ns per triangle: 190k triangles drawn, ~11 ms per 48x48 "
-                                  "frame, down to 29k, ~2 ms (module docstring, Rendering)",
+                                  "frame, down to 29k, ~2 ms (docs/engines/robosuite.md, Rendering)",
                        },
                        "triangles_drawn": self._drawn_triangles()},
         }
@@ -718,17 +563,8 @@ class RobosuiteBackend:
         return int(sum(m.mesh_facenum[m.geom_dataid[g]] for g in range(m.ngeom)
                        if m.geom_group[g] == 1 and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH))
 
-    def close(self) -> None:
-        if getattr(self, "_closed", True):
-            return
+    def _release(self) -> None:
         if hasattr(self, "_renderers"):
             self._renderers.close()
         self.env.close()
         self._ik_data = None
-        self._closed = True
-
-    def __del__(self):  # pragma: no cover - best effort
-        try:
-            self.close()
-        except Exception:
-            pass

@@ -9,13 +9,12 @@ into the README's table.
 
 from __future__ import annotations
 
-import backends  # noqa: F401  (sets MUJOCO_GL=egl before any test module imports mujoco)
-
 import os
 import platform
 
 import pytest
 
+import backends  # noqa: F401  (sets MUJOCO_GL=egl before any test module imports mujoco)
 from backends.registry import available_backends
 
 

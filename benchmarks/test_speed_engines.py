@@ -228,7 +228,8 @@ def test_stock_robosuite_lift(benchmark, camera):
 
         benchmark.extra_info.update({
             "subject": "stock", "operation": "stock_step_image" if camera else "stock_step", "engine": "robosuite",
-            "engine_version": robosuite.__version__, "mujoco_version": mujoco.__version__, "stock_env": "robosuite Lift (Sawyer)",
+            "engine_version": robosuite.__version__, "mujoco_version": mujoco.__version__,
+            "stock_env": "robosuite Lift (Sawyer)",
             "dt": float(env.model_timestep), "substeps": int(round(1 / (env.control_freq * env.model_timestep))),
             "sim_seconds_per_call": steps / env.control_freq, "env_steps_per_call": steps,
             "frames_per_call": steps if camera else 0,

@@ -91,7 +91,8 @@ def vae_and_frames(image_env):
 @pytest.mark.benchmark(group="learner: VAE encode, 256 frames")
 def test_vae_encode_batch(benchmark, vae_and_frames):
     vae, frames = vae_and_frames
-    benchmark.extra_info.update({**_learner_info("beta-VAE encoder (16/32/64, latent 6)", sum(p.numel() for p in vae.parameters())),
+    parameters = sum(p.numel() for p in vae.parameters())
+    benchmark.extra_info.update({**_learner_info("beta-VAE encoder (16/32/64, latent 6)", parameters),
                                  "operation": "vae_encode", "frames_per_call": len(frames)})
     z = benchmark.pedantic(lambda: vae.encode(frames), rounds=ROUNDS, warmup_rounds=2)
     assert z.shape == (len(frames), vae.config.latent_dim) and np.isfinite(z).all()
@@ -109,7 +110,8 @@ def test_sac_update_ifig_controller(benchmark, image_env, vae_and_frames):
     env = LatentGoalEnv(image_env, vae, pool, seed=0)
     model = SAC("MultiInputPolicy", env, learning_rate=c.learning_rate, batch_size=c.batch_size, tau=c.tau,
                 gamma=c.gamma, buffer_size=1000, replay_buffer_class=HerReplayBuffer,
-                replay_buffer_kwargs={"n_sampled_goal": c.her_goals_per_transition, "goal_selection_strategy": "future"},
+                replay_buffer_kwargs={"n_sampled_goal": c.her_goals_per_transition,
+                                      "goal_selection_strategy": "future"},
                 policy_kwargs={"net_arch": list(c.controller_net)}, seed=0, device="cpu")
     _collect(model, 150)
     _benchmark_update(benchmark, model, "IFIG controller 400-300 (HER)")

@@ -98,7 +98,9 @@ def check_feasible(instruction: InstructionLike, layout: Layout) -> Instruction:
     reason = infeasibility(instr, layout)
     if reason:
         feasible = ", ".join(i.text for i in feasible_instructions(layout)) or "none"
-        raise ValueError(f"instruction {instr.text!r} is infeasible for this layout: {reason}. Feasible here: {feasible}")
+        raise ValueError(
+            f"instruction {instr.text!r} is infeasible for this layout: {reason}. Feasible here: {feasible}"
+        )
     return instr
 
 

@@ -54,7 +54,8 @@ class Layout:
         for obj, xy in self.objects:
             if obj == name:
                 return np.array(xy)
-        raise KeyError(f"{name!r} is not in this {self.task!r} layout; it has hand, {', '.join(o for o, _ in self.objects)}")
+        objects = ", ".join(o for o, _ in self.objects)
+        raise KeyError(f"{name!r} is not in this {self.task!r} layout; it has hand, {objects}")
 
     @property
     def positions(self) -> dict[str, np.ndarray]:

@@ -17,7 +17,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import ifig_bench  # noqa: F401  (registers the env)
-from backends.registry import available_backends, make_backend
+from backends.base import BackendBase
+from backends.registry import available_backends, backend_class, make_backend
 from ifig_bench.env import ENV_ID
 from ifig_bench.evaluation import evaluate
 from ifig_bench.image_agreement import object_centroids
@@ -218,6 +219,37 @@ def test_gymnasium_env_checker_passes(backend_name, task):
         check_env(env.unwrapped, skip_render_check=True)
     finally:
         env.close()
+
+
+def test_backend_is_built_on_backend_base(backend_name):
+    """Its guards, close and state come from BackendBase, so it writes none of its own."""
+    cls = backend_class(backend_name)
+    assert issubclass(cls, BackendBase) and cls.name == backend_name
+    for template in ("set_layout", "step", "state", "render", "close", "__del__"):
+        assert getattr(cls, template) is getattr(BackendBase, template), f"{cls.__name__} overrides {template}"
+
+
+def test_a_closed_backend_refuses_every_call_with_a_clear_error(backend_name):
+    layout = Layout.from_positions("single", OPEN_LAYOUTS["single"])
+    backend = make_backend(backend_name, "single", render=True)
+    backend.set_layout(layout)
+    backend.step(np.array(layout.hand))
+    backend.render()
+    backend.close()
+    message = rf"the {backend_name} backend is closed"
+    for call in (lambda: backend.set_layout(layout), lambda: backend.step(np.array(layout.hand)),
+                 backend.state, backend.render):
+        with pytest.raises(RuntimeError, match=message):
+            call()
+    backend.close()  # still idempotent
+
+    env = _make(backend_name, "single", include_image=True)
+    env.reset(seed=0)
+    env.close()
+    with pytest.raises(RuntimeError, match=message):
+        env.step(np.zeros(2))
+    with pytest.raises(RuntimeError, match=message):
+        env.reset(seed=1)
 
 
 def _release_free_heap() -> None:
