@@ -1,7 +1,7 @@
 """robosuite-specific behaviour of backends/robosuite_backend.py, on the real engine.
 
 The cross-engine conformance suite (test_conformance.py) checks what every backend must do;
-these tests check the settings this backend chose to get there (see its module docstring).
+these tests check the settings this backend chose to get there (docs/engines/robosuite.md says why).
 """
 
 from __future__ import annotations
