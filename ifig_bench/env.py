@@ -92,7 +92,8 @@ class PuckArrangementEnv(gym.Env):
     ):
         self.task = spec.get_task(task).name
         if render_mode not in (None, *self.metadata["render_modes"]):
-            raise ValueError(f"unknown render_mode {render_mode!r}; allowed: None, {', '.join(self.metadata['render_modes'])}")
+            raise ValueError(f"unknown render_mode {render_mode!r}; "
+                             f"allowed: None, {', '.join(self.metadata['render_modes'])}")
         self.render_mode = render_mode
         self.render_size = tuple(int(v) for v in render_size)
         self.include_image = bool(include_image)

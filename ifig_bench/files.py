@@ -68,7 +68,8 @@ def _finite_or_none(value):
 
 def atomic_write_json(path, payload: Any) -> None:
     """Strict JSON (NaN/inf become null) written atomically."""
-    atomic_write_text(path, json.dumps(_finite_or_none(payload), indent=1, default=_json_default, allow_nan=False) + "\n")
+    atomic_write_text(path,
+                      json.dumps(_finite_or_none(payload), indent=1, default=_json_default, allow_nan=False) + "\n")
 
 
 def read_json(path, default=None):

@@ -25,7 +25,7 @@ def report():
 def pytest_terminal_summary(terminalreporter):
     if not CONFORMANCE_REPORT:
         return
-    backends = sorted({b for row in CONFORMANCE_REPORT.values() for b in row})
+    backends = sorted({b for row in CONFORMANCE_REPORT.values() for b in row})  # noqa: F811  (local; the import is a side effect)
     terminalreporter.section("cross-engine conformance figures")
     width = max(len(q) for q in CONFORMANCE_REPORT) + 2
     terminalreporter.write_line("".ljust(width) + "".join(b.rjust(16) for b in backends))

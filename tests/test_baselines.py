@@ -44,7 +44,8 @@ TEST_PRESET = replace(get_preset("smoke"), eval_episodes=2, figure_episodes=0, b
     **get_preset("smoke").budgets,
     "pixel-flat": SACBudget(steps=400, learning_starts=100, utd=0.25, buffer_size=400, checkpoint_every=200),
     "gt-flat": SACBudget(steps=600, learning_starts=100, utd=1, buffer_size=600, checkpoint_every=300),
-    "gt-hier": GTHierBudget(controller=SACBudget(steps=600, learning_starts=100, utd=1, buffer_size=600, checkpoint_every=300),
+    "gt-hier": GTHierBudget(controller=SACBudget(steps=600, learning_starts=100, utd=1, buffer_size=600,
+                                                 checkpoint_every=300),
                             high=SACBudget(steps=20, learning_starts=10, utd=2, checkpoint_every=10)),
 })
 #: Pybullet and robosuite render more slowly: Pixel Flat gets fewer steps there.
@@ -87,7 +88,8 @@ def check_baseline_run(root: Path, method: str, preset, metrics: dict) -> None:
 
     for phase, model_file, curve in MODELS[method]:
         model = _final_model(root, phase, model_file)
-        recorded = counts if len(MODELS[method]) == 1 else counts[{"controller": "controller", "high": "high_level"}[phase]]
+        recorded = (counts if len(MODELS[method]) == 1
+                    else counts[{"controller": "controller", "high": "high_level"}[phase]])
         assert sac_counts(model.policy) == recorded, (phase, recorded)
 
         # the critic learns: its loss is finite and moves
@@ -107,7 +109,8 @@ def check_baseline_run(root: Path, method: str, preset, metrics: dict) -> None:
     rows = _rows(root / "evaluation.csv")
     assert [int(r["index"]) for r in rows] == list(range(preset.eval_episodes))
     for r in rows:
-        assert np.isfinite(float(r["error_cm"])) and r["success"] in ("0", "1") and r["instruction"] and int(r["steps"]) >= 1
+        assert (np.isfinite(float(r["error_cm"])) and r["success"] in ("0", "1") and r["instruction"]
+                and int(r["steps"]) >= 1)
     assert metrics["episodes"] == preset.eval_episodes and np.isfinite(metrics["error_cm"])
     assert 0 <= metrics["success_rate"] <= 100
 
@@ -168,7 +171,8 @@ def test_parameter_counts_match_the_architecture(task, instruction_dim):
     actor, critic = _sac(features, 2, [64, 64])
     pixel = get_method("pixel-flat").trainer().hyperparameters()["parameter_counts"][task]
     assert pixel == {"actor": actor + cnn, "actor_features_extractor": cnn, "critic": critic + cnn,
-                     "critic_features_extractor": cnn, "critic_target": critic + cnn, "trained_total": actor + critic + 2 * cnn}
+                     "critic_features_extractor": cnn, "critic_target": critic + cnn,
+                     "trained_total": actor + critic + 2 * cnn}
 
     actor, critic = _sac(6 + instruction_dim, 2, [256])
     flat = get_method("gt-flat").trainer().hyperparameters()["parameter_counts"][task]
@@ -242,7 +246,8 @@ def test_state_goal_env_rewards_distance_to_the_goal_and_resets_every_ten_paths(
 
 def test_the_landmark_is_in_no_goal_and_controller_goals_move_one_object_a_reachable_distance():
     assert movable_objects("single") == ("hand", "blue") and list(movable_indices("single")) == [0, 1, 2, 3]
-    assert movable_objects("multi") == ("hand", "blue", "green") and list(movable_indices("multi")) == [0, 1, 2, 3, 4, 5]
+    assert (movable_objects("multi") == ("hand", "blue", "green")
+            and list(movable_indices("multi")) == [0, 1, 2, 3, 4, 5])
     rng = np.random.default_rng(0)
     low, high = movable_box("multi")
     for _ in range(200):
@@ -334,5 +339,6 @@ def test_gt_hier_resume_after_kill_mid_controller_phase_loses_and_duplicates_not
     high = [int(r["decision"]) for r in _rows(root / "curves" / "high_level.csv")]
     assert high == sorted(set(high)) and high[-1] == smoke.budgets["gt-hier"].high.steps
     assert [int(r["index"]) for r in _rows(root / "evaluation.csv")] == [0, 1]
-    assert json.loads((root / "timings.json").read_text())["controller"]["env_steps"] >= smoke.budgets["gt-hier"].controller.steps
+    assert (json.loads((root / "timings.json").read_text())["controller"]["env_steps"]
+            >= smoke.budgets["gt-hier"].controller.steps)
     assert not list(root.rglob(".*")), "temporary files left behind"

@@ -49,7 +49,8 @@ def test_layout_round_trips_through_dict():
     [
         ({"hand": [0.0, 0.42], "blue": [-0.05, 0.6]}, "do not match task 'single'"),
         ({"hand": [0.0, 0.42], "blue": [-0.05, 0.6], "green": [0.1, 0.6]}, "do not match task 'single'"),
-        ({"hand": [0.5, 0.42], "blue": [-0.05, 0.6], "landmark": [0.1, 0.6]}, "hand [0.5, 0.42] is outside the hand workspace"),
+        ({"hand": [0.5, 0.42], "blue": [-0.05, 0.6], "landmark": [0.1, 0.6]},
+         "hand [0.5, 0.42] is outside the hand workspace"),
         ({"hand": [0.0, 0.42], "blue": [-0.3, 0.6], "landmark": [0.1, 0.6]}, "blue [-0.3, 0.6] is outside its region"),
         ({"hand": [0.0, 0.42], "blue": [0.05, 0.6], "landmark": [0.1, 0.6]}, "at least 0.1 m apart"),
         ({"hand": [0.0, 0.58], "blue": [0.0, 0.6], "landmark": [0.15, 0.6]}, "from the blue puck"),

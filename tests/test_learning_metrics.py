@@ -57,12 +57,14 @@ def test_fingerprint_follows_settings_not_seed_engine_or_task():
 def _run(root, method, seed, error, fingerprint, backend="mujoco"):
     folder = root / "single" / backend / method / f"seed{seed}"
     atomic_write_json(folder / "config.json", {"task": "single", "backend": backend, "method": method, "seed": seed,
-                                               "fingerprint": fingerprint, "preset": {"name": "quick", "eval_episodes": 100}})
+                                               "fingerprint": fingerprint,
+                                               "preset": {"name": "quick", "eval_episodes": 100}})
     atomic_write_json(folder / "status.json", {"state": "done"})
     atomic_write_json(folder / "timings.json", {"train": {"wall_s": 1.0, "env_steps": 10}, "evaluate": {"wall_s": 1.0}})
-    atomic_write_json(folder / "metrics.json", {"episodes": 100, "error_cm": error, "success_rate": 0.0, "physics_faults": 0,
-                                                "train_wall_s": 1.0, "total_wall_s": 2.0,
-                                                "per_family": {"arm": {"episodes": 27, "error_cm": error / 2, "success_rate": 50.0}}})
+    atomic_write_json(folder / "metrics.json", {"episodes": 100, "error_cm": error, "success_rate": 0.0,
+                                                "physics_faults": 0, "train_wall_s": 1.0, "total_wall_s": 2.0,
+                                                "per_family": {"arm": {"episodes": 27, "error_cm": error / 2,
+                                                                       "success_rate": 50.0}}})
 
 
 def test_table_never_averages_runs_of_different_configurations(tmp_path):
@@ -86,6 +88,7 @@ def test_every_ground_truth_method_has_one_fingerprint_per_preset(method):
     """The runner records it; two presets give two configurations."""
     trainer = get_method(method).trainer()
     hyper = trainer.hyperparameters()
-    smoke, quick = (configuration_fingerprint(method, hyper, get_preset(p).to_dict()["budgets"][get_method(method).budget_key])
+    smoke, quick = (configuration_fingerprint(method, hyper,
+                                              get_preset(p).to_dict()["budgets"][get_method(method).budget_key])
                     for p in ("smoke", "quick"))
     assert smoke != quick and len(smoke) == 12

@@ -123,7 +123,8 @@ def test_table1_summary_uses_finished_runs_only(tmp_path):
     oracle = summary.loc[("mujoco", "oracle")]
     assert oracle["seeds"] == 2
     assert oracle["error_cm_mean"] == pytest.approx(2.0) and oracle["error_cm_std"] == pytest.approx(2 ** 0.5)
-    assert oracle["success_rate_mean"] == pytest.approx(95.0) and oracle["success_rate_std"] == pytest.approx(5.0 * 2 ** 0.5)
+    assert (oracle["success_rate_mean"] == pytest.approx(95.0)
+            and oracle["success_rate_std"] == pytest.approx(5.0 * 2 ** 0.5))
     assert summary.loc[("robosuite", "still"), "error_cm_mean"] == pytest.approx(6.5)
     assert len(summary) == 2
 
@@ -148,7 +149,8 @@ def full_runs_dir(runs_dir: Path) -> Path:
         for seed in ((0, 1) if backend == "mujoco" else (0,)):
             for method in ("gt-flat", "gt-hier", "ifig"):
                 steps = np.arange(1, 31) * (250 if method == "gt-flat" else 10)
-                write_run(runs_dir, "single", backend, method, seed, steps=steps, returns=-np.linspace(50, 30 + seed, 30),
+                write_run(runs_dir, "single", backend, method, seed, steps=steps,
+                          returns=-np.linspace(50, 30 + seed, 30),
                           picture_colour=colour if method == "ifig" else None)
             for method in ("oracle", "still"):
                 write_run(runs_dir, "single", backend, method, seed, error_cm=1.0 + seed, success_rate=100.0 - seed)
@@ -232,7 +234,8 @@ def test_the_random_reference_row_is_plotted_from_the_registry(tmp_path, capsys)
     assert summary.loc[("mujoco", "random"), "error_cm_mean"] == pytest.approx(7.5) and summary.loc[
         ("mujoco", "random"), "seeds"] == 2
     lines = {line.split(":")[0]: line for line in plots.missing_runs(runs, "multi", [0, 1])}
-    assert "random" not in lines["multi/mujoco"] and "still seed1, random seed0, random seed1" in lines["multi/pybullet"]
+    assert ("random" not in lines["multi/mujoco"]
+            and "still seed1, random seed0, random seed1" in lines["multi/pybullet"])
     assert main(["plot", "--runs-dir", str(tmp_path), "--output", str(tmp_path / "figs"), "--task", "multi"]) == 0
     assert "random seed0, random seed1" in capsys.readouterr().out
     assert (tmp_path / "figs" / "table1_bars_multi.png").stat().st_size > 0

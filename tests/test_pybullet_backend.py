@@ -129,7 +129,8 @@ def _trajectory(backend, layout, actions):
         command = spec.HAND_WORKSPACE.clip(command + spec.ACTION_SCALE * a)
         backend.step(command)
         s = backend.state()
-        states.append(np.concatenate([s.vector("multi"), [s.puck_heights["blue"], s.puck_tilts["blue"], s.hand_height]]))
+        states.append(np.concatenate([s.vector("multi"),
+                                      [s.puck_heights["blue"], s.puck_tilts["blue"], s.hand_height]]))
     return np.array(states)
 
 
@@ -166,7 +167,8 @@ def test_rendering_does_not_change_the_physics(multi):
             drawn.step(command)
             drawn.render()
             s = drawn.state()
-            states.append(np.concatenate([s.vector("multi"), [s.puck_heights["blue"], s.puck_tilts["blue"], s.hand_height]]))
+            states.append(np.concatenate([s.vector("multi"),
+                                          [s.puck_heights["blue"], s.puck_tilts["blue"], s.hand_height]]))
         assert np.array_equal(np.array(states), _trajectory(multi, layout, actions))
     finally:
         drawn.close()

@@ -108,7 +108,8 @@ def test_presets_give_each_sac_phase_one_budget_type_and_the_baselines_ifigs_env
             assert isinstance(sac, SACBudget) and sac.steps > sac.learning_starts >= 0
         if preset.name != "smoke":
             assert b["pixel-flat"].steps == b["gt-flat"].steps == b["ifig"].env_steps()
-    assert [f.name for f in fields(PRESETS["quick"])] == ["name", "seeds", "eval_episodes", "figure_episodes", "budgets"]
+    assert [f.name for f in fields(PRESETS["quick"])] == ["name", "seeds", "eval_episodes", "figure_episodes",
+                                                          "budgets"]
 
 
 def test_a_preset_survives_its_config_json_round_trip():

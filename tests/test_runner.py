@@ -48,7 +48,8 @@ BACKEND_PARAMS = [b if b == "mujoco" else pytest.param(b, marks=pytest.mark.slow
 
 @pytest.mark.parametrize("backend", BACKEND_PARAMS)
 def test_ifig_smoke_run_learns_and_writes_a_complete_run(backend, tmp_path):
-    metrics = run_one(RunConfig("single", backend, "ifig", 0, TEST_PRESET, tmp_path), progress=False, echo=lambda *a: None)
+    metrics = run_one(RunConfig("single", backend, "ifig", 0, TEST_PRESET, tmp_path), progress=False,
+                      echo=lambda *a: None)
     root = tmp_path / "single" / backend / "ifig" / "seed0"
 
     config = json.loads((root / "config.json").read_text())
@@ -82,7 +83,8 @@ def test_ifig_smoke_run_learns_and_writes_a_complete_run(backend, tmp_path):
     assert list(timings) == ["explore", "vae", "skewfit", "meta", "evaluate"]
     for phase, t in timings.items():
         assert t["wall_s"] > 0 and t["learning_s"] >= 0
-        assert np.isclose(t["physics_s"] + t["render_s"] + t["learning_s"], t["wall_s"], rtol=1e-6) or t["learning_s"] == 0
+        assert (np.isclose(t["physics_s"] + t["render_s"] + t["learning_s"], t["wall_s"], rtol=1e-6)
+                or t["learning_s"] == 0)
     assert timings["explore"]["env_steps"] == 400 and timings["meta"]["env_steps"] == 20 * 25
     assert timings["vae"]["env_steps"] == 0 and timings["skewfit"]["env_steps"] >= 1000
 
@@ -93,7 +95,8 @@ def test_ifig_smoke_run_learns_and_writes_a_complete_run(backend, tmp_path):
         assert (root / "checkpoints" / pointer["folder"]).is_dir()
 
     # a finished run is not redone
-    again = run_one(RunConfig("single", backend, "ifig", 0, TEST_PRESET, tmp_path), progress=False, echo=lambda *a: None)
+    again = run_one(RunConfig("single", backend, "ifig", 0, TEST_PRESET, tmp_path), progress=False,
+                    echo=lambda *a: None)
     assert again == metrics
 
 

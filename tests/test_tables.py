@@ -181,7 +181,8 @@ def test_kendall_tau_of_known_orderings(second, tau):
 def test_kendall_tau_undefined_cases():
     one_common = cross_engine.rank_agreement(ranking({"mujoco": {"gt-flat": 5.0, "ifig": 6.0},
                                                       "pybullet": {"gt-flat": 5.0, "gt-hier": 6.0}}))
-    assert math.isnan(row(one_common, metric="error_cm")["tau_all"]) and row(one_common, metric="error_cm")["n_all"] == 1
+    assert (math.isnan(row(one_common, metric="error_cm")["tau_all"])
+            and row(one_common, metric="error_cm")["n_all"] == 1)
     tied = cross_engine.rank_agreement(ranking({"mujoco": {"gt-flat": 5.0, "ifig": 6.0},
                                                 "pybullet": {"gt-flat": 5.0, "ifig": 5.0}}))
     assert math.isnan(row(tied, metric="error_cm")["tau_all"])

@@ -52,7 +52,8 @@ ENGINE_COLOURS = {"mujoco": "tab:blue", "pybullet": "tab:orange", "robosuite": "
 
 
 CURVE_CAPTION = (f"y: cumulative distance to goals over a training episode (= -episode return; metres summed over its "
-                 f"env steps, at most 250). x: GT Hier. and IFIG: high-level decisions (25 env steps each); flat methods: "
+                 f"env steps, at most 250). x: GT Hier. and IFIG: high-level decisions (25 env steps each); "
+                 f"flat methods: "
                  f"env steps / {FLAT_STEP_DIVISOR} (paper Figure 5).\nEach seed: rolling mean over {SMOOTHING_WINDOW} "
                  f"episodes, interpolated onto {GRID_POINTS} points spanning the steps every seed reached; line = mean "
                  f"over seeds, band = +- std (ddof 1; none for 1 seed).")
@@ -131,13 +132,17 @@ def gather_learning_curves(task_runs: pd.DataFrame) -> tuple[list[MethodCurve], 
     method that has logged episodes, finished or not (unfinished ones are noted), grouped by
     (engine, method). Returns the lines and notes on what was left out or cut short."""
     lines, notes = [], []
-    trained = task_runs[task_runs["method"].map(base_method).isin([m.name for m in METHODS.values() if m.curve is not None])]
+    trained = task_runs[
+        task_runs["method"].map(base_method).isin([m.name for m in METHODS.values() if m.curve is not None])
+    ]
     for (backend, method), group in trained.groupby(["backend", "method"]):
         curves, seeds, unfinished = [], [], []
         for run in group.sort_values("seed").itertuples():
             curve = learning_curve(run.path, method)
             if curve.empty:
-                notes.append(f"{run.task}/{backend}/{method}/seed{run.seed}: no learning curve logged yet ({run.state})")
+                notes.append(
+                    f"{run.task}/{backend}/{method}/seed{run.seed}: no learning curve logged yet ({run.state})"
+                )
                 continue
             curves.append(curve)
             seeds.append(int(run.seed))
@@ -205,7 +210,8 @@ def missing_runs(task_runs: pd.DataFrame, task: str, seeds: list[int], backends=
             runs = on_engine[on_engine["method"] == method]
             absent += [f"{method} seed{s}" for s in seeds if s not in set(runs["seed"])]
             unfinished += [f"{method} seed{r.seed} ({r.state})" for r in runs.itertuples() if r.state != "done"]
-        parts = ([f"no {', '.join(absent)}"] if absent else []) + ([f"unfinished: {', '.join(unfinished)}"] if unfinished else [])
+        parts = (([f"no {', '.join(absent)}"] if absent else [])
+                 + ([f"unfinished: {', '.join(unfinished)}"] if unfinished else []))
         if parts:
             lines.append(f"{task}/{backend}: " + "; ".join(parts))
     return lines
@@ -285,7 +291,8 @@ def draw_table1_bars(summary: pd.DataFrame, methods: list[str], engines: list[st
             means = rows[f"{column}_mean"]
             spread = rows[f"{column}_std"].where(rows["seeds"] > 1)  # no error bar from a single seed
             bars = ax.bar(positions + (k - (len(engines) - 1) / 2) * width, means.fillna(0), width, yerr=spread,
-                          capsize=2, color=ENGINE_COLOURS.get(engine), label=f"{engine} ({_seed_counts(summary, engine)})")
+                          capsize=2, color=ENGINE_COLOURS.get(engine),
+                          label=f"{engine} ({_seed_counts(summary, engine)})")
             ax.bar_label(bars, labels=["n/a" if np.isnan(v) else f"{v:.1f}" for v in means], fontsize=6, padding=1)
         ax.set_xticks(positions, [method_label(m) for m in methods], fontsize=8)
         ax.set_ylabel(label)
@@ -366,5 +373,7 @@ def plot_runs(runs_dir, output, preset: str | None = None, tasks=("single", "mul
                 report.notes += [f"{task}/{e}: no {method.label} {method.picture_caption} picture"
                                  for e in engine_order(task_runs["backend"]) if e not in pictures]
             else:
-                report.notes.append(f"{task}: no {method.label} run has {FIGURES_DIR}/{method.picture}; {name} not written")
+                report.notes.append(
+                    f"{task}: no {method.label} run has {FIGURES_DIR}/{method.picture}; {name} not written"
+                )
     return report

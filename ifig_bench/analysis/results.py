@@ -22,8 +22,9 @@ from ifig_bench.files import read_csv, read_json
 from tasks.instructions import FAMILIES
 
 #: Columns of :func:`collect_runs`.
-RUN_COLUMNS = ["task", "backend", "method", "seed", "state", "preset", "fingerprint", "eval_episodes", "episodes", "error_cm",
-               "success_rate", "physics_faults", "train_wall_s", "total_wall_s", "env_steps", "error", "path"]
+RUN_COLUMNS = ["task", "backend", "method", "seed", "state", "preset", "fingerprint", "eval_episodes", "episodes",
+               "error_cm", "success_rate", "physics_faults", "train_wall_s", "total_wall_s", "env_steps", "error",
+               "path"]
 #: Per instruction family (tasks.instructions.FAMILIES), columns ``<family>:error_cm`` and
 #: ``<family>:success_rate`` of :func:`collect_runs` (NaN where the family did not occur).
 FAMILY_COLUMNS = [f"{family}:{metric}" for family in FAMILIES for metric in ("error_cm", "success_rate")]
@@ -62,7 +63,8 @@ def collect_runs(runs_dir, preset: str | None = None) -> pd.DataFrame:
         task, backend, method = folder.parts[-4], folder.parts[-3], folder.parts[-2]
         row = {"task": config.get("task", task), "backend": config.get("backend", backend),
                "method": config.get("method", method), "seed": config.get("seed", _seed_of(folder)),
-               "state": state, "preset": run_preset, "fingerprint": fingerprint_of_config(config), "eval_episodes": config.get("preset", {}).get("eval_episodes"),
+               "state": state, "preset": run_preset, "fingerprint": fingerprint_of_config(config),
+               "eval_episodes": config.get("preset", {}).get("eval_episodes"),
                "error": status.get("error"), "path": str(folder),
                "env_steps": sum(int(t.get("env_steps", 0)) for k, t in timings.items() if k != "evaluate")}
         if state == "done":
@@ -109,7 +111,8 @@ def _family_columns(folder: Path, task: str, metrics: dict) -> dict:
     families = metrics.get("per_family")
     if families is None:
         rows = read_csv(folder / EVALUATION_FILE)
-        families = family_scores(task, [(r["instruction"], float(r["error_cm"]), bool(int(r["success"]))) for r in rows])
+        families = family_scores(task, [(r["instruction"], float(r["error_cm"]), bool(int(r["success"])))
+                                        for r in rows])
     return {f"{family}:{metric}": scores[metric] for family, scores in families.items()
             for metric in ("error_cm", "success_rate")}
 
@@ -118,10 +121,12 @@ def collect_existing_runs(runs_dir, preset: str | None = None) -> pd.DataFrame:
     """:func:`collect_runs` for a command's ``--runs-dir``: a clear error for a folder that does
     not exist or holds no run directories, instead of empty tables."""
     if not Path(runs_dir).is_dir():
-        raise ValueError(f"runs directory {str(runs_dir)!r} does not exist; pass --runs-dir with the folder `run` wrote")
+        raise ValueError(f"runs directory {str(runs_dir)!r} does not exist; "
+                         f"pass --runs-dir with the folder `run` wrote")
     runs = collect_runs(runs_dir, preset)
     if runs.empty and collect_runs(runs_dir).empty:
-        raise ValueError(f"no run directories in {str(runs_dir)!r} (expected <task>/<backend>/<method>/seed<k>/config.json)")
+        raise ValueError(f"no run directories in {str(runs_dir)!r} "
+                         f"(expected <task>/<backend>/<method>/seed<k>/config.json)")
     return runs
 
 

@@ -118,8 +118,9 @@ def vector_table(frame: pd.DataFrame) -> pd.DataFrame:
 
 def learner_table(frame: pd.DataFrame) -> pd.DataFrame:
     learner = frame[frame["subject"] == "learner"]
-    return pd.DataFrame([{"operation": r["operation"], "network": r.get("network", ""), "ms per call": 1000 * r["mean_s"],
-                          "calls/s": 1.0 / r["mean_s"]} for _, r in learner.iterrows()])
+    return pd.DataFrame([{"operation": r["operation"], "network": r.get("network", ""),
+                          "ms per call": 1000 * r["mean_s"], "calls/s": 1.0 / r["mean_s"]}
+                         for _, r in learner.iterrows()])
 
 
 def markdown_report(path: Path) -> str:

@@ -174,7 +174,8 @@ def _family_section(families: pd.DataFrame) -> Section:
     for task in _ordered(families["task"], TASK_ORDER):
         for method in _ordered(families.loc[families["task"] == task, "method"]):
             for family in FAMILIES:
-                chosen = families[(families["task"] == task) & (families["method"] == method) & (families["family"] == family)]
+                chosen = families[(families["task"] == task) & (families["method"] == method)
+                                  & (families["family"] == family)]
                 if chosen.empty:
                     continue
                 row = {"task": task, "method": method, "family": family}
@@ -266,7 +267,8 @@ def _transfer_sections(summary: pd.DataFrame, transfers: pd.DataFrame, images: p
                 for source in engines:
                     cell = cells[(cells["trained_on"] == source) & (cells["evaluated_on"] == target)]
                     column.append("-" if cell.empty else
-                                  f"{cell.iloc[0].error_cm:.2f} cm / {cell.iloc[0].success_rate:.1f} % (n={cell.iloc[0].n})")
+                                  f"{cell.iloc[0].error_cm:.2f} cm / {cell.iloc[0].success_rate:.1f} % "
+                                  f"(n={cell.iloc[0].n})")
                 display[target] = column
             sections.append(Section(f"Transfer, {task}, {method}", display, cells,
                                     "error / success, mean over seeds; diagonal: the ordinary runs."))
@@ -313,7 +315,8 @@ def _header(runs: pd.DataFrame, preset: str, runs_dir) -> list[str]:
              f"evaluation episodes: {', '.join(map(str, episodes)) or 'none'}"
              + (" (mixed: runs with different counts)" if len(episodes) > 1 else ""),
              f"training env steps per method: {budget or 'none'}",
-             "runs: " + ", ".join(f"{counts.get(s, 0)} {s}" for s in ("done", "failed", "running", "new") if counts.get(s, 0))]
+             "runs: " + ", ".join(f"{counts.get(s, 0)} {s}" for s in ("done", "failed", "running", "new")
+                                  if counts.get(s, 0))]
     gaps = cross_engine.grid_gaps(runs, TASK_ORDER)
     if gaps:
         lines.append("missing, failed or unfinished (not averaged):")
@@ -329,7 +332,8 @@ def build_report(runs_dir, preset: str | None = None) -> list[Report]:
     every_run = collect_existing_runs(runs_dir)
     present = sorted({str(p) for p in every_run["preset"].dropna()})
     if preset is not None and preset not in present:
-        raise ValueError(f"no runs of preset {preset!r} in {str(runs_dir)!r}; presets present: {', '.join(present) or 'none'}")
+        raise ValueError(f"no runs of preset {preset!r} in {str(runs_dir)!r}; "
+                         f"presets present: {', '.join(present) or 'none'}")
     chosen = [preset] if preset is not None else present
     reports = []
     for name in chosen:
@@ -367,10 +371,12 @@ def render(reports: list[Report], fmt: str) -> str:
 
 
 def _render_md(report: Report) -> str:
-    parts = ["# ifig_bench cross-engine tables", "\n".join(f"- {line}" if not line.startswith("  ") else f"  - {line.strip()}"
-                                                           for line in report.header)]
+    parts = ["# ifig_bench cross-engine tables",
+             "\n".join(f"- {line}" if not line.startswith("  ") else f"  - {line.strip()}"
+                       for line in report.header)]
     for section in report.sections:
-        table = section.display.to_markdown(index=False, disable_numparse=True) if not section.display.empty else "(no rows)"
+        table = (section.display.to_markdown(index=False, disable_numparse=True) if not section.display.empty
+                 else "(no rows)")
         parts += [f"## {section.title}", table] + ([section.note] if section.note else [])
     return "\n\n".join(parts) + "\n"
 

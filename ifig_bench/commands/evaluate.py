@@ -31,7 +31,8 @@ def register(subparsers) -> None:
     parser.add_argument("--method", choices=REFERENCE_METHODS, default=REFERENCE_METHODS[0],
                         help=f"policy (default {REFERENCE_METHODS[0]})")
     parser.add_argument("--seed", type=int, default=0, help="the policy's seed, where it has one (default 0)")
-    parser.add_argument("--episodes", type=positive_int, default=None, help="only the first N episodes (default: all 100)")
+    parser.add_argument("--episodes", type=positive_int, default=None,
+                        help="only the first N episodes (default: all 100)")
     parser.add_argument("--json", action="store_true", help="print JSON (error_cm, success_rate, per-episode records)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.set_defaults(func=run)
@@ -59,6 +60,7 @@ def run(args) -> int:
     for column in ("task", "backend", "episodes", "error (cm)", "success (%)", "physics faults"):
         table.add_column(column, justify="right" if column not in ("task", "backend") else "left")
     for r in results:
-        table.add_row(r.task, r.backend, str(len(r.episodes)), f"{r.error_cm:.2f}", f"{r.success_rate:.1f}", str(r.physics_faults))
+        table.add_row(r.task, r.backend, str(len(r.episodes)), f"{r.error_cm:.2f}", f"{r.success_rate:.1f}",
+                      str(r.physics_faults))
     Console().print(table)
     return 0

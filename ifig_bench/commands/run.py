@@ -51,7 +51,8 @@ def run(args) -> int:
         from tasks.spec import EVAL_SET_SIZE
 
         if args.eval_episodes > EVAL_SET_SIZE:
-            raise ValueError(f"--eval-episodes {args.eval_episodes} is more than the {EVAL_SET_SIZE} fixed evaluation episodes")
+            raise ValueError(f"--eval-episodes {args.eval_episodes} is more than the {EVAL_SET_SIZE} "
+                             f"fixed evaluation episodes")
         preset = replace(preset, eval_episodes=args.eval_episodes)
     runs_dir = check_writable(args.runs_dir)
     methods = args.method or available_methods()
@@ -70,7 +71,8 @@ def run(args) -> int:
         note = f"~{_duration(estimates[c])}" if c in estimates else "finished, skipped"
         console.print(f"  {c.label():40s} {note}")
     if pending:
-        console.print(f"  estimated total: ~{_duration(sum(estimates.values()))} (rough: +-50 %, more on a busy machine)")
+        console.print(f"  estimated total: ~{_duration(sum(estimates.values()))} "
+                      f"(rough: +-50 %, more on a busy machine)")
 
     for config in configs:
         run_one(config, resume=args.resume, progress=not args.no_progress,

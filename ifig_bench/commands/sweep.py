@@ -65,7 +65,8 @@ def register(subparsers) -> None:
     parser.add_argument("--eval-episodes", type=positive_int, default=None,
                         help="evaluate on the first N of the 100 fixed episodes (default: the preset's); for tests")
     parser.add_argument("--dry-run", action="store_true",
-                        help="list the grid's runs and where each stands (finished, unfinished at which phase, new); run nothing")
+                        help="list the grid's runs and where each stands (finished, unfinished at which phase, new); "
+                             "run nothing")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.set_defaults(func=sweep)
 
@@ -78,13 +79,15 @@ def sweep(args) -> int:
     from tasks.spec import EVAL_SET_SIZE
 
     if args.eval_episodes is not None and args.eval_episodes > EVAL_SET_SIZE:
-        raise ValueError(f"--eval-episodes {args.eval_episodes} is more than the {EVAL_SET_SIZE} fixed evaluation episodes")
+        raise ValueError(f"--eval-episodes {args.eval_episodes} is more than the {EVAL_SET_SIZE} "
+                         f"fixed evaluation episodes")
     if args.address and args.executor != "ray":
         raise ValueError(f"--address {args.address!r} is for --executor ray (got --executor {args.executor})")
     console = Console(soft_wrap=True)
     seeds = args.seeds if args.seeds is not None else list(range(get_preset(args.preset).seeds))
     grid = Grid(backends=args.backends, tasks=args.tasks, methods=args.methods or available_methods(),
-                seeds=seeds, preset=args.preset, runs_dir=check_writable(args.runs_dir), eval_episodes=args.eval_episodes)
+                seeds=seeds, preset=args.preset, runs_dir=check_writable(args.runs_dir),
+                eval_episodes=args.eval_episodes)
     console.print(f"[bold]ifig_bench sweep[/bold]: {len(grid.backends)} engines x {len(grid.tasks)} tasks x "
                   f"{len(grid.methods)} methods x {len(seeds)} seeds = {len(grid.cells())} runs, preset {args.preset}, "
                   f"in {grid.runs_dir}")

@@ -26,9 +26,11 @@ def register(subparsers) -> None:
         "Finished transfers are skipped; a killed one resumes.",
     )
     parser.add_argument("--from", dest="from_backend", type=choice("backend", available_backends(), False),
-                        default="mujoco", metavar="BACKEND", help=f"engine the policies were trained on ({backends}; default mujoco)")
+                        default="mujoco", metavar="BACKEND",
+                        help=f"engine the policies were trained on ({backends}; default mujoco)")
     parser.add_argument("--to", dest="to_backends", type=choice("backend", available_backends(), True),
-                        default="all", metavar="BACKEND|all", help=f"engine(s) to evaluate on ({backends}, all: every other one; default all)")
+                        default="all", metavar="BACKEND|all",
+                        help=f"engine(s) to evaluate on ({backends}, all: every other one; default all)")
     add_task_argument(parser, allow_both=True, default="both")
     parser.add_argument("--method", type=method_list, default=None,
                         help=f"comma-separated methods ({', '.join(available_methods())}, all; default all)")
@@ -109,7 +111,8 @@ def run(args) -> int:
     console.print(_summary_table(args.from_backend, rows))
     for (to, task), figures in agreement.items():
         console.print(_agreement_line(args.from_backend, to, task, figures), highlight=False)
-    console.print(f"transfer results: {args.runs_dir / '<task>' / args.from_backend / '<method>' / 'seed<k>' / 'transfer'}"
+    console.print(f"transfer results: "
+                  f"{args.runs_dir / '<task>' / args.from_backend / '<method>' / 'seed<k>' / 'transfer'}"
                   f"; pictures: {args.runs_dir / 'transfer_images'}")
     return 0
 
@@ -121,7 +124,8 @@ def _number(value: float, digits: int) -> str:
 def _summary_table(from_backend: str, rows: list[tuple[dict, dict]]) -> Table:
     """One row per transfer: error and success on the training engine, then on the other one."""
     table = Table(title=f"A = {from_backend} (trained on), B = the engine in 'to'; same episodes",
-                  caption="eps: episodes, err: error (cm), succ: success (%), faults: physics faults on B", box=box.SIMPLE_HEAD,
+                  caption="eps: episodes, err: error (cm), succ: success (%), faults: physics faults on B",
+                  box=box.SIMPLE_HEAD,
                   pad_edge=False, collapse_padding=True)
     for column in ("method", "task", "seed", "to", "eps", "err A", "err B", "succ A", "succ B", "faults"):
         table.add_column(column, justify="left" if column in ("method", "task", "to") else "right", no_wrap=True)

@@ -77,13 +77,15 @@ PRESETS: dict[str, Preset] = {
         # Baselines: IFIG's 50k env steps each. Pixel Flat at 0.25 updates per step (12k CNN updates,
         # ~25 min of updates + ~5 min of rendering): the CNN SAC is the slowest learner here (about 9
         # updates/s on 2 cores); the ground-truth SACs are cheap and get 1.
-        "pixel-flat": SACBudget(steps=50_000, learning_starts=1_000, utd=0.25, buffer_size=50_000, checkpoint_every=10_000),
+        "pixel-flat": SACBudget(steps=50_000, learning_starts=1_000, utd=0.25, buffer_size=50_000,
+                                checkpoint_every=10_000),
         # GT Flat (and its + goal variant): 5k random steps first (docs/methods.md), then one update per step.
         "gt-flat": SACBudget(steps=50_000, learning_starts=5_000, utd=1, buffer_size=50_000, checkpoint_every=10_000),
         # GT Hier: a 30k-step controller, then 2,000 high-level decisions (200 episodes, 50k env steps
         # of the frozen controller) where the paper-sized 1,000 gave 100 episodes for 15-22 instructions.
         "gt-hier": GTHierBudget(
-            controller=SACBudget(steps=30_000, learning_starts=2_000, utd=1, buffer_size=30_000, checkpoint_every=10_000),
+            controller=SACBudget(steps=30_000, learning_starts=2_000, utd=1, buffer_size=30_000,
+                                 checkpoint_every=10_000),
             high=SACBudget(steps=2_000, learning_starts=200, utd=4, checkpoint_every=500)),
         "ifig": IFIGBudget(
             explore_steps=5_000, vae_updates=3_000,
@@ -98,7 +100,8 @@ PRESETS: dict[str, Preset] = {
         # and next obs): about 13.9 kB per transition, so 13.9 GB of RAM (and as much disk per checkpoint).
         "pixel-flat": SACBudget(steps=960_000, learning_starts=10_000, utd=1, buffer_size=1_000_000,
                                 checkpoint_every=50_000),
-        "gt-flat": SACBudget(steps=960_000, learning_starts=10_000, utd=1, buffer_size=1_000_000, checkpoint_every=50_000),
+        "gt-flat": SACBudget(steps=960_000, learning_starts=10_000, utd=1, buffer_size=1_000_000,
+                             checkpoint_every=50_000),
         "gt-hier": GTHierBudget(
             controller=SACBudget(steps=460_000, learning_starts=10_000, utd=1, buffer_size=460_000,
                                  checkpoint_every=50_000),

@@ -220,7 +220,8 @@ class RunDir:
         if final.exists():
             shutil.rmtree(final)
         os.replace(staging, final)
-        atomic_write_json(self.checkpoints / f"{phase}.json", {"phase": phase, "step": int(step), "folder": name, "extra": extra or {}})
+        atomic_write_json(self.checkpoints / f"{phase}.json",
+                          {"phase": phase, "step": int(step), "folder": name, "extra": extra or {}})
         for old in self.checkpoints.glob(f"{phase}-*"):
             if old.name != name:
                 shutil.rmtree(old, ignore_errors=True)
@@ -232,7 +233,8 @@ class RunDir:
             return None
         folder = self.checkpoints / pointer["folder"]
         if not folder.is_dir():
-            raise RuntimeError(f"checkpoint pointer {self.checkpoints / (phase + '.json')} names a missing folder {folder}")
+            raise RuntimeError(f"checkpoint pointer {self.checkpoints / (phase + '.json')} "
+                               f"names a missing folder {folder}")
         return int(pointer["step"]), folder, pointer.get("extra", {})
 
     def clean_staging(self) -> None:

@@ -207,8 +207,9 @@ def _record_row(record: EpisodeRecord) -> dict:
 
 def _row_record(row: dict) -> EpisodeRecord:
     return EpisodeRecord(index=int(row["index"]), instruction=row["instruction"], error_cm=float(row["error_cm"]),
-                         success=bool(int(row["success"])), steps=int(row["steps"]), episode_return=float(row["episode_return"]),
-                         physics_fault=bool(int(row["physics_fault"])), physics_fault_reason=row["physics_fault_reason"] or None,
+                         success=bool(int(row["success"])), steps=int(row["steps"]),
+                         episode_return=float(row["episode_return"]), physics_fault=bool(int(row["physics_fault"])),
+                         physics_fault_reason=row["physics_fault_reason"] or None,
                          final_distances=json.loads(row["final_distances"]))
 
 
@@ -279,13 +280,15 @@ def _run_one_locked(config: RunConfig, *, resume: bool, progress: bool, echo) ->
         if isinstance(exc, NonFiniteLoss):
             rd.fail(str(exc))
             raise RunFailed(f"{config.label()} stopped: {exc}. The last checkpoint and the state at the failure are in "
-                            f"{rd.root} (status.json says which phase); a lower learning rate or another seed may help") from exc
+                            f"{rd.root} (status.json says which phase); "
+                            f"a lower learning rate or another seed may help") from exc
         rd.interrupted(f"{type(exc).__name__}: {exc}")
         raise
     timings[EVALUATE] = eval_timing
     atomic_write_json(rd.timings_path, timings)
     metrics = {**result.summary(), "seed": config.seed, "preset": config.preset.name,
-               "eval_set_size": spec.EVAL_SET_SIZE, "train_wall_s": sum(t["wall_s"] for k, t in timings.items() if k != EVALUATE),
+               "eval_set_size": spec.EVAL_SET_SIZE,
+               "train_wall_s": sum(t["wall_s"] for k, t in timings.items() if k != EVALUATE),
                "total_wall_s": sum(t["wall_s"] for t in timings.values())}
     if hasattr(trainer, "run_metrics"):  # a method's own figures (GT Hier: its controller's goal reaching)
         metrics.update(trainer.run_metrics(rd.root))

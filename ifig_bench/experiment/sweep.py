@@ -225,8 +225,9 @@ def _ray(cells: list[Cell], address: str | None, cpus_per_run: float, gpus_per_r
         ray.init(log_to_driver=False, **options)
     threads = max(1, int(cpus_per_run))
     remote = ray.remote(max_calls=1, max_retries=0)(execute).options(
-        num_cpus=cpus_per_run, num_gpus=gpus_per_run, runtime_env={"env_vars": {k: v for k, v in _worker_env(threads).items()
-                                                                               if k.startswith(("IFIG_", "MUJOCO_GL"))}})
+        num_cpus=cpus_per_run, num_gpus=gpus_per_run,
+        runtime_env={"env_vars": {k: v for k, v in _worker_env(threads).items()
+                                  if k.startswith(("IFIG_", "MUJOCO_GL"))}})
     pending = {remote.remote(cell): cell for cell in cells}
     try:
         while pending:

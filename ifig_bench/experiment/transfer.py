@@ -134,7 +134,8 @@ def transfer_one(source, to_backend: str, *, eval_episodes: int | None = None, p
     atomic_write_json(out / TIMING_FILE, timing)
     summary = result.summary()
     metrics = {"task": config.task, "method": config.method, "seed": config.seed, "preset": config.preset.name,
-               "episodes": summary["episodes"], "error_cm": summary["error_cm"], "success_rate": summary["success_rate"],
+               "episodes": summary["episodes"], "error_cm": summary["error_cm"],
+               "success_rate": summary["success_rate"],
                "physics_faults": summary["physics_faults"], "trained_on": config.backend, "evaluated_on": to_backend,
                "eval_set_size": spec.EVAL_SET_SIZE, "wall_s": timing["wall_s"]}
     atomic_write_json(metrics_path, metrics)

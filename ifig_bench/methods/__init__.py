@@ -85,7 +85,8 @@ class Method:
 
     def __post_init__(self):
         if (self.make_trainer is None) == (self.make_policy is None):
-            raise ValueError(f"method {self.name!r}: give make_trainer (trained) or make_policy (reference), one of them")
+            raise ValueError(f"method {self.name!r}: give make_trainer (trained) or make_policy (reference), "
+                             f"one of them")
         if self.trains and (self.budget_type is None or self.curve is None):
             raise ValueError(f"trained method {self.name!r} needs a budget_type and a curve")
 
@@ -172,12 +173,14 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            "tab:orange", make_trainer=_pixel_flat, budget_type=SACBudget, curve=_flat_curve("pixel-flat")),
     Method("gt-flat", "GT Flat", "GT Flat: SAC from ground-truth [state; instruction] (MLP 256-256)",
            "tab:green", make_trainer=_gt_flat, budget_type=SACBudget, curve=_flat_curve("gt-flat")),
-    Method("gt-flat-goal", "GT Flat + goal", "GT Flat that also sees each scored object's goal offset (not the paper's; "
-           "shows what the paper's observation withholds)", "tab:cyan", make_trainer=_gt_flat_goal, budget_type=SACBudget,
-           budget_of="gt-flat", curve=_flat_curve("gt-flat-goal")),
+    Method("gt-flat-goal", "GT Flat + goal",
+           "GT Flat that also sees each scored object's goal offset (not the paper's; "
+           "shows what the paper's observation withholds)", "tab:cyan", make_trainer=_gt_flat_goal,
+           budget_type=SACBudget, budget_of="gt-flat", curve=_flat_curve("gt-flat-goal")),
     Method("gt-hier", "GT Hier.", "GT Hierarchical: state-goal controller (HER) + high level choosing 6-d goal states",
            "tab:purple", make_trainer=_gt_hier, budget_type=GTHierBudget, curve=CurveSource("high_level", "decision")),
-    Method("ifig", "IFIG", "IFIG: beta-VAE + Skew-Fit goal-reaching controller + meta-controller imagining latent goals",
+    Method("ifig", "IFIG",
+           "IFIG: beta-VAE + Skew-Fit goal-reaching controller + meta-controller imagining latent goals",
            "tab:blue", make_trainer=_ifig, budget_type=IFIGBudget, curve=CurveSource("meta", "meta_step"),
            picture="imagined_goals.png", picture_caption="imagined goals"),
     Method("oracle", "Oracle", "scripted pusher on ground truth (upper bound)", "tab:gray",

@@ -168,7 +168,8 @@ class ObservationMap:
 
 STATE_INSTRUCTION = ObservationMap(
     needs_images=False, wrap=StateInstructionObservation, select=state_instruction,
-    policy_space=state_instruction_space, sb3_policy="MlpPolicy", describe="SAC on ground truth", update_kind="sac_400_300")
+    policy_space=state_instruction_space, sb3_policy="MlpPolicy", describe="SAC on ground truth",
+    update_kind="sac_400_300")
 STATE_INSTRUCTION_GOAL = ObservationMap(
     needs_images=False, wrap=StateInstructionGoalObservation, select=state_instruction_goal,
     policy_space=state_instruction_goal_space, sb3_policy="MlpPolicy", describe="SAC on ground truth and its goals",
@@ -239,7 +240,8 @@ class PixelFlatConfig:
 
     def policy_kwargs(self) -> dict:
         return {"net_arch": list(self.net_arch), "features_extractor_class": PixelInstructionExtractor,
-                "features_extractor_kwargs": {"filters": self.filters, "kernels": self.kernels, "strides": self.strides},
+                "features_extractor_kwargs": {"filters": self.filters, "kernels": self.kernels,
+                                              "strides": self.strides},
                 "share_features_extractor": self.share_features_extractor}
 
 
@@ -282,7 +284,8 @@ class FlatSACTrainer:
         return {**self.config.to_dict(), "parameter_counts": per_task(self.parameter_counts)}
 
     def plan(self, budget: SACBudget) -> list[dict]:
-        return [{"phase": "train", "env_steps": budget.steps, "updates": {self.observation.update_kind: budget.updates()}}]
+        return [{"phase": "train", "env_steps": budget.steps,
+                 "updates": {self.observation.update_kind: budget.updates()}}]
 
     def run_phase(self, phase: str, ctx) -> None:
         c, b = self.config, ctx.budget

@@ -74,7 +74,8 @@ class GoalChoosingEnv(gym.Wrapper):
     def __init__(self, env: gym.Env, encode: Callable[[dict], np.ndarray],
                  controller: Callable[[np.ndarray, np.ndarray], np.ndarray], goals,
                  observation_space: spaces.Box, *, goal_steps: int = CONTROLLER_PATH_LENGTH,
-                 goals_per_episode: int = GOALS_PER_EPISODE, achieved: Callable[[np.ndarray], np.ndarray] | None = None):
+                 goals_per_episode: int = GOALS_PER_EPISODE,
+                 achieved: Callable[[np.ndarray], np.ndarray] | None = None):
         super().__init__(env)
         self.encode, self.controller, self.goals = encode, controller, goals
         self.achieved = achieved or (lambda code: code)
@@ -123,7 +124,8 @@ class GoalReachingController:
 
     def __call__(self, code, goal) -> np.ndarray:
         c = np.asarray(code, np.float32)
-        return act_deterministic(self.model, {"observation": c, "achieved_goal": np.asarray(self.achieved(c), np.float32),
+        return act_deterministic(self.model, {"observation": c,
+                                              "achieved_goal": np.asarray(self.achieved(c), np.float32),
                                               "desired_goal": np.asarray(goal, np.float32)})
 
 

@@ -60,7 +60,8 @@ CONTROLLER_EVAL_DISTANCE = 0.10
 
 def state_reward(achieved, desired) -> np.ndarray:
     """-|g_achieved - g| (Euclidean over the goal coordinates), batched over leading axes."""
-    return -np.linalg.norm(np.asarray(achieved, np.float32) - np.asarray(desired, np.float32), axis=-1).astype(np.float32)
+    return -np.linalg.norm(np.asarray(achieved, np.float32) - np.asarray(desired, np.float32),
+                           axis=-1).astype(np.float32)
 
 
 def moved_goal(state, task: str, entity: int, displacement) -> np.ndarray:
@@ -162,7 +163,8 @@ def controller_goal_set(task: str, size: int = CONTROLLER_EVAL_GOALS) -> list[Co
         layout = sample_layout(task, rng)
         angle = rng.uniform(0.0, 2 * np.pi)
         entity = k % len(objects)
-        goal = moved_goal(layout.state_vector(), task, entity, CONTROLLER_EVAL_DISTANCE * np.array([np.cos(angle), np.sin(angle)]))
+        goal = moved_goal(layout.state_vector(), task, entity,
+                          CONTROLLER_EVAL_DISTANCE * np.array([np.cos(angle), np.sin(angle)]))
         out.append(ControllerGoal(layout, objects[entity], goal))
     return out
 
@@ -280,8 +282,10 @@ class GTHierTrainer:
     def plan(self, budget: GTHierBudget) -> list[dict]:
         c = self.config
         return [
-            {"phase": "controller", "env_steps": budget.controller.steps, "updates": {"sac_128_128": budget.controller.updates()}},
-            {"phase": "high", "env_steps": budget.high.steps * c.path_length, "updates": {"sac_128_128": budget.high.updates()}},
+            {"phase": "controller", "env_steps": budget.controller.steps,
+             "updates": {"sac_128_128": budget.controller.updates()}},
+            {"phase": "high", "env_steps": budget.high.steps * c.path_length,
+             "updates": {"sac_128_128": budget.high.updates()}},
         ]
 
     def run_phase(self, phase: str, ctx) -> None:
@@ -299,7 +303,9 @@ class GTHierTrainer:
             probe.append({"observation": code, "achieved_goal": code[movable_indices(ctx.task)],
                           "desired_goal": normalise(reachable_goal(state, ctx.task, rng, c.controller_goal_distance))})
         resume = ctx.resume_point()
-        env = StateGoalEnv(base, seed=int(np.random.default_rng([ctx.seed, 12, 0 if resume is None else resume[0]]).integers(2**31)),
+        env = StateGoalEnv(base,
+                           seed=int(np.random.default_rng([ctx.seed, 12, 0 if resume is None else resume[0]])
+                                    .integers(2**31)),
                            path_length=c.path_length, paths_per_reset=c.goals_per_episode,
                            max_goal_distance=c.controller_goal_distance)
         train_freq, gradient_steps = utd_schedule(p.utd)
@@ -308,7 +314,8 @@ class GTHierTrainer:
             return SAC("MultiInputPolicy", env, learning_rate=c.learning_rate, buffer_size=p.replay_capacity,
                        learning_starts=p.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.controller_gamma,
                        train_freq=train_freq, gradient_steps=gradient_steps, replay_buffer_class=HerReplayBuffer,
-                       replay_buffer_kwargs={"n_sampled_goal": c.her_goals_per_transition, "goal_selection_strategy": "future"},
+                       replay_buffer_kwargs={"n_sampled_goal": c.her_goals_per_transition,
+                                             "goal_selection_strategy": "future"},
                        policy_kwargs={"net_arch": list(c.controller_net)}, seed=ctx.seed, device="cpu", verbose=0)
 
         model = train_sac_phase(ctx, env=env, build=build, total_steps=p.steps,
@@ -318,8 +325,8 @@ class GTHierTrainer:
         env.close()
         evaluation_env = ctx.make_env(include_image=False)
         try:
-            figures = evaluate_controller(GoalReachingController(model, achieved=self.achieved(ctx.task)), evaluation_env, controller_goal_set(ctx.task),
-                                          c.path_length)
+            figures = evaluate_controller(GoalReachingController(model, achieved=self.achieved(ctx.task)),
+                                          evaluation_env, controller_goal_set(ctx.task), c.path_length)
         finally:
             evaluation_env.close()
         atomic_write_json(ctx.run_dir.root / self.controller_evaluation_file, figures)
@@ -363,8 +370,8 @@ class GTHierTrainer:
 
         train_sac_phase(ctx, env=env, build=build, total_steps=p.steps,
                         checkpoint_every=p.checkpoint_every, model_file=self.high_file,
-                        curve="high_level", desc="gt-hier high level (25 env steps per goal)", loss_every=1, step_key="decision",
-                        unit="goal", probe=probe)
+                        curve="high_level", desc="gt-hier high level (25 env steps per goal)", loss_every=1,
+                        step_key="decision", unit="goal", probe=probe)
         env.close()
 
     def make_policy(self, ctx) -> HierarchicalPolicy:

@@ -93,7 +93,8 @@ def meta_controller_env(env, vae: BetaVAE, controller, low, high, *, goal_steps:
 PROBE_PATHS = 8
 
 
-def controller_probe(model: SAC, vae: BetaVAE, env, goal_images: np.ndarray, seed: int, path_length: int = CONTROLLER_PATH_LENGTH) -> dict:
+def controller_probe(model: SAC, vae: BetaVAE, env, goal_images: np.ndarray, seed: int,
+                     path_length: int = CONTROLLER_PATH_LENGTH) -> dict:
     """The controller's deterministic reaching on fixed pairs: start layouts from fixed seeds,
     goals from fixed exploration frames, both encoded with the current VAE. Returns the mean
     initial and final latent distance (the learning signal that does not depend on which goals
@@ -180,7 +181,8 @@ class IFIGTrainer:
         def on_update(k, losses):
             bar.update(1)
             if k % every == 0 or k == updates - 1:
-                curve.append({"update": k + 1, **losses, "held_out_reconstruction": reconstruction_error(vae, held_out)})
+                curve.append({"update": k + 1, **losses,
+                              "held_out_reconstruction": reconstruction_error(vae, held_out)})
                 vae.train()
                 bar.set_postfix(recon=f"{losses['reconstruction']:.1f}")
 
@@ -215,7 +217,8 @@ class IFIGTrainer:
             pool.load_state({"images": saved["images"], "latents": saved["latents"]})
             done_rounds = int(extra["round"])
         pool.update_weights(np.random.default_rng([ctx.seed, 3]))
-        wrapper = LatentGoalEnv(env, vae, pool, seed=int(np.random.default_rng([ctx.seed, 4, done_rounds]).integers(2**31)),
+        wrapper = LatentGoalEnv(env, vae, pool,
+                                seed=int(np.random.default_rng([ctx.seed, 4, done_rounds]).integers(2**31)),
                                 path_length=c.path_length, paths_per_reset=c.goals_per_episode)
         if resume is None:
             train_freq, gradient_steps = utd_schedule(p.controller.utd)
@@ -225,7 +228,8 @@ class IFIGTrainer:
                 learning_starts=p.controller.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
                 train_freq=train_freq, gradient_steps=gradient_steps,
                 replay_buffer_class=HerReplayBuffer,
-                replay_buffer_kwargs={"n_sampled_goal": c.her_goals_per_transition, "goal_selection_strategy": "future"},
+                replay_buffer_kwargs={"n_sampled_goal": c.her_goals_per_transition,
+                                      "goal_selection_strategy": "future"},
                 policy_kwargs={"net_arch": list(c.controller_net)}, seed=ctx.seed, device="cpu", verbose=0,
             )
         else:
@@ -244,7 +248,8 @@ class IFIGTrainer:
             while logged < len(wrapper.path_distances):
                 logged += 1
                 curve.append({"env_step": callback.model.num_timesteps, "path": logged,
-                              "final_latent_distance": wrapper.path_distances[logged - 1], **sac_losses(callback.model)})
+                              "final_latent_distance": wrapper.path_distances[logged - 1],
+                              **sac_losses(callback.model)})
                 if logged % 20 == 0:
                     recent = wrapper.path_distances[-20:]
                     bar.set_postfix(latent_dist=f"{np.mean(recent):.2f}")
@@ -257,7 +262,8 @@ class IFIGTrainer:
         probe_curve = ctx.curve("controller_probe", "env_step")
         probe_curve.truncate(model.num_timesteps if resume is not None else None)
         if resume is None:
-            probe_curve.append({"env_step": 0, "round": 0, **controller_probe(model, vae, probe_env, probe_goals, ctx.seed)})
+            probe_curve.append({"env_step": 0, "round": 0,
+                                **controller_probe(model, vae, probe_env, probe_goals, ctx.seed)})
             probe_curve.flush()
         try:
             for round_index in range(done_rounds, p.skewfit_rounds):
@@ -274,7 +280,8 @@ class IFIGTrainer:
                                     **controller_probe(model, vae, probe_env, probe_goals, ctx.seed)})
                 probe_curve.flush()
                 low, high = latent_bounds(pool.latents[: pool.size])
-                ctx.checkpoint(model.num_timesteps, lambda folder: self._save_controller(folder, model, vae, pool, wrapper, low, high),
+                ctx.checkpoint(model.num_timesteps,
+                               lambda folder: self._save_controller(folder, model, vae, pool, wrapper, low, high),
                                {"round": round_index + 1})
         except NonFiniteLoss:
             curve.flush()
@@ -334,7 +341,8 @@ class IFIGTrainer:
     def make_policy(self, ctx) -> HierarchicalPolicy:
         vae, controller, low, high = self.load_controller(ctx)
         meta = SAC.load(ctx.output("meta") / "meta_controller.zip", device="cpu", custom_objects={"buffer_size": 1})
-        return HierarchicalPolicy(latent_encoder(vae), controller, meta, AbsoluteGoals(low, high), self.config.path_length)
+        return HierarchicalPolicy(latent_encoder(vae), controller, meta, AbsoluteGoals(low, high),
+                                  self.config.path_length)
 
     def figures(self, ctx, env, policy, episodes) -> None:
         """Paper Figures 4 and 6: per episode the initial image, the decoded latent goals in

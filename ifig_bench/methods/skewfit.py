@@ -137,7 +137,8 @@ class GoalPool:
 # -- the controller's MDP in latent space --------------------------------------------------------
 def latent_reward(achieved, desired) -> np.ndarray:
     """-|z - z_g| (Euclidean), batched over leading axes."""
-    return -np.linalg.norm(np.asarray(achieved, np.float32) - np.asarray(desired, np.float32), axis=-1).astype(np.float32)
+    return -np.linalg.norm(np.asarray(achieved, np.float32) - np.asarray(desired, np.float32),
+                           axis=-1).astype(np.float32)
 
 
 class LatentGoalEnv(gym.Wrapper):
@@ -193,8 +194,8 @@ class LatentGoalEnv(gym.Wrapper):
             self._paths += 1
             self.path_distances.append(distance)
         # the controller's MDP has no terminal state: every end is a time limit
-        return self._obs(), float(-distance), False, bool(done), {"latent_distance": distance,
-                                                                  "physics_fault": bool(info.get("physics_fault", False))}
+        return self._obs(), float(-distance), False, bool(done), {
+            "latent_distance": distance, "physics_fault": bool(info.get("physics_fault", False))}
 
     def refresh_latents(self) -> dict[str, np.ndarray]:
         """The current observation re-read from the (re-encoded) pool, after a VAE fine-tune."""

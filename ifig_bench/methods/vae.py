@@ -134,7 +134,8 @@ def train_vae(vae: BetaVAE, images: np.ndarray, updates: int, rng: np.random.Gen
     p = None if weights is None else np.asarray(weights, dtype=np.float64) / np.sum(weights)
     vae.train()
     for k in range(updates):
-        idx = rng.choice(len(images), size=min(vae.config.batch_size, len(images)), replace=p is not None or len(images) < vae.config.batch_size, p=p)
+        idx = rng.choice(len(images), size=min(vae.config.batch_size, len(images)),
+                         replace=p is not None or len(images) < vae.config.batch_size, p=p)
         losses = vae.loss(vae.to_tensor(images[idx]))
         if not torch.isfinite(losses["loss"]):
             raise NonFiniteLoss(f"VAE loss became {losses['loss'].item()} at update {k} "
