@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import backends  # noqa: F401  (sets MUJOCO_GL=egl before any test module imports mujoco)
-
 import collections
 
 import pytest
+
+import backends  # noqa: F401  (sets MUJOCO_GL=egl before any test module imports mujoco)
 
 #: Figures the conformance tests measure per backend, printed side by side after the run.
 CONFORMANCE_REPORT: dict[str, dict[str, str]] = collections.defaultdict(dict)

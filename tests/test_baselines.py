@@ -22,19 +22,23 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import DictReplayBuffer
 
 from backends.registry import available_backends
-from ifig_bench.methods.gt_hier import (CONTROLLER_EVAL_GOALS, HAND_BEHIND_PUCK, StateGoalEnv, controller_goal_set,
-                                        reachable_goal)
-from ifig_bench.methods.state_coordinates import SCALE, movable_box, movable_indices, movable_objects, normalise
-from tasks.layout import sample_layout
-from ifig_bench.methods.flat_sac import policy_observation_space
-from ifig_bench.methods.ifig import ifig_counts
-from ifig_bench.methods.budgets import GTHierBudget, SACBudget
-from ifig_bench.methods.sac import sac_counts
-from ifig_bench.methods.sac import probe_actions, probe_observations, utd_schedule
 from ifig_bench.env import ENV_ID
-from ifig_bench.methods import available_methods, get_method
 from ifig_bench.experiment.presets import PRESETS, get_preset
 from ifig_bench.experiment.runner import RunConfig, run_one
+from ifig_bench.methods import available_methods, get_method
+from ifig_bench.methods.budgets import GTHierBudget, SACBudget
+from ifig_bench.methods.flat_sac import policy_observation_space
+from ifig_bench.methods.gt_hier import (
+    CONTROLLER_EVAL_GOALS,
+    HAND_BEHIND_PUCK,
+    StateGoalEnv,
+    controller_goal_set,
+    reachable_goal,
+)
+from ifig_bench.methods.ifig import ifig_counts
+from ifig_bench.methods.sac import probe_actions, probe_observations, sac_counts, utd_schedule
+from ifig_bench.methods.state_coordinates import SCALE, movable_box, movable_indices, movable_objects, normalise
+from tasks.layout import sample_layout
 
 REPO = Path(__file__).resolve().parents[1]
 BASELINES = ("pixel-flat", "gt-flat", "gt-hier")

@@ -6,12 +6,12 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
-from ifig_bench.cli import main
 from ifig_bench.analysis.cross_engine import summarise
 from ifig_bench.analysis.export import export_compact
 from ifig_bench.analysis.results import collect_runs
-from ifig_bench.files import atomic_write_csv, atomic_write_json, atomic_write_text
 from ifig_bench.analysis.tables import build_report, render
+from ifig_bench.cli import main
+from ifig_bench.files import atomic_write_csv, atomic_write_json, atomic_write_text
 
 
 def _run(runs_dir, task, backend, method, seed, done=True):

@@ -12,13 +12,19 @@ import pytest
 import torch
 
 import ifig_bench  # noqa: F401  (registers the env)
-from ifig_bench.methods.ifig import meta_controller_env
-from ifig_bench.methods.skewfit import (GoalPool, LatentGoalEnv, kde_log_density, latent_reward, reencode_replay_buffer,
-                                        skew_weights)
-from ifig_bench.methods.vae import BetaVAE, NonFiniteLoss, VAEConfig, latent_bounds, reconstruction_error, train_vae
 from ifig_bench.env import ENV_ID
 from ifig_bench.experiment.run_dir import CurveLog, RunDir
 from ifig_bench.files import atomic_write_json, read_json
+from ifig_bench.methods.ifig import meta_controller_env
+from ifig_bench.methods.skewfit import (
+    GoalPool,
+    LatentGoalEnv,
+    kde_log_density,
+    latent_reward,
+    reencode_replay_buffer,
+    skew_weights,
+)
+from ifig_bench.methods.vae import BetaVAE, NonFiniteLoss, VAEConfig, latent_bounds, reconstruction_error, train_vae
 from tasks.instructions import encoding_dim
 
 

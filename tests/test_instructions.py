@@ -4,7 +4,14 @@ import numpy as np
 import pytest
 
 from tasks.instructions import (
-    VOCABULARY, Instruction, decode, encode, encoding_dim, encoding_labels, instruction_set, parse_instruction,
+    VOCABULARY,
+    Instruction,
+    decode,
+    encode,
+    encoding_dim,
+    encoding_labels,
+    instruction_set,
+    parse_instruction,
     slot_tokens,
 )
 

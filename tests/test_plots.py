@@ -12,8 +12,8 @@ import pytest
 from PIL import Image
 
 from ifig_bench.analysis import plots
-from ifig_bench.cli import main
 from ifig_bench.analysis.results import collect_runs
+from ifig_bench.cli import main
 from ifig_bench.files import atomic_write_csv, atomic_write_json
 
 #: (curve file, x column) of each trained method, as the agents write them.

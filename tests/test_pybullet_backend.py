@@ -32,9 +32,9 @@ def _layout(hand, blue=(-0.15, 0.65), green=(0.15, 0.52)):
 
 
 def test_link_frames_match_metaworld_for_the_same_joint_angles(multi):
-    from backends.mujoco_backend import MujocoBackend
-
     import mujoco
+
+    from backends.mujoco_backend import MujocoBackend
 
     mj = MujocoBackend("multi", render=False)
     try:

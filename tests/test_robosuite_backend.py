@@ -6,7 +6,9 @@ these tests check the settings this backend chose to get there (docs/engines/rob
 
 from __future__ import annotations
 
-import backends  # noqa: F401  (MUJOCO_GL before mujoco)
+import backends  # noqa: F401  (sets MUJOCO_GL, so it comes before mujoco)
+
+# isort: split
 import mujoco
 import numpy as np
 import pytest

@@ -12,8 +12,8 @@ import pytest
 from ifig_bench.cli import main
 from ifig_bench.experiment.presets import get_preset
 from ifig_bench.experiment.run_dir import RunDir
-from ifig_bench.files import atomic_write_json, read_json
 from ifig_bench.experiment.sweep import Cell, Grid, default_workers, run_sweep
+from ifig_bench.files import atomic_write_json, read_json
 
 #: The injected failure: a run folder left by an earlier sweep with another preset. run_one
 #: refuses to resume it (it would mix budgets), which is the failure the sweep must report.
@@ -144,7 +144,6 @@ def test_a_run_in_use_by_another_process_is_refused_and_freed_when_it_dies(tmp_p
     leaves no stale lock."""
     import subprocess
     import sys
-    import time
 
     from ifig_bench.experiment.run_dir import RunBusy
 

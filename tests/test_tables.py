@@ -10,10 +10,10 @@ import pandas as pd
 import pytest
 
 from ifig_bench.analysis import cross_engine
-from ifig_bench.cli import main
 from ifig_bench.analysis.results import collect_runs, collect_transfers
-from ifig_bench.files import atomic_write_json
 from ifig_bench.analysis.tables import build_report, read_csv_sections, render, table_1
+from ifig_bench.cli import main
+from ifig_bench.files import atomic_write_json
 
 #: (method, backend) -> per seed (error cm, success %); the single task, preset quick.
 KNOWN = {
@@ -336,7 +336,7 @@ def test_numbers_match_numpy(summary):
 
 
 def test_the_report_says_which_sweeps_made_the_runs(runs_dir):
-    from ifig_bench.experiment.sweep import Cell, Grid, Outcome, SweepReport, _write_record
+    from ifig_bench.experiment.sweep import Grid, Outcome, SweepReport, _write_record
 
     grid = Grid(["mujoco", "pybullet"], ["single"], ["gt-flat"], [0], "quick", runs_dir)
     cells = grid.cells()

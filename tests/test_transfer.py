@@ -14,13 +14,13 @@ from pathlib import Path
 import gymnasium as gym
 import pytest
 
+from ifig_bench.analysis.results import collect_transfers
 from ifig_bench.cli import main
 from ifig_bench.env import ENV_ID
 from ifig_bench.evaluation import evaluate
-from ifig_bench.methods.reference import StillPolicy
-from ifig_bench.analysis.results import collect_transfers
-from ifig_bench.files import read_csv
 from ifig_bench.experiment.transfer import transfer_one
+from ifig_bench.files import read_csv
+from ifig_bench.methods.reference import StillPolicy
 
 EPISODES = 2
 METHODS = ("gt-flat", "still")

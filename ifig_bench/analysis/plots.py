@@ -36,13 +36,12 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from backends.registry import available_backends  # noqa: E402
+from ifig_bench.analysis.results import base_method, collect_existing_runs, read_curve, separate_configurations  # noqa: E402
+from ifig_bench.experiment.presets import PRESETS  # noqa: E402
+from ifig_bench.experiment.run_dir import FIGURES_DIR  # noqa: E402
+from ifig_bench.files import atomic_write_via  # noqa: E402
 from ifig_bench.methods import FLAT_STEP_DIVISOR, METHODS, order_methods  # noqa: E402
 from ifig_bench.methods import label as method_label  # noqa: E402
-from ifig_bench.experiment.presets import PRESETS  # noqa: E402
-from ifig_bench.analysis.results import (base_method, collect_existing_runs, read_curve,  # noqa: E402
-                                         separate_configurations)
-from ifig_bench.files import atomic_write_via  # noqa: E402
-from ifig_bench.experiment.run_dir import FIGURES_DIR  # noqa: E402
 
 #: Episodes in the rolling mean applied to each seed's curve before averaging seeds.
 SMOOTHING_WINDOW = 10

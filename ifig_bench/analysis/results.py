@@ -14,9 +14,16 @@ from pathlib import Path
 import pandas as pd
 
 from ifig_bench.evaluation import family_scores
-from ifig_bench.experiment.run_dir import (CONFIG_FILE, EVALUATION_FILE, METRICS_FILE, STATUS_FILE, TIMINGS_FILE, curve_path,
-                                           iter_run_dirs)
 from ifig_bench.experiment.fingerprint import fingerprint_of_config
+from ifig_bench.experiment.run_dir import (
+    CONFIG_FILE,
+    EVALUATION_FILE,
+    METRICS_FILE,
+    STATUS_FILE,
+    TIMINGS_FILE,
+    curve_path,
+    iter_run_dirs,
+)
 from ifig_bench.experiment.transfer import TRANSFER_DIR
 from ifig_bench.files import read_csv, read_json
 from tasks.instructions import FAMILIES

@@ -21,10 +21,17 @@ import pandas as pd
 from rich.table import Table
 
 from ifig_bench.analysis import cross_engine
+from ifig_bench.analysis.results import (
+    collect_existing_runs,
+    collect_image_agreement,
+    collect_phase_timings,
+    collect_runs,
+    collect_sweeps,
+    collect_transfers,
+    separate_configurations,
+)
 from ifig_bench.methods import METHODS
 from tasks.instructions import FAMILIES
-from ifig_bench.analysis.results import (collect_existing_runs, collect_image_agreement, collect_phase_timings, collect_runs,
-                                         collect_sweeps, collect_transfers, separate_configurations)
 
 #: Row order: the registry's (the paper's models first, then the reference rows).
 ROW_ORDER = tuple(METHODS)

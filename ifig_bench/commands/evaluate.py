@@ -3,7 +3,6 @@ task's fixed evaluation set and print its score."""
 
 from __future__ import annotations
 
-import argparse
 import json
 
 import gymnasium as gym

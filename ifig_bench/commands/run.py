@@ -7,8 +7,8 @@ from pathlib import Path
 from rich.console import Console
 
 from ifig_bench.commands.common import add_backend_argument, add_task_argument, method_list, positive_int, preset_name
-from ifig_bench.methods import available_methods
 from ifig_bench.experiment.presets import DEFAULT_PRESET, PRESETS
+from ifig_bench.methods import available_methods
 
 
 def register(subparsers) -> None:
@@ -40,10 +40,10 @@ def register(subparsers) -> None:
 def run(args) -> int:
     from dataclasses import replace
 
+    from ifig_bench.analysis.tables import table_1
     from ifig_bench.experiment.presets import get_preset
     from ifig_bench.experiment.run_dir import check_writable
     from ifig_bench.experiment.runner import RunConfig, estimate_seconds, measure_env_rates, run_one
-    from ifig_bench.analysis.tables import table_1
 
     console = Console(soft_wrap=True)
     preset = get_preset(args.preset)

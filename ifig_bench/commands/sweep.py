@@ -72,10 +72,10 @@ def register(subparsers) -> None:
 
 
 def sweep(args) -> int:
-    from ifig_bench.methods import available_methods
     from ifig_bench.experiment.presets import get_preset
     from ifig_bench.experiment.run_dir import check_writable
     from ifig_bench.experiment.sweep import Grid, run_sweep
+    from ifig_bench.methods import available_methods
     from tasks.spec import EVAL_SET_SIZE
 
     if args.eval_episodes is not None and args.eval_episodes > EVAL_SET_SIZE:

@@ -3,13 +3,12 @@ and transfer matrices, from a runs directory (ifig_bench.analysis.tables, ifig_b
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
+from ifig_bench.analysis.tables import FORMATS
 from ifig_bench.commands.common import choice
 from ifig_bench.experiment.presets import PRESETS
-from ifig_bench.analysis.tables import FORMATS
 
 
 def register(subparsers) -> None:
@@ -33,8 +32,8 @@ def register(subparsers) -> None:
 
 
 def table(args) -> int:
-    from ifig_bench.files import atomic_write_text
     from ifig_bench.analysis.tables import build_report, render
+    from ifig_bench.files import atomic_write_text
 
     text = render(build_report(args.runs_dir, args.preset), args.format)
     if args.output is None:

@@ -84,8 +84,8 @@ def _no_sources_error(args, tasks: list[str], methods: list[str]) -> ValueError:
 
 def run(args) -> int:
     from ifig_bench.experiment.run_dir import EVALUATION_FILE, check_writable
-    from ifig_bench.files import read_csv
     from ifig_bench.experiment.transfer import trained_engine_figures, transfer_dir, transfer_one, write_image_agreement
+    from ifig_bench.files import read_csv
 
     console = Console(soft_wrap=True)
     echo = lambda message: console.print(message, markup=False, highlight=False)  # noqa: E731

@@ -40,7 +40,6 @@ from typing import Callable, Iterable
 
 from ifig_bench.files import atomic_write_csv, atomic_write_json, read_csv, read_json
 
-
 #: The files and folders of a run directory.
 CONFIG_FILE = "config.json"
 STATUS_FILE = "status.json"

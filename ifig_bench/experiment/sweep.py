@@ -140,8 +140,8 @@ def _finished_earlier(cell: Cell) -> Outcome | None:
     rd = cell.run_dir
     if not rd.is_done():
         return None
-    from ifig_bench.methods import get_method
     from ifig_bench.experiment.runner import check_compatible
+    from ifig_bench.methods import get_method
 
     check_compatible(read_json(rd.config_path), cell.run_config(), get_method(cell.method).trainer())
     return Outcome(cell, "skipped", metrics=read_json(rd.metrics_path))

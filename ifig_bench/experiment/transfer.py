@@ -23,10 +23,10 @@ from dataclasses import replace
 from pathlib import Path
 
 from backends.registry import available_backends
-from ifig_bench.methods import get_method
 from ifig_bench.experiment.presets import preset_from_dict, upgrade_preset_dict
 from ifig_bench.experiment.run_dir import CONFIG_FILE, EVALUATION_FILE, METRICS_FILE
 from ifig_bench.files import atomic_write_json, read_csv, read_json
+from ifig_bench.methods import get_method
 from tasks import spec
 
 #: The folder of a run's transfers: ``<run>/transfer/<engine>/``.

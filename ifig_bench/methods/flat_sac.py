@@ -33,8 +33,8 @@ from torch import nn
 
 from ifig_bench.env import STATE_BOUND
 from ifig_bench.methods.budgets import SACBudget
-from ifig_bench.methods.state_coordinates import SCALE, normalise
 from ifig_bench.methods.sac import act_deterministic, per_task, sac_counts, sac_policy, train_sac_phase, utd_schedule
+from ifig_bench.methods.state_coordinates import SCALE, normalise
 from tasks import spec
 from tasks.instructions import encoding_dim
 

@@ -37,7 +37,12 @@ from stable_baselines3.common.buffers import DictReplayBuffer
 from ifig_bench.files import atomic_write_json, read_json
 from ifig_bench.methods.budgets import GTHierBudget
 from ifig_bench.methods.goal_choosing import (
-    CONTROLLER_PATH_LENGTH, GOALS_PER_EPISODE, GoalChoosingEnv, GoalReachingController, HierarchicalPolicy, RelativeGoals,
+    CONTROLLER_PATH_LENGTH,
+    GOALS_PER_EPISODE,
+    GoalChoosingEnv,
+    GoalReachingController,
+    HierarchicalPolicy,
+    RelativeGoals,
 )
 from ifig_bench.methods.sac import per_task, sac_counts, sac_policy, train_sac_phase, utd_schedule
 from ifig_bench.methods.state_coordinates import SCALE, movable_box, movable_indices, movable_objects, normalise

@@ -31,10 +31,22 @@ from stable_baselines3.common.buffers import DictReplayBuffer
 from ifig_bench.files import atomic_write_via
 from ifig_bench.methods.budgets import IFIGBudget
 from ifig_bench.methods.goal_choosing import (
-    CONTROLLER_PATH_LENGTH, GOALS_PER_EPISODE, AbsoluteGoals, GoalChoosingEnv, GoalReachingController, HierarchicalPolicy,
+    CONTROLLER_PATH_LENGTH,
+    GOALS_PER_EPISODE,
+    AbsoluteGoals,
+    GoalChoosingEnv,
+    GoalReachingController,
+    HierarchicalPolicy,
 )
 from ifig_bench.methods.sac import (
-    NonFiniteGuard, act_deterministic, count, sac_counts, sac_losses, sac_policy, train_sac_phase, utd_schedule,
+    NonFiniteGuard,
+    act_deterministic,
+    count,
+    sac_counts,
+    sac_losses,
+    sac_policy,
+    train_sac_phase,
+    utd_schedule,
 )
 from ifig_bench.methods.skewfit import SKEW_ALPHA, GoalPool, LatentGoalEnv, reencode_replay_buffer
 from ifig_bench.methods.vae import BetaVAE, NonFiniteLoss, VAEConfig, latent_bounds, reconstruction_error, train_vae
