@@ -178,13 +178,17 @@ def test_parameter_counts_match_the_architecture(task, instruction_dim):
                      "critic_features_extractor": cnn, "critic_target": critic + cnn,
                      "trained_total": actor + critic + 2 * cnn}
 
-    actor, critic = _sac(6 + instruction_dim, 2, [256])
+    actor, critic = _sac(6 + instruction_dim, 2, [256, 256])  # the paper's "2-layer MLP with 256 hidden units"
     flat = get_method("gt-flat").trainer().hyperparameters()["parameter_counts"][task]
     assert flat["actor"] == actor and flat["critic"] == critic and flat["trained_total"] == actor + critic
+    actor, critic = _sac(6 + instruction_dim + 6, 2, [256, 256])  # + goal offsets of hand, A, B
+    goal = get_method("gt-flat-goal").trainer().hyperparameters()["parameter_counts"][task]
+    assert goal["actor"] == actor and goal["critic"] == critic
 
     hier = get_method("gt-hier").trainer().hyperparameters()["parameter_counts"][task]
-    low_actor, low_critic = _sac(18, 2, [128])  # [s; s (achieved); s_g]
-    high_actor, high_critic = _sac(6 + instruction_dim, 6, [256])
+    goal_dim = 4 if task == "single" else 6  # hand and the pucks; the landmark is in no goal
+    low_actor, low_critic = _sac(6 + 2 * goal_dim, 2, [256, 256])  # [s; achieved; desired]
+    high_actor, high_critic = _sac(6 + instruction_dim, goal_dim, [128, 128])  # a step per movable coordinate
     assert hier["controller"]["actor"] == low_actor and hier["controller"]["critic"] == low_critic
     assert hier["high_level"]["actor"] == high_actor and hier["high_level"]["critic"] == high_critic
     assert hier["trained_total"] == low_actor + low_critic + high_actor + high_critic
@@ -334,7 +338,10 @@ def test_gt_hier_resume_after_kill_mid_controller_phase_loses_and_duplicates_not
     episodes = [int(r["episode"]) for r in paths]
     assert episodes == list(range(1, len(episodes) + 1))  # none twice, none skipped in the numbering
     steps = [int(r["env_step"]) for r in paths]
-    assert steps == sorted(set(steps)) and steps[-1] == smoke.budgets["gt-hier"].controller.steps
+    # a path also ends early when the task env ends (a success by chance), so the last logged path
+    # ends within one path length of the budget
+    budget = smoke.budgets["gt-hier"].controller.steps
+    assert steps == sorted(set(steps)) and budget - 25 < steps[-1] <= budget
     # every path logged before the checkpoint survives unchanged
     kept = [r for r in before if int(r["env_step"]) <= first]
     assert kept and paths[: len(kept)] == kept

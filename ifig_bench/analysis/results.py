@@ -117,7 +117,8 @@ def _family_columns(folder: Path, task: str, metrics: dict) -> dict:
     them, from its evaluation.csv (every episode's instruction, error and success)."""
     families = metrics.get("per_family")
     if families is None:
-        rows = read_csv(folder / EVALUATION_FILE)
+        # rows without the columns (a hand-made or truncated file) are left out, not a crash
+        rows = [r for r in read_csv(folder / EVALUATION_FILE) if {"instruction", "error_cm", "success"} <= set(r)]
         families = family_scores(task, [(r["instruction"], float(r["error_cm"]), bool(int(r["success"])))
                                         for r in rows])
     return {f"{family}:{metric}": scores[metric] for family, scores in families.items()

@@ -167,22 +167,23 @@ def _flat_curve(name: str) -> CurveSource:
     return CurveSource(name.replace("-", "_"), "env_step", FLAT_STEP_DIVISOR)
 
 
-#: In the paper's Table 1 order: the baselines, IFIG, then the reference rows.
+#: In the paper's Table 1 order: the baselines, IFIG, then variants of ours, then the reference rows.
 METHODS: dict[str, Method] = {m.name: m for m in (
     Method("pixel-flat", "Pixel Flat", "Pixel Flat: SAC from [image; instruction] (CNN 32/64/64 + FC 64-64)",
            "tab:orange", make_trainer=_pixel_flat, budget_type=SACBudget, curve=_flat_curve("pixel-flat")),
     Method("gt-flat", "GT Flat", "GT Flat: SAC from ground-truth [state; instruction] (MLP 256-256)",
            "tab:green", make_trainer=_gt_flat, budget_type=SACBudget, curve=_flat_curve("gt-flat")),
-    Method("gt-flat-goal", "GT Flat + goal",
-           "GT Flat that also sees each scored object's goal offset (not the paper's; "
-           "shows what the paper's observation withholds)", "tab:cyan", make_trainer=_gt_flat_goal,
-           budget_type=SACBudget, budget_of="gt-flat", curve=_flat_curve("gt-flat-goal")),
-    Method("gt-hier", "GT Hier.", "GT Hierarchical: state-goal controller (HER) + high level choosing 6-d goal states",
+    Method("gt-hier", "GT Hier.",
+           "GT Hierarchical: state-goal controller (HER) + high level choosing bounded steps of hand and pucks",
            "tab:purple", make_trainer=_gt_hier, budget_type=GTHierBudget, curve=CurveSource("high_level", "decision")),
     Method("ifig", "IFIG",
            "IFIG: beta-VAE + Skew-Fit goal-reaching controller + meta-controller imagining latent goals",
            "tab:blue", make_trainer=_ifig, budget_type=IFIGBudget, curve=CurveSource("meta", "meta_step"),
            picture="imagined_goals.png", picture_caption="imagined goals"),
+    Method("gt-flat-goal", "GT Flat + goal",
+           "GT Flat that also sees each scored object's goal offset (not the paper's; "
+           "shows what the paper's observation withholds)", "tab:cyan", make_trainer=_gt_flat_goal,
+           budget_type=SACBudget, budget_of="gt-flat", curve=_flat_curve("gt-flat-goal")),
     Method("oracle", "Oracle", "scripted pusher on ground truth (upper bound)", "tab:gray",
            make_policy=lambda task, seed: OraclePolicy(task), seed_free=True, eval_step_fraction=0.5),
     Method("still", "Still", "zero action (the error of doing nothing)", "tab:brown",
