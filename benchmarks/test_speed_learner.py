@@ -139,7 +139,7 @@ def test_sac_update_gt_flat(benchmark, state_env):
                 batch_size=c.batch_size, tau=c.tau, gamma=c.gamma, buffer_size=1000,
                 policy_kwargs={"net_arch": list(c.net_arch)}, seed=0, device="cpu")
     _collect(model, 150)
-    _benchmark_update(benchmark, model, "GT Flat 256")
+    _benchmark_update(benchmark, model, "GT Flat 256-256")
 
 
 @pytest.mark.benchmark(group="learner: one SAC update, batch 64")
@@ -148,12 +148,13 @@ def test_sac_update_gt_hier_levels(benchmark, state_env):
 
     c = GTHierConfig()
     low = SAC("MultiInputPolicy", StateGoalEnv(state_env, seed=0), learning_rate=c.learning_rate,
-              batch_size=c.batch_size, tau=c.tau, gamma=c.gamma, buffer_size=1000, replay_buffer_class=HerReplayBuffer,
+              batch_size=c.batch_size, tau=c.tau, gamma=c.controller_gamma, buffer_size=1000,
+              replay_buffer_class=HerReplayBuffer,
               replay_buffer_kwargs={"n_sampled_goal": c.her_goals_per_transition, "goal_selection_strategy": "future"},
               policy_kwargs={"net_arch": list(c.controller_net)}, seed=0, device="cpu")
     _collect(low, 150)
     high = SAC("MlpPolicy", GTHierTrainer(c).goal_choosing_env(state_env, lambda s, g: np.zeros(2, np.float32)),
-               learning_rate=c.learning_rate, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma, buffer_size=1000,
+               learning_rate=c.learning_rate, batch_size=c.batch_size, tau=c.tau, gamma=c.high_gamma, buffer_size=1000,
                policy_kwargs={"net_arch": list(c.high_net)}, seed=0, device="cpu")
     _fill_with_samples(high, 2 * BATCH)
 
@@ -162,7 +163,8 @@ def test_sac_update_gt_hier_levels(benchmark, state_env):
         high.train(gradient_steps=1, batch_size=BATCH)
 
     parameters = sum(p.numel() for m in (low, high) for p in m.policy.parameters())
-    benchmark.extra_info.update(_learner_info("GT Hier. low 128 (HER) + high 256, one update each", int(parameters)))
+    label = "GT Hier. low 256-256 (HER) + high 128-128, one update each"
+    benchmark.extra_info.update(_learner_info(label, int(parameters)))
     benchmark.pedantic(both, rounds=ROUNDS, warmup_rounds=2)
 
 
