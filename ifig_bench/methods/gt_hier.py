@@ -60,7 +60,7 @@ HAND_BEHIND_PUCK = 0.06
 #: entity (m).
 CONTROLLER_EVAL_SEED = 424_242
 CONTROLLER_EVAL_GOALS = 30
-CONTROLLER_EVAL_DISTANCE = 0.10
+CONTROLLER_EVAL_DISTANCE = spec.GOAL_DISTANCE  # as far as an instruction moves its entity (TASK_SPEC D)
 
 
 def state_reward(achieved, desired) -> np.ndarray:
