@@ -26,13 +26,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def os_error_line(exc: OSError) -> str:
+    """An OSError as one line that names the file: ``cannot use '/x/y.png': Permission denied``."""
+    if exc.filename is None:
+        return str(exc)
+    paths = " -> ".join(repr(str(f)) for f in (exc.filename, exc.filename2) if f is not None)
+    return f"cannot use {paths}: {exc.strerror or exc}"
+
+
 def main(argv: list[str] | None = None) -> int:
+    from gymnasium.error import Error as GymnasiumError
+
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ValueError, RuntimeError) as exc:  # bad input and unavailable engines: one clear line
+    except (ValueError, RuntimeError, GymnasiumError) as exc:  # bad input and unavailable engines: one clear line
         parser.exit(2, f"error: {exc}\n")
+    except OSError as exc:  # a file or folder that cannot be read or written: one line naming it
+        parser.exit(2, f"error: {os_error_line(exc)}\n")
 
 
 if __name__ == "__main__":  # pragma: no cover

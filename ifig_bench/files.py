@@ -72,6 +72,33 @@ def atomic_write_json(path, payload: Any) -> None:
                       json.dumps(_finite_or_none(payload), indent=1, default=_json_default, allow_nan=False) + "\n")
 
 
+def check_writable_folder(folder, what: str, create: bool = True) -> Path:
+    """Prove a file can be written in ``folder`` (made first, parents too, with ``create``): a
+    ValueError naming ``what`` and the folder otherwise. For a command to check before its work."""
+    folder = Path(folder)
+    if not create and not folder.is_dir():
+        problem = "is not a folder" if folder.exists() else "does not exist"
+        raise ValueError(f"{what}: folder {str(folder)!r} {problem}; create it first or choose another path")
+    try:
+        if create:
+            folder.mkdir(parents=True, exist_ok=True)
+        tempfile.NamedTemporaryFile(dir=folder, prefix=".write-probe.").close()
+    except OSError as exc:
+        raise ValueError(f"{what}: cannot write in {str(folder)!r} ({exc.strerror or exc}); "
+                         f"choose a folder you can write to") from None
+    return folder
+
+
+def check_writable_file(path, what: str) -> Path:
+    """Prove ``path`` can be written (its folder exists and takes a file; nothing is created): a
+    ValueError naming ``what`` and the path otherwise."""
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{what} {str(path)!r} is a folder; give a file name")
+    check_writable_folder(path.parent, f"{what} {str(path)!r}", create=False)
+    return path
+
+
 def read_json(path, default=None):
     path = Path(path)
     if not path.exists():

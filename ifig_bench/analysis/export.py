@@ -15,6 +15,7 @@ from ifig_bench.analysis.results import collect_existing_runs
 from ifig_bench.experiment import run_dir as rd
 from ifig_bench.experiment.transfer import TIMING_FILE as TRANSFER_TIMING_FILE
 from ifig_bench.experiment.transfer import TRANSFER_DIR
+from ifig_bench.files import check_writable_folder
 
 #: Files of a run directory that are copied (relative paths or glob patterns).
 RUN_FILES = (rd.CONFIG_FILE, rd.STATUS_FILE, rd.METRICS_FILE, rd.TIMINGS_FILE, rd.EVALUATION_FILE,
@@ -51,6 +52,7 @@ def export_compact(runs_dir, dest, preset: str | None = None) -> dict:
     if runs_dir.resolve() == dest.resolve():
         raise ValueError(f"export destination {str(dest)!r} is the runs directory itself; choose another folder")
     runs = collect_existing_runs(runs_dir, preset)
+    check_writable_folder(dest, "export destination (--to)")  # before the first copy, not inside it
     done = runs[runs["state"] == "done"]
     files = 0
     for path in done["path"]:

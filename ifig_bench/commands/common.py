@@ -101,6 +101,19 @@ def positive_int(value: str) -> int:
 positive_int.__name__ = "positive integer"
 
 
+def non_negative_int(value: str) -> int:
+    try:
+        number = int(value)
+    except ValueError:
+        number = -1
+    if number < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {value!r}")
+    return number
+
+
+non_negative_int.__name__ = "non-negative integer"
+
+
 def non_negative_float(value: str) -> float:
     try:
         number = float(value)

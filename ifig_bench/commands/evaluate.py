@@ -9,7 +9,7 @@ import gymnasium as gym
 from rich.console import Console
 from rich.table import Table
 
-from ifig_bench.commands.common import add_backend_argument, add_task_argument, positive_int
+from ifig_bench.commands.common import add_backend_argument, add_task_argument, non_negative_int, positive_int
 from ifig_bench.env import ENV_ID
 from ifig_bench.evaluation import evaluate
 from ifig_bench.methods import METHODS
@@ -29,7 +29,8 @@ def register(subparsers) -> None:
     add_task_argument(parser, allow_both=True, default="both")
     parser.add_argument("--method", choices=REFERENCE_METHODS, default=REFERENCE_METHODS[0],
                         help=f"policy (default {REFERENCE_METHODS[0]})")
-    parser.add_argument("--seed", type=int, default=0, help="the policy's seed, where it has one (default 0)")
+    parser.add_argument("--seed", type=non_negative_int, default=0,
+                        help="the policy's seed, where it has one (default 0)")
     parser.add_argument("--episodes", type=positive_int, default=None,
                         help="only the first N episodes (default: all 100)")
     parser.add_argument("--json", action="store_true", help="print JSON (error_cm, success_rate, per-episode records)")

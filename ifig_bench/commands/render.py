@@ -10,8 +10,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from ifig_bench.commands.common import add_backend_argument, add_task_argument  # noqa: E402
+from ifig_bench.commands.common import add_backend_argument, add_task_argument, non_negative_int  # noqa: E402
 from ifig_bench.env import ENV_ID  # noqa: E402
+from ifig_bench.files import check_writable_file  # noqa: E402
 
 
 def register(subparsers) -> None:
@@ -23,7 +24,8 @@ def register(subparsers) -> None:
     )
     add_backend_argument(parser, allow_all=True)
     add_task_argument(parser)
-    parser.add_argument("--seed", type=int, default=0, help="seed of the layout and instruction (default 0)")
+    parser.add_argument("--seed", type=non_negative_int, default=0,
+                        help="seed of the layout and instruction (default 0)")
     parser.add_argument("--size", type=int, default=240, help="side of the large picture in pixels (default 240)")
     parser.add_argument("--out", type=Path, required=True, help="PNG file to write")
     parser.set_defaults(func=run)
@@ -45,6 +47,7 @@ def run(args) -> int:
         raise ValueError(f"--size must be at least 48, got {args.size}")
     if args.out.suffix.lower() != ".png":
         raise ValueError(f"--out must be a .png file, got {str(args.out)!r}")
+    check_writable_file(args.out, "--out")  # before the rendering, which takes seconds per engine
     rows = [(b, *render_layout(b, args.task, args.seed, args.size)) for b in args.backend]
     fig, axes = plt.subplots(len(rows), 2, figsize=(6.4, 3.3 * len(rows)), squeeze=False)
     for (backend, small, large, info, layout), (ax_small, ax_large) in zip(rows, axes):
@@ -58,7 +61,6 @@ def run(args) -> int:
     positions = ", ".join(f"{k} ({v[0]:+.3f}, {v[1]:.3f})" for k, v in layout.to_dict().items())
     fig.suptitle(f"task {args.task}, seed {args.seed}: \"{info['instruction']}\"\n{positions}", fontsize=8)
     fig.tight_layout()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out, dpi=100)
     plt.close(fig)
     print(f"wrote {args.out}")

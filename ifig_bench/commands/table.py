@@ -33,8 +33,10 @@ def register(subparsers) -> None:
 
 def table(args) -> int:
     from ifig_bench.analysis.tables import build_report, render
-    from ifig_bench.files import atomic_write_text
+    from ifig_bench.files import atomic_write_text, check_writable_file
 
+    if args.output is not None:
+        check_writable_file(args.output, "--output")
     text = render(build_report(args.runs_dir, args.preset), args.format)
     if args.output is None:
         sys.stdout.write(text)
