@@ -128,8 +128,8 @@ def evaluate(
     """Score ``policy`` on the task's fixed evaluation set (or its first ``limit`` episodes)."""
     chosen = list(episodes if episodes is not None else evaluation_set(task))
     if limit is not None:
-        if limit <= 0:
-            raise ValueError(f"episode limit must be positive, got {limit}")
+        if not 0 < limit <= len(chosen):
+            raise ValueError(f"episode limit must be 1 to {len(chosen)} (the evaluation set's episodes), got {limit}")
         chosen = chosen[:limit]
     result = EvaluationResult(task=task, backend=backend, method=method)
     bar = tqdm(chosen, desc=f"evaluate {method} on {task}/{backend}", unit="ep", disable=not progress, leave=False)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from backends.registry import available_backends
 from tasks.spec import TASKS
@@ -99,6 +100,33 @@ def positive_int(value: str) -> int:
 
 
 positive_int.__name__ = "positive integer"
+
+
+def path_argument(value: str) -> Path:
+    """A file or folder path; an empty one (which would mean the current folder) is refused."""
+    if not value.strip():
+        raise argparse.ArgumentTypeError(f"expected a path, got {value!r}")
+    return Path(value)
+
+
+path_argument.__name__ = "path"
+
+
+def episode_count(value: str) -> int:
+    """How many of the fixed evaluation set's first episodes to use: 1 to ``EVAL_SET_SIZE``."""
+    from tasks.spec import EVAL_SET_SIZE
+
+    try:
+        number = int(value)
+    except ValueError:
+        number = 0
+    if not 1 <= number <= EVAL_SET_SIZE:
+        raise argparse.ArgumentTypeError(f"expected a number of episodes from 1 to {EVAL_SET_SIZE} "
+                                         f"(the fixed evaluation set's), got {value!r}")
+    return number
+
+
+episode_count.__name__ = "episode count"
 
 
 def non_negative_int(value: str) -> int:

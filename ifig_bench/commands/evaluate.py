@@ -9,7 +9,7 @@ import gymnasium as gym
 from rich.console import Console
 from rich.table import Table
 
-from ifig_bench.commands.common import add_backend_argument, add_task_argument, non_negative_int, positive_int
+from ifig_bench.commands.common import add_backend_argument, add_task_argument, episode_count, non_negative_int
 from ifig_bench.env import ENV_ID
 from ifig_bench.evaluation import evaluate
 from ifig_bench.methods import METHODS
@@ -31,7 +31,7 @@ def register(subparsers) -> None:
                         help=f"policy (default {REFERENCE_METHODS[0]})")
     parser.add_argument("--seed", type=non_negative_int, default=0,
                         help="the policy's seed, where it has one (default 0)")
-    parser.add_argument("--episodes", type=positive_int, default=None,
+    parser.add_argument("--episodes", type=episode_count, default=None,
                         help="only the first N episodes (default: all 100)")
     parser.add_argument("--json", action="store_true", help="print JSON (error_cm, success_rate, per-episode records)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")

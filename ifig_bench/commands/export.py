@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ifig_bench.commands.common import preset_name
+from ifig_bench.commands.common import path_argument, preset_name
 
 
 def register(subparsers) -> None:
@@ -13,8 +13,9 @@ def register(subparsers) -> None:
         description="Copy each finished run's config, status, metrics, timings, evaluation episodes, learning curves, "
         "pictures and transfer evaluations, plus the image-agreement files and sweep records, into --to with the "
         "same layout; `table` and `plot` read the copy as they read the runs directory. Idempotent.")
-    parser.add_argument("--runs-dir", type=Path, default=Path("runs"), help="the runs directory (default runs/)")
-    parser.add_argument("--to", dest="dest", type=Path, required=True, help="destination folder")
+    parser.add_argument("--runs-dir", type=path_argument, default=Path("runs"),
+                        help="the runs directory (default runs/)")
+    parser.add_argument("--to", dest="dest", type=path_argument, required=True, help="destination folder")
     parser.add_argument("--preset", type=preset_name, default=None, help="only runs of this preset (default: all)")
     parser.set_defaults(func=export)
 

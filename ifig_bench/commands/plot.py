@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ifig_bench.commands.common import add_task_argument
+from ifig_bench.commands.common import add_task_argument, path_argument
 
 
 def register(subparsers) -> None:
@@ -17,9 +17,10 @@ def register(subparsers) -> None:
         "table1_bars_<task>.png (Table 1 as bars, one per engine) and imagined_goals_<task>.png (each engine's "
         "IFIG imagined goals). Prints the files written and the runs that are missing or unfinished.",
     )
-    parser.add_argument("--runs-dir", type=Path, default=Path("runs"),
+    parser.add_argument("--runs-dir", type=path_argument, default=Path("runs"),
                         help="where `run` wrote its runs (default runs/)")
-    parser.add_argument("--output", type=Path, default=None, help="folder for the PNGs (default <runs-dir>/figures)")
+    parser.add_argument("--output", type=path_argument, default=None,
+                        help="folder for the PNGs (default <runs-dir>/figures)")
     parser.add_argument("--preset", default=None,
                         help="use the runs of this preset (required when the runs directory holds several)")
     add_task_argument(parser, allow_both=True, default="both")

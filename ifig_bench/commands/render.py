@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import gymnasium as gym
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from ifig_bench.commands.common import add_backend_argument, add_task_argument, non_negative_int  # noqa: E402
+from ifig_bench.commands.common import add_backend_argument, add_task_argument, non_negative_int, path_argument  # noqa: E402
 from ifig_bench.env import ENV_ID  # noqa: E402
 from ifig_bench.files import check_writable_file  # noqa: E402
 
@@ -27,7 +25,7 @@ def register(subparsers) -> None:
     parser.add_argument("--seed", type=non_negative_int, default=0,
                         help="seed of the layout and instruction (default 0)")
     parser.add_argument("--size", type=int, default=240, help="side of the large picture in pixels (default 240)")
-    parser.add_argument("--out", type=Path, required=True, help="PNG file to write")
+    parser.add_argument("--out", type=path_argument, required=True, help="PNG file to write")
     parser.set_defaults(func=run)
 
 

@@ -6,7 +6,15 @@ from pathlib import Path
 
 from rich.console import Console
 
-from ifig_bench.commands.common import add_backend_argument, add_task_argument, method_list, positive_int, preset_name
+from ifig_bench.commands.common import (
+    add_backend_argument,
+    add_task_argument,
+    episode_count,
+    method_list,
+    path_argument,
+    positive_int,
+    preset_name,
+)
 from ifig_bench.experiment.presets import DEFAULT_PRESET, PRESETS
 from ifig_bench.methods import available_methods
 
@@ -28,10 +36,11 @@ def register(subparsers) -> None:
                         help=f"experiment scale ({', '.join(PRESETS)}; default {DEFAULT_PRESET})")
     parser.add_argument("--seeds", type=positive_int, default=None,
                         help="number of training seeds 0..N-1 (default: 1 for smoke and quick, 3 for paper)")
-    parser.add_argument("--runs-dir", type=Path, default=Path("runs"), help="where run directories go (default runs/)")
+    parser.add_argument("--runs-dir", type=path_argument, default=Path("runs"),
+                        help="where run directories go (default runs/)")
     parser.add_argument("--resume", action="store_true",
                         help="continue unfinished runs from their last checkpoint (finished runs are always skipped)")
-    parser.add_argument("--eval-episodes", type=positive_int, default=None,
+    parser.add_argument("--eval-episodes", type=episode_count, default=None,
                         help="evaluate on the first N of the 100 fixed episodes (default: the preset's); for tests")
     parser.add_argument("--no-progress", action="store_true", help="hide progress bars")
     parser.set_defaults(func=run)
@@ -47,12 +56,7 @@ def run(args) -> int:
 
     console = Console(soft_wrap=True)
     preset = get_preset(args.preset)
-    if args.eval_episodes is not None:
-        from tasks.spec import EVAL_SET_SIZE
-
-        if args.eval_episodes > EVAL_SET_SIZE:
-            raise ValueError(f"--eval-episodes {args.eval_episodes} is more than the {EVAL_SET_SIZE} "
-                             f"fixed evaluation episodes")
+    if args.eval_episodes is not None:  # 1 to EVAL_SET_SIZE (common.episode_count)
         preset = replace(preset, eval_episodes=args.eval_episodes)
     runs_dir = check_writable(args.runs_dir)
     methods = args.method or available_methods()

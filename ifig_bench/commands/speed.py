@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from ifig_bench.analysis.speed_report import markdown_report
+from ifig_bench.commands.common import path_argument
 
 
 def register(subparsers) -> None:
@@ -15,8 +14,9 @@ def register(subparsers) -> None:
         "summarise it: per engine steps/s with and without images, ms per frame, simulated seconds per wall "
         "second, and the ratios to the raw engine and the stock env measured in the same run.",
     )
-    parser.add_argument("--json", type=Path, required=True, metavar="BENCH.json", help="pytest-benchmark JSON file")
-    parser.add_argument("--out", type=Path, default=None, help="also write the markdown to this file")
+    parser.add_argument("--json", type=path_argument, required=True, metavar="BENCH.json",
+                        help="pytest-benchmark JSON file")
+    parser.add_argument("--out", type=path_argument, default=None, help="also write the markdown to this file")
     parser.set_defaults(func=run)
 
 

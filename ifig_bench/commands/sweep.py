@@ -9,7 +9,16 @@ from rich.console import Console
 from rich.table import Table
 
 from backends.registry import available_backends
-from ifig_bench.commands.common import choice, method_list, name_list, non_negative_float, positive_int, preset_name
+from ifig_bench.commands.common import (
+    choice,
+    episode_count,
+    method_list,
+    name_list,
+    non_negative_float,
+    path_argument,
+    positive_int,
+    preset_name,
+)
 from ifig_bench.experiment.presets import DEFAULT_PRESET, PRESETS
 from ifig_bench.experiment.sweep import EXECUTORS
 from tasks.spec import TASKS
@@ -51,7 +60,8 @@ def register(subparsers) -> None:
                         help="training seeds, e.g. 0,1,2 or 0-2 (default: the preset's number of seeds from 0)")
     parser.add_argument("--preset", type=preset_name, default=DEFAULT_PRESET,
                         help=f"experiment scale ({', '.join(PRESETS)}; default {DEFAULT_PRESET})")
-    parser.add_argument("--runs-dir", type=Path, default=Path("runs"), help="where run directories go (default runs/)")
+    parser.add_argument("--runs-dir", type=path_argument, default=Path("runs"),
+                        help="where run directories go (default runs/)")
     parser.add_argument("--executor", type=choice("executor", EXECUTORS), default="local",
                         help="local: a process per run on this machine (default); ray: one Ray task per run")
     parser.add_argument("--address", default=None,
@@ -62,7 +72,7 @@ def register(subparsers) -> None:
                         help="cores each run asks for (torch threads too; default 1)")
     parser.add_argument("--gpus-per-run", type=non_negative_float, default=0.0,
                         help="GPUs each Ray task asks for (default 0)")
-    parser.add_argument("--eval-episodes", type=positive_int, default=None,
+    parser.add_argument("--eval-episodes", type=episode_count, default=None,
                         help="evaluate on the first N of the 100 fixed episodes (default: the preset's); for tests")
     parser.add_argument("--dry-run", action="store_true",
                         help="list the grid's runs and where each stands (finished, unfinished at which phase, new); "
@@ -76,11 +86,7 @@ def sweep(args) -> int:
     from ifig_bench.experiment.run_dir import check_writable
     from ifig_bench.experiment.sweep import Grid, run_sweep
     from ifig_bench.methods import available_methods
-    from tasks.spec import EVAL_SET_SIZE
 
-    if args.eval_episodes is not None and args.eval_episodes > EVAL_SET_SIZE:
-        raise ValueError(f"--eval-episodes {args.eval_episodes} is more than the {EVAL_SET_SIZE} "
-                         f"fixed evaluation episodes")
     if args.address and args.executor != "ray":
         raise ValueError(f"--address {args.address!r} is for --executor ray (got --executor {args.executor})")
     console = Console(soft_wrap=True)

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from ifig_bench.analysis.tables import FORMATS
-from ifig_bench.commands.common import choice
+from ifig_bench.commands.common import choice, path_argument
 from ifig_bench.experiment.presets import PRESETS
 
 
@@ -20,14 +20,15 @@ def register(subparsers) -> None:
         "per method (holds / differs, criterion stated under the table), Kendall's tau of the methods' ordering "
         "between engines, and the train-on-A / evaluate-on-B matrices. Presets are never averaged together.",
     )
-    parser.add_argument("--runs-dir", type=Path, default=Path("runs"),
+    parser.add_argument("--runs-dir", type=path_argument, default=Path("runs"),
                         help="the runs directory `run` wrote (default runs/)")
     parser.add_argument("--format", type=choice("format", FORMATS), default="md",
                         help=f"output format ({', '.join(FORMATS)}; default md)")
     parser.add_argument("--preset", type=choice("preset", list(PRESETS)), default=None,
                         help=f"only runs of this preset ({', '.join(PRESETS)}; "
                              f"default: every preset present, one report each)")
-    parser.add_argument("--output", type=Path, default=None, help="write to this file (atomically) instead of stdout")
+    parser.add_argument("--output", type=path_argument, default=None,
+                        help="write to this file (atomically) instead of stdout")
     parser.set_defaults(func=table)
 
 

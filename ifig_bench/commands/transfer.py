@@ -10,7 +10,14 @@ from rich.console import Console
 from rich.table import Table
 
 from backends.registry import available_backends
-from ifig_bench.commands.common import add_task_argument, choice, method_list, positive_int
+from ifig_bench.commands.common import (
+    add_task_argument,
+    choice,
+    episode_count,
+    method_list,
+    path_argument,
+    positive_int,
+)
 from ifig_bench.methods import available_methods
 
 
@@ -34,10 +41,11 @@ def register(subparsers) -> None:
     add_task_argument(parser, allow_both=True, default="both")
     parser.add_argument("--method", type=method_list, default=None,
                         help=f"comma-separated methods ({', '.join(available_methods())}, all; default all)")
-    parser.add_argument("--runs-dir", type=Path, default=Path("runs"), help="the runs directory (default runs/)")
+    parser.add_argument("--runs-dir", type=path_argument, default=Path("runs"),
+                        help="the runs directory (default runs/)")
     parser.add_argument("--seeds", type=positive_int, default=None,
                         help="transfer seeds 0..N-1 (default: every finished seed found)")
-    parser.add_argument("--eval-episodes", type=positive_int, default=None,
+    parser.add_argument("--eval-episodes", type=episode_count, default=None,
                         help="evaluate on the first N of the 100 fixed episodes (default: the source run's); for tests")
     parser.add_argument("--no-progress", action="store_true", help="hide progress bars")
     parser.set_defaults(func=run)
