@@ -89,21 +89,46 @@ def check_writable_folder(folder, what: str, create: bool = True) -> Path:
     return folder
 
 
-def check_writable_file(path, what: str) -> Path:
-    """Prove ``path`` can be written (its folder exists and takes a file; nothing is created): a
-    ValueError naming ``what`` and the path otherwise."""
+def check_writable_file(path, what: str, create_folder: bool = False) -> Path:
+    """Prove ``path`` can be written (its folder exists, or is made with ``create_folder``, and
+    takes a file): a ValueError naming ``what`` and the path otherwise."""
     path = Path(path)
     if path.is_dir():
         raise ValueError(f"{what} {str(path)!r} is a folder; give a file name")
-    check_writable_folder(path.parent, f"{what} {str(path)!r}", create=False)
+    check_writable_folder(path.parent, f"{what} {str(path)!r}", create=create_folder)
     return path
 
 
-def read_json(path, default=None):
+class UnreadableFile(ValueError):
+    """A file that exists but cannot be read as what it should be (empty, cut short, not JSON)."""
+
+    def __init__(self, path, problem: str, fix: str):
+        self.path = Path(path)
+        super().__init__(f"cannot read {str(path)!r}: {problem}; {fix}")
+
+
+#: What to do about an unreadable file, unless the caller knows better (a run's files: run_dir).
+UNREADABLE_FIX = "restore it from a copy, or delete it and rerun the command that wrote it"
+
+
+def read_json(path, default=None, fix: str = UNREADABLE_FIX):
+    """The JSON in ``path`` (``default`` if there is no such file). A file that is empty or not
+    JSON (cut short by a crash or a full disk, edited by hand) raises :class:`UnreadableFile`,
+    which names it and says what to do (``fix``)."""
     path = Path(path)
     if not path.exists():
         return default
-    return json.loads(path.read_text())
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError:
+        raise UnreadableFile(path, "it is not text", fix) from None
+    if not text.strip():
+        raise UnreadableFile(path, "the file is empty", fix)
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise UnreadableFile(path, f"not valid JSON, perhaps cut short ({exc.msg}, line {exc.lineno} "
+                                   f"column {exc.colno})", fix) from None
 
 
 def atomic_torch_save(obj, path) -> None:

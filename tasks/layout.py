@@ -31,14 +31,20 @@ class Layout:
         """Build and validate a layout from ``{"hand": [x, y], "blue": [x, y], ...}``."""
         definition = spec.get_task(task)
         expected = set(definition.state_names)
+        if not isinstance(positions, Mapping):  # a string would otherwise be read as its characters
+            raise ValueError(f"layout {positions!r} is a {type(positions).__name__}; expected a dict of xy pairs "
+                             f"keyed exactly {sorted(expected)} (or a Layout)")
         given = set(positions)
         if given != expected:
             raise ValueError(
-                f"layout keys {sorted(given)} do not match task {task!r}; expected exactly {sorted(expected)}"
+                f"layout keys {sorted(given, key=repr)} do not match task {task!r}; expected exactly {sorted(expected)}"
             )
         parsed = {}
         for name in definition.state_names:
-            xy = np.asarray(positions[name], dtype=np.float64)
+            try:
+                xy = np.asarray(positions[name], dtype=np.float64)
+            except (TypeError, ValueError):  # not numbers at all ("ab", a dict, None)
+                xy = np.full(0, np.nan)
             if xy.shape != (2,) or not np.all(np.isfinite(xy)):
                 raise ValueError(f"layout[{name!r}] = {positions[name]!r}: expected two finite numbers (x, y)")
             parsed[name] = (float(xy[0]), float(xy[1]))

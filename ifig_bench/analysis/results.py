@@ -23,9 +23,10 @@ from ifig_bench.experiment.run_dir import (
     TIMINGS_FILE,
     curve_path,
     iter_run_dirs,
+    run_file_fix,
 )
 from ifig_bench.experiment.transfer import TRANSFER_DIR
-from ifig_bench.files import read_csv, read_json
+from ifig_bench.files import UnreadableFile, read_csv, read_json
 from tasks.instructions import FAMILIES
 
 #: Columns of :func:`collect_runs`.
@@ -57,17 +58,24 @@ def collect_runs(runs_dir, preset: str | None = None) -> pd.DataFrame:
     """
     rows = []
     for folder in iter_run_dirs(runs_dir):
-        config = read_json(folder / CONFIG_FILE, default={})
-        status = read_json(folder / STATUS_FILE, default={})
-        metrics = read_json(folder / METRICS_FILE)
-        timings = read_json(folder / TIMINGS_FILE, default={})
+        task, backend, method = folder.parts[-4], folder.parts[-3], folder.parts[-2]
+        try:
+            config, status, metrics, timings = (_read_run_file(folder, name, default) for name, default in (
+                (CONFIG_FILE, {}), (STATUS_FILE, {}), (METRICS_FILE, None), (TIMINGS_FILE, {})))
+        except UnreadableFile as exc:  # listed among the failed runs; the others are still read
+            config = _config_or_empty(folder)
+            run_preset = config.get("preset", {}).get("name")
+            if preset is None or run_preset in (preset, None):  # an unreadable config: preset unknown, always listed
+                rows.append({"task": task, "backend": backend, "method": method, "seed": _seed_of(folder),
+                             "state": "failed", "preset": run_preset, "fingerprint": fingerprint_of_config(config),
+                             "error": str(exc), "path": str(folder)})
+            continue
         run_preset = config.get("preset", {}).get("name")
         if preset is not None and run_preset != preset:
             continue
         state = status.get("state", "new")
         if state == "done" and metrics is None:
             state = "running"
-        task, backend, method = folder.parts[-4], folder.parts[-3], folder.parts[-2]
         row = {"task": config.get("task", task), "backend": config.get("backend", backend),
                "method": config.get("method", method), "seed": config.get("seed", _seed_of(folder)),
                "state": state, "preset": run_preset, "fingerprint": fingerprint_of_config(config),
@@ -83,6 +91,22 @@ def collect_runs(runs_dir, preset: str | None = None) -> pd.DataFrame:
     for column in ("error_cm", "success_rate", "train_wall_s", "total_wall_s", *FAMILY_COLUMNS):
         frame[column] = frame[column].astype(float)
     return frame
+
+
+def _read_run_file(folder: Path, name: str, default):
+    """A run's JSON file; one that is unreadable, or not the object it should be, raises UnreadableFile."""
+    value = read_json(folder / name, default, fix=run_file_fix(folder))
+    if value is not default and not isinstance(value, dict):
+        raise UnreadableFile(folder / name, f"expected a JSON object, found {type(value).__name__}",
+                             run_file_fix(folder))
+    return value
+
+
+def _config_or_empty(folder: Path) -> dict:
+    try:
+        return _read_run_file(folder, CONFIG_FILE, {})
+    except UnreadableFile:
+        return {}
 
 
 #: Joins a method's name and a fingerprint prefix where one method has runs of several configurations.
@@ -102,11 +126,11 @@ def separate_configurations(runs: pd.DataFrame) -> tuple[pd.DataFrame, list[str]
     runs = runs.copy()
     notes = []
     for method, group in runs.groupby("method", sort=True):
-        prints = group["fingerprint"].fillna("unknown")
+        prints = group["fingerprint"].dropna()  # none: a run whose config.json is unreadable (listed as failed)
         if prints.nunique() <= 1:
             continue
         counts = prints.value_counts()
-        runs.loc[group.index, "method"] = [f"{method}{CONFIGURATION_SEPARATOR}{str(p)[:6]}" for p in prints]
+        runs.loc[prints.index, "method"] = [f"{method}{CONFIGURATION_SEPARATOR}{str(p)[:6]}" for p in prints]
         notes.append(f"{method}: runs of {len(counts)} configurations are kept apart, never averaged "
                      f"(fingerprint: runs) " + ", ".join(f"{str(p)[:6]}: {n}" for p, n in counts.items()))
     return runs, notes

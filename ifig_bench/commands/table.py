@@ -28,7 +28,7 @@ def register(subparsers) -> None:
                         help=f"only runs of this preset ({', '.join(PRESETS)}; "
                              f"default: every preset present, one report each)")
     parser.add_argument("--output", type=path_argument, default=None,
-                        help="write to this file (atomically) instead of stdout")
+                        help="write to this file (atomically; its folder is made if needed) instead of stdout")
     parser.set_defaults(func=table)
 
 
@@ -37,7 +37,7 @@ def table(args) -> int:
     from ifig_bench.files import atomic_write_text, check_writable_file
 
     if args.output is not None:
-        check_writable_file(args.output, "--output")
+        check_writable_file(args.output, "--output", create_folder=True)  # before the report is built
     text = render(build_report(args.runs_dir, args.preset), args.format)
     if args.output is None:
         sys.stdout.write(text)

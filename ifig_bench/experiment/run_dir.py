@@ -57,6 +57,11 @@ LOCK_NAME = "run.lock"
 EVALUATE = "evaluate"
 
 
+def run_file_fix(root) -> str:
+    """What to do about an unreadable file of the run directory ``root`` (files.UnreadableFile)."""
+    return f"remove the run folder {str(root)!r} and run it again, or restore the file from a copy"
+
+
 class RunBusy(ValueError):
     """The run directory is in use by another process."""
 
@@ -143,9 +148,13 @@ class RunDir:
     def path(self, name: str) -> Path:
         return self.root / name
 
+    def read_json(self, path, default=None):
+        """A JSON file of this run; an unreadable one raises files.UnreadableFile naming it."""
+        return read_json(path, default, fix=run_file_fix(self.root))
+
     # -- status ----------------------------------------------------------------------------------
     def status(self) -> dict:
-        return read_json(self.status_path, default={"state": "new", "phase": None, "completed_phases": []})
+        return self.read_json(self.status_path, default={"state": "new", "phase": None, "completed_phases": []})
 
     def write_status(self, **changes) -> dict:
         status = {**self.status(), **changes, "updated": time.strftime("%Y-%m-%dT%H:%M:%S")}
@@ -227,7 +236,7 @@ class RunDir:
         return final
 
     def load_checkpoint(self, phase: str) -> tuple[int, Path, dict] | None:
-        pointer = read_json(self.checkpoints / f"{phase}.json")
+        pointer = self.read_json(self.checkpoints / f"{phase}.json")
         if pointer is None:
             return None
         folder = self.checkpoints / pointer["folder"]

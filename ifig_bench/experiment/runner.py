@@ -236,12 +236,12 @@ def _run_one_locked(config: RunConfig, *, resume: bool, progress: bool, echo) ->
     torch.set_num_threads(TORCH_THREADS)
     trainer = get_method(config.method).trainer()
     rd = config.run_dir
-    stored = read_json(rd.config_path)
+    stored = rd.read_json(rd.config_path)
     if stored is not None:
         check_compatible(stored, config, trainer)
         if rd.is_done():
             echo(f"[skip] {config.label()}: finished earlier ({rd.root})")
-            return read_json(rd.metrics_path)
+            return rd.read_json(rd.metrics_path)
         if not resume:
             status = rd.status()
             raise ValueError(f"{rd.root} holds an unfinished run (state {status.get('state')!r}, phase "
@@ -259,7 +259,7 @@ def _run_one_locked(config: RunConfig, *, resume: bool, progress: bool, echo) ->
         rd.start()
         echo(f"[start] {config.label()} -> {rd.root}")
 
-    timings = read_json(rd.timings_path, default={})
+    timings = rd.read_json(rd.timings_path, default={})
     completed = rd.completed_phases()
     try:
         for phase in trainer.phases:

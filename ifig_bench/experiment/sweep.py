@@ -40,7 +40,7 @@ from tqdm.auto import tqdm
 
 from ifig_bench.experiment.presets import get_preset
 from ifig_bench.experiment.run_dir import RunDir
-from ifig_bench.files import atomic_write_json, read_json
+from ifig_bench.files import atomic_write_json
 
 EXECUTORS = ("local", "ray")
 #: Name of each run's log inside its run directory.
@@ -143,8 +143,8 @@ def _finished_earlier(cell: Cell) -> Outcome | None:
     from ifig_bench.experiment.runner import check_compatible
     from ifig_bench.methods import get_method
 
-    check_compatible(read_json(rd.config_path), cell.run_config(), get_method(cell.method).trainer())
-    return Outcome(cell, "skipped", metrics=read_json(rd.metrics_path))
+    check_compatible(rd.read_json(rd.config_path), cell.run_config(), get_method(cell.method).trainer())
+    return Outcome(cell, "skipped", metrics=rd.read_json(rd.metrics_path))
 
 
 # -- executors ----------------------------------------------------------------------------------
