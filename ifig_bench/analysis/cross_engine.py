@@ -312,7 +312,8 @@ def grid_gaps(runs: pd.DataFrame, task_order=("single", "multi")) -> list[str]:
     tasks = [t for t in task_order if t in set(runs["task"])] + sorted(set(runs["task"]) - set(task_order))
     engines = sorted(runs["backend"].unique())
     methods = order_methods(runs["method"])
-    states = {"failed": "failed", "running": "unfinished (running or killed)", "new": "not started"}
+    states = {"failed": "failed", "running": "unfinished (running or killed)", "new": "not started",
+              "stopped": "stopped (resumable with --resume)"}
     for task, engine in itertools.product(tasks, engines):
         cell_runs = runs[(runs["task"] == task) & (runs["backend"] == engine)]
         if cell_runs.empty:

@@ -52,9 +52,10 @@ def _seed_of(folder: Path) -> int:
 def collect_runs(runs_dir, preset: str | None = None) -> pd.DataFrame:
     """One row per run directory under ``runs_dir`` (every task, backend, method, seed).
 
-    ``state`` is ``done`` (metrics present), ``failed``, ``running`` (unfinished: killed or in
+    ``state`` is ``done`` (metrics present), ``failed`` (also: a run file unreadable),
+    ``stopped`` (by SIGTERM or Ctrl-C; resumable), ``running`` (unfinished: killed or in
     progress) or ``new``; metric columns are NaN unless done. ``error`` is the status's error
-    message, if any. ``preset`` filters by the preset name stored in config.json.
+    message (or why a file is unreadable), if any. ``preset`` filters by the preset name stored in config.json.
     """
     rows = []
     for folder in iter_run_dirs(runs_dir):

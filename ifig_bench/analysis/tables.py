@@ -322,7 +322,7 @@ def _header(runs: pd.DataFrame, preset: str, runs_dir) -> list[str]:
              f"evaluation episodes: {', '.join(map(str, episodes)) or 'none'}"
              + (" (mixed: runs with different counts)" if len(episodes) > 1 else ""),
              f"training env steps per method: {budget or 'none'}",
-             "runs: " + ", ".join(f"{counts.get(s, 0)} {s}" for s in ("done", "failed", "running", "new")
+             "runs: " + ", ".join(f"{counts.get(s, 0)} {s}" for s in ("done", "failed", "stopped", "running", "new")
                                   if counts.get(s, 0))]
     gaps = cross_engine.grid_gaps(runs, TASK_ORDER)
     if gaps:

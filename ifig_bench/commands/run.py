@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from rich.console import Console
@@ -47,12 +48,28 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    """SIGTERM or Ctrl-C stop it gracefully: the run in progress is marked stopped (resumable),
+    its lock released, and the exit code is 143 (130 for Ctrl-C) with a line saying so."""
+    from ifig_bench.experiment.sweep import sigterm_as_exit
+
+    try:
+        with sigterm_as_exit():
+            return _run(args)
+    except (KeyboardInterrupt, SystemExit) as exc:
+        code = exc.code if isinstance(exc, SystemExit) and isinstance(exc.code, int) else 130
+        how = "SIGTERM" if code == 143 else "Ctrl-C" if code == 130 else f"exit {code}"
+        print(f"stopped ({how}): finished runs are kept; rerun the same command with --resume to continue "
+              f"the unfinished ones from their last checkpoint", file=sys.stderr)
+        return code
+
+
+def _run(args) -> int:
     from dataclasses import replace
 
     from ifig_bench.analysis.tables import table_1
     from ifig_bench.experiment.presets import get_preset
     from ifig_bench.experiment.run_dir import check_writable
-    from ifig_bench.experiment.runner import RunConfig, estimate_seconds, measure_env_rates, run_one
+    from ifig_bench.experiment.runner import RunConfig, check_startable, estimate_seconds, measure_env_rates, run_one
 
     console = Console(soft_wrap=True)
     preset = get_preset(args.preset)
@@ -63,6 +80,8 @@ def run(args) -> int:
     seeds = args.seeds or preset.seeds
     configs = [RunConfig(task, args.backend, method, seed, preset, runs_dir)
                for method in methods for task in args.task for seed in range(seeds)]
+    for config in configs:  # refusals first, before the speed measurement and the first run
+        check_startable(config, args.resume)
     pending = [c for c in configs if not c.run_dir.is_done()]
 
     rates = measure_env_rates(args.task[0], args.backend) if pending else {}

@@ -10,8 +10,9 @@ previous checkpoint in force.
 Status (``status.json``): :meth:`RunDir.start` (state ``running``), :meth:`RunDir.begin_phase`
 and :meth:`RunDir.phase_done` for each training phase and for ``evaluate``,
 :meth:`RunDir.finish` (state ``done``), :meth:`RunDir.fail` (state ``failed``: the run stopped
-itself, e.g. a non-finite loss) or :meth:`RunDir.interrupted` (an error it did not expect; the
-state stays ``running`` and ``--resume`` continues).
+itself, e.g. a non-finite loss), :meth:`RunDir.stopped` (state ``stopped``: SIGTERM or Ctrl-C;
+``--resume`` continues) or :meth:`RunDir.interrupted` (an error it did not expect; the state
+stays ``running`` and ``--resume`` continues).
 
 Layout::
 
@@ -55,6 +56,8 @@ PROBES_DIR = "probes"
 LOCK_NAME = "run.lock"
 #: The phase name of the evaluation in status.json and timings.json.
 EVALUATE = "evaluate"
+#: The state of a run stopped from outside (SIGTERM, Ctrl-C); it resumes like a killed one.
+STOPPED = "stopped"
 
 
 def run_file_fix(root) -> str:
@@ -185,6 +188,10 @@ class RunDir:
         """The run stopped itself (a non-finite loss): failed, with why."""
         self.write_status(state="failed", error=error)
 
+    def stopped(self, reason: str) -> None:
+        """Stopped from outside (SIGTERM, Ctrl-C) before finishing: ``--resume`` continues it."""
+        self.write_status(state=STOPPED, error=reason)
+
     def interrupted(self, error: str) -> None:
         """An unexpected error: noted; the state stays running, so ``--resume`` continues."""
         self.write_status(error=error)
@@ -213,6 +220,9 @@ class RunDir:
             try:
                 yield
             finally:
+                handle.seek(0)
+                handle.truncate()  # no holder named any more
+                handle.flush()
                 fcntl.flock(handle, fcntl.LOCK_UN)
 
     # -- checkpoints -----------------------------------------------------------------------------

@@ -230,22 +230,33 @@ def run_one(config: RunConfig, *, resume: bool = False, progress: bool = True, e
         return _run_one_locked(config, resume=resume, progress=progress, echo=echo)
 
 
+def check_startable(config: RunConfig, resume: bool, trainer=None) -> dict | None:
+    """What :func:`run_one` refuses before any work, checked from the run directory alone (a
+    command calls it for every run before its first): a stored run of other settings, an
+    unfinished run without ``resume``. Returns the stored config.json, or None for a new run."""
+    rd = config.run_dir
+    stored = rd.read_json(rd.config_path)
+    if stored is None:
+        return None
+    check_compatible(stored, config, trainer or get_method(config.method).trainer())
+    if not resume and not rd.is_done():
+        status = rd.status()
+        raise ValueError(f"{rd.root} holds an unfinished run (state {status.get('state')!r}, phase "
+                         f"{status.get('phase')!r}); pass --resume to continue it, or remove the folder")
+    return stored
+
+
 def _run_one_locked(config: RunConfig, *, resume: bool, progress: bool, echo) -> dict:
     import torch
 
     torch.set_num_threads(TORCH_THREADS)
     trainer = get_method(config.method).trainer()
     rd = config.run_dir
-    stored = rd.read_json(rd.config_path)
+    stored = check_startable(config, resume, trainer)
     if stored is not None:
-        check_compatible(stored, config, trainer)
         if rd.is_done():
             echo(f"[skip] {config.label()}: finished earlier ({rd.root})")
             return rd.read_json(rd.metrics_path)
-        if not resume:
-            status = rd.status()
-            raise ValueError(f"{rd.root} holds an unfinished run (state {status.get('state')!r}, phase "
-                             f"{status.get('phase')!r}); pass --resume to continue it, or remove the folder")
         echo(f"[resume] {config.label()} from phase {rd.status().get('phase')!r}")
         rd.clean_staging()
     else:
@@ -283,6 +294,13 @@ def _run_one_locked(config: RunConfig, *, resume: bool, progress: bool, echo) ->
                             f"{rd.root} (status.json says which phase); "
                             f"a lower learning rate or another seed may help") from exc
         rd.interrupted(f"{type(exc).__name__}: {exc}")
+        raise
+    except (KeyboardInterrupt, SystemExit) as exc:  # SIGTERM (sigterm_as_exit) or Ctrl-C: resumable
+        how = "Ctrl-C" if isinstance(exc, KeyboardInterrupt) else "SIGTERM" if exc.code == 143 else f"exit {exc.code}"
+        phase = rd.status().get("phase")
+        rd.stopped(f"stopped from outside ({how}) in phase {phase!r}; --resume continues it")
+        echo(f"[stopped] {config.label()} ({how}) in phase {phase!r}: resumable from its last checkpoint "
+             f"with --resume ({rd.root})")
         raise
     timings[EVALUATE] = eval_timing
     atomic_write_json(rd.timings_path, timings)

@@ -311,7 +311,7 @@ def run_sweep(grid: Grid, *, executor: str = "local", workers: int | None = None
         bar.set_postfix(failed=len(report.by_state("failed")))
 
     try:
-        with _sigterm_as_exit():
+        with sigterm_as_exit():
             if todo and executor == "local":
                 _local(todo, workers, int(max(1, cpus_per_run)), on_outcome)
             elif todo:
@@ -324,9 +324,11 @@ def run_sweep(grid: Grid, *, executor: str = "local", workers: int | None = None
 
 
 @contextlib.contextmanager
-def _sigterm_as_exit():
+def sigterm_as_exit():
     """SIGTERM (``kill``, a batch scheduler's stop) unwinds like Ctrl-C instead of ending the
-    process on the spot, so the runs in flight are stopped and the sweep's record is written."""
+    process on the spot (exit code 143), so the runs in flight are stopped and marked so (their
+    status ``stopped``, lock released, resumable) and a sweep's record is written. Used by
+    ``sweep``, its worker processes and ``run``."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -386,7 +388,8 @@ def _write_record(grid: Grid, report: SweepReport, executor: str, workers: int) 
 def _main(argv: list[str]) -> int:
     """``python -m ifig_bench.experiment.sweep CELL_JSON``: one cell in a fresh process (the local executor's
     worker). Prints its outcome as the last line of stdout."""
-    outcome = execute(Cell(**json.loads(argv[0])))
+    with sigterm_as_exit():  # stopped by its sweep: the run is marked stopped, resumable
+        outcome = execute(Cell(**json.loads(argv[0])))
     print(json.dumps({"state": outcome.state, "error": outcome.error, "metrics": outcome.metrics}))
     return 0 if outcome.state != "failed" else 1
 
