@@ -17,8 +17,8 @@ def register(subparsers) -> None:
     parser = subparsers.add_parser(
         "render",
         help="save a PNG of one layout as each engine renders it",
-        description="Render the layout drawn from --seed (or the first evaluation episode with --eval-index) "
-        "through the spec's camera: the 48x48 observation and a larger picture, one row per engine.",
+        description="Render the layout and instruction that reset draws from --seed through the spec's camera: "
+        "the 48x48 observation and a larger picture, one row per engine.",
     )
     add_backend_argument(parser, allow_all=True)
     add_task_argument(parser)
