@@ -150,8 +150,8 @@ def test_unknown_method_and_preset_are_named_with_the_allowed_ones(capsys, tmp_p
     assert "unknown preset 'huge'" in err and "smoke, quick, paper" in err
     err = _error(capsys, ["run", "--task", "triple", "--runs-dir", str(tmp_path)])
     assert "unknown task 'triple'" in err
-    err = _error(capsys, ["run", "--seeds", "0", "--runs-dir", str(tmp_path)])
-    assert "positive integer" in err
+    err = _error(capsys, ["run", "--seeds", "2-0", "--runs-dir", str(tmp_path)])
+    assert "bad seeds '2-0'" in err
 
 
 def test_unwritable_runs_dir_is_a_clear_error(capsys, tmp_path):

@@ -129,6 +129,32 @@ def episode_count(value: str) -> int:
 episode_count.__name__ = "episode count"
 
 
+#: How ``--seeds`` is written, for every command that takes it (run, sweep, transfer).
+SEEDS_SYNTAX = "seeds: a list 0,1,2, a range 0-2, or both (0-2,5); a bare number is that one seed (3 means seed 3)"
+
+
+def seed_list(value: str) -> list[int]:
+    """``--seeds``: comma-separated items, each a seed ``3`` or an inclusive range ``0-2``.
+    Order kept, duplicates dropped."""
+    seeds = []
+    try:
+        for item in value.split(","):
+            first, dash, last = item.strip().partition("-")
+            low, high = int(first), int(last if dash else first)
+            if low < 0 or high < low:
+                raise ValueError(item)
+            seeds.extend(range(low, high + 1))
+    except ValueError:
+        seeds = []
+    if not seeds:
+        raise argparse.ArgumentTypeError(f"bad seeds {value!r}: expected non-negative integers like 0,1,2 or a "
+                                         f"range 0-2 (a bare number is that one seed)")
+    return list(dict.fromkeys(seeds))
+
+
+seed_list.__name__ = "seeds"
+
+
 def non_negative_int(value: str) -> int:
     try:
         number = int(value)

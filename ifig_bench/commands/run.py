@@ -8,13 +8,14 @@ from pathlib import Path
 from rich.console import Console
 
 from ifig_bench.commands.common import (
+    SEEDS_SYNTAX,
     add_backend_argument,
     add_task_argument,
     episode_count,
     method_list,
     path_argument,
-    positive_int,
     preset_name,
+    seed_list,
 )
 from ifig_bench.experiment.presets import DEFAULT_PRESET, PRESETS
 from ifig_bench.methods import available_methods
@@ -35,8 +36,9 @@ def register(subparsers) -> None:
                         help=f"comma-separated methods ({', '.join(available_methods())}, all; default all)")
     parser.add_argument("--preset", type=preset_name, default=DEFAULT_PRESET,
                         help=f"experiment scale ({', '.join(PRESETS)}; default {DEFAULT_PRESET})")
-    parser.add_argument("--seeds", type=positive_int, default=None,
-                        help="number of training seeds 0..N-1 (default: 1 for smoke and quick, 3 for paper)")
+    parser.add_argument("--seeds", type=seed_list, default=None,
+                        help=f"training {SEEDS_SYNTAX} (default: the preset's number of seeds from 0: "
+                             f"0 for smoke and quick, 0-2 for paper)")
     parser.add_argument("--runs-dir", type=path_argument, default=Path("runs"),
                         help="where run directories go (default runs/)")
     parser.add_argument("--resume", action="store_true",
@@ -77,9 +79,9 @@ def _run(args) -> int:
         preset = replace(preset, eval_episodes=args.eval_episodes)
     runs_dir = check_writable(args.runs_dir)
     methods = args.method or available_methods()
-    seeds = args.seeds or preset.seeds
+    seeds = args.seeds if args.seeds is not None else list(range(preset.seeds))
     configs = [RunConfig(task, args.backend, method, seed, preset, runs_dir)
-               for method in methods for task in args.task for seed in range(seeds)]
+               for method in methods for task in args.task for seed in seeds]
     for config in configs:  # refusals first, before the speed measurement and the first run
         check_startable(config, args.resume)
     pending = [c for c in configs if not c.run_dir.is_done()]

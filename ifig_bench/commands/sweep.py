@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 from rich.console import Console
@@ -10,6 +9,7 @@ from rich.table import Table
 
 from backends.registry import available_backends
 from ifig_bench.commands.common import (
+    SEEDS_SYNTAX,
     choice,
     episode_count,
     method_list,
@@ -18,28 +18,11 @@ from ifig_bench.commands.common import (
     path_argument,
     positive_int,
     preset_name,
+    seed_list,
 )
 from ifig_bench.experiment.presets import DEFAULT_PRESET, PRESETS
 from ifig_bench.experiment.sweep import EXECUTORS
 from tasks.spec import TASKS
-
-
-def _seed_list(value: str) -> list[int]:
-    """``0,1,2`` or a range ``0-2``."""
-    try:
-        if "-" in value:
-            first, last = (int(v) for v in value.split("-", 1))
-            seeds = list(range(first, last + 1))
-        else:
-            seeds = [int(v) for v in value.split(",") if v.strip()]
-    except ValueError:
-        seeds = []
-    if not seeds or min(seeds) < 0:
-        raise argparse.ArgumentTypeError(f"bad seeds {value!r}: expected non-negative integers like 0,1,2 or 0-2")
-    return list(dict.fromkeys(seeds))
-
-
-_seed_list.__name__ = "seeds"
 
 
 def register(subparsers) -> None:
@@ -56,8 +39,8 @@ def register(subparsers) -> None:
                         help=f"comma-separated methods ({', '.join(available_methods())}, all; default all)")
     parser.add_argument("--tasks", type=name_list("task", list(TASKS), "both"), default=list(TASKS),
                         help=f"comma-separated tasks ({', '.join(TASKS)}, both; default both)")
-    parser.add_argument("--seeds", type=_seed_list, default=None,
-                        help="training seeds, e.g. 0,1,2 or 0-2 (default: the preset's number of seeds from 0)")
+    parser.add_argument("--seeds", type=seed_list, default=None,
+                        help=f"training {SEEDS_SYNTAX} (default: the preset's number of seeds from 0)")
     parser.add_argument("--preset", type=preset_name, default=DEFAULT_PRESET,
                         help=f"experiment scale ({', '.join(PRESETS)}; default {DEFAULT_PRESET})")
     parser.add_argument("--runs-dir", type=path_argument, default=Path("runs"),

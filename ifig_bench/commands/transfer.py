@@ -11,12 +11,13 @@ from rich.table import Table
 
 from backends.registry import available_backends
 from ifig_bench.commands.common import (
+    SEEDS_SYNTAX,
     add_task_argument,
     choice,
     episode_count,
     method_list,
     path_argument,
-    positive_int,
+    seed_list,
 )
 from ifig_bench.methods import available_methods
 
@@ -43,8 +44,8 @@ def register(subparsers) -> None:
                         help=f"comma-separated methods ({', '.join(available_methods())}, all; default all)")
     parser.add_argument("--runs-dir", type=path_argument, default=Path("runs"),
                         help="the runs directory (default runs/)")
-    parser.add_argument("--seeds", type=positive_int, default=None,
-                        help="transfer seeds 0..N-1 (default: every finished seed found)")
+    parser.add_argument("--seeds", type=seed_list, default=None,
+                        help=f"transfer the runs of these {SEEDS_SYNTAX} (default: every finished seed found)")
     parser.add_argument("--eval-episodes", type=episode_count, default=None,
                         help="evaluate on the first N of the 100 fixed episodes (default: the source run's); for tests")
     parser.add_argument("--no-progress", action="store_true", help="hide progress bars")
@@ -63,7 +64,7 @@ def _targets(from_backend: str, to_backends: list[str]) -> list[str]:
 
 
 def _finished_sources(runs_dir: Path, from_backend: str, tasks: list[str], methods: list[str],
-                      seeds: int | None) -> list[Path]:
+                      seeds: list[int] | None) -> list[Path]:
     """Folders of the finished runs trained on ``from_backend`` for the selection, in method order."""
     from ifig_bench.experiment.run_dir import RunDir, iter_run_dirs
 
@@ -75,14 +76,14 @@ def _finished_sources(runs_dir: Path, from_backend: str, tasks: list[str], metho
                 if folder.parent.name != method or not seed_text.isdigit():
                     continue
                 seed = int(seed_text)
-                if (seeds is None or seed < seeds) and RunDir(runs_dir, task, from_backend, method, seed).is_done():
+                if (seeds is None or seed in seeds) and RunDir(runs_dir, task, from_backend, method, seed).is_done():
                     found.append(folder)
     return found
 
 
 def _no_sources_error(args, tasks: list[str], methods: list[str]) -> ValueError:
     searched = ", ".join(str(args.runs_dir / task / args.from_backend) for task in tasks)
-    seeds = f" with seeds 0..{args.seeds - 1}" if args.seeds else ""
+    seeds = f" with seeds {','.join(map(str, args.seeds))}" if args.seeds else ""
     return ValueError(
         f"no finished runs trained on {args.from_backend!r} for task {', '.join(tasks)} and method "
         f"{', '.join(methods)}{seeds} (searched {searched}); train them first: python -m ifig_bench run "
