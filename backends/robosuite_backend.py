@@ -43,6 +43,22 @@ from backends.mujoco_tools import (
 from tasks import spec
 from tasks.layout import Layout
 
+
+class _UnusedRobotWarnings(logging.Filter):
+    """robosuite warns on every import that it could not load robosuite_models and mink's
+    whole-body IK: optional extras for robots (GR1, ...) this suite never uses. Those two
+    messages only are dropped; every other robosuite message passes."""
+
+    MESSAGES = ("Could not import robosuite_models.", "Could not load the mink-based whole-body IK.")
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not record.getMessage().startswith(self.MESSAGES)
+
+
+#: robosuite's logger (robosuite.utils.log_utils.DefaultLogger), filtered before robosuite is imported.
+ROBOSUITE_LOGGER = "robosuite_logs"
+logging.getLogger(ROBOSUITE_LOGGER).addFilter(_UnusedRobotWarnings())
+
 try:
     import mujoco
     import robosuite
@@ -55,7 +71,7 @@ try:
 except ImportError as exc:  # pragma: no cover - robosuite is a dependency
     raise BackendUnavailable(f"the robosuite backend needs the 'robosuite' and 'mujoco' packages ({exc})") from exc
 
-logging.getLogger("robosuite_logs").setLevel(logging.ERROR)  # robosuite logs every controller config it loads
+logging.getLogger(ROBOSUITE_LOGGER).setLevel(logging.ERROR)  # robosuite logs every controller config it loads
 
 ROBOT = "Sawyer"
 TIMESTEP = float(robosuite_macros.SIMULATION_TIMESTEP)
