@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import Any, Mapping
 
 import gymnasium as gym
 import numpy as np
@@ -31,8 +31,8 @@ class PuckArrangementEnv(gym.Env):
 
     **Action space** ``Box(-1, 1, (2,), float32)``: the hand's commanded xy moves by
     ``0.02 * a`` metres per step (a clipped to [-1, 1], then the command clipped to the hand
-    workspace x in [-0.24, 0.24], y in [0.40, 0.78]). An action of the wrong shape or with a
-    non-finite entry raises ValueError.
+    workspace x in [-0.24, 0.24], y in [0.40, 0.78]). An action of the wrong shape, with a
+    non-finite entry or that is not numbers (strings, booleans) raises ValueError.
 
     **Observation space** ``Dict``:
 
@@ -122,10 +122,14 @@ class PuckArrangementEnv(gym.Env):
     # -- gymnasium API ------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
+        if options is not None and not isinstance(options, Mapping):
+            raise ValueError(f"reset options {options!r} are a {type(options).__name__}; expected a dict with keys "
+                             f"{', '.join(RESET_OPTIONS)} (or None)")
         options = dict(options or {})
         unknown = set(options) - set(RESET_OPTIONS)
         if unknown:
-            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; allowed: {', '.join(RESET_OPTIONS)}")
+            raise ValueError(f"unknown reset option(s) {sorted(unknown, key=repr)}; "
+                             f"allowed: {', '.join(RESET_OPTIONS)}")
         layout_arg, instruction_arg = options.get("layout"), options.get("instruction")
         if layout_arg is not None:
             layout = layout_arg if isinstance(layout_arg, Layout) else Layout.from_positions(self.task, layout_arg)
@@ -158,9 +162,17 @@ class PuckArrangementEnv(gym.Env):
     def step(self, action):
         if self.layout is None:
             raise RuntimeError("call reset() before step()")
-        a = np.asarray(action, dtype=np.float64)
+        try:
+            raw = np.asarray(action)
+        except ValueError:  # ragged nested lists
+            raw = np.asarray(None)
+        if raw.dtype.kind not in "iuf":  # strings (even "0.5"), booleans, None, dicts: never converted silently
+            raise ValueError(f"action {action!r} is not numbers; expected {spec.ACTION_DIM} finite numbers "
+                             f"in [-1, 1]")
+        a = raw.astype(np.float64)
         if a.shape != (spec.ACTION_DIM,):
-            raise ValueError(f"action has shape {a.shape}; expected ({spec.ACTION_DIM},) in [-1, 1]")
+            shown = f" {a.tolist()}" if a.size <= 8 else ""
+            raise ValueError(f"action{shown} has shape {a.shape}; expected ({spec.ACTION_DIM},) in [-1, 1]")
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action {a.tolist()} is not finite; expected {spec.ACTION_DIM} finite numbers in [-1, 1]")
         a = np.clip(a, -1.0, 1.0)
