@@ -305,7 +305,8 @@ class FlatSACTrainer:
 
         train_sac_phase(ctx, env=env, build=build, total_steps=b.steps, checkpoint_every=b.checkpoint_every,
                         model_file=self.model_file, curve=self.curve_name,
-                        desc=f"{self.name} ({self.observation.describe})", probe=probe, return_scale=reward_scale)
+                        desc=f"{self.name} ({self.observation.describe})", probe=probe, return_scale=reward_scale,
+                        exact_resume=True)
         env.close()
 
     def load_model(self, ctx) -> SAC:

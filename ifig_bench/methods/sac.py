@@ -10,7 +10,10 @@ resumes from ``ctx.resume_point()``: the model, its optimiser state and the buff
 (SB3 truncates a HER buffer's unfinished trajectory itself), the curves are cut back to the
 checkpoint's step, and the work after it is redone once. The env is reset on resume (SB3 starts
 ``learn`` with a reset when it has no last observation), so the episode that was running is
-dropped from the curves, never logged twice.
+dropped from the curves, never logged twice. With ``exact_resume`` (the flat baselines, whose
+training env is the task env), checkpoints fall at an episode's end and store every random
+state and the episode just begun (``rng_state.pkl``): the resumed phase redoes exactly what the
+uninterrupted one did, byte for byte (tests/test_resume_identity.py).
 
 Written per phase:
 
@@ -27,6 +30,7 @@ flushed, the model is saved as ``failed_<model file>`` and the error goes to the
 
 from __future__ import annotations
 
+import pickle
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -34,12 +38,49 @@ import numpy as np
 import torch
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.sac.policies import SACPolicy
 
 from ifig_bench.files import atomic_write_via
 from ifig_bench.methods.vae import NonFiniteLoss
 
 REPLAY_FILE = "replay_buffer.pkl"
+#: The random state of a checkpoint (python, numpy, torch, the action space, the training env's
+#: generator and the episode it has just started), so a resumed phase draws what an
+#: uninterrupted one would.
+RNG_FILE = "rng_state.pkl"
+
+
+def capture_random_state(model: SAC, env) -> dict:
+    """Every generator the training loop draws from, at an episode's start (the checkpoint's):
+    python's, numpy's (SB3 samples the replay buffer with it), torch's (SAC's actions), the action
+    space's (the random steps before ``learning_starts``) and the task env's, with the layout and
+    instruction of the episode the env has just reset to."""
+    import random
+
+    raw = env.unwrapped
+    return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
+            "action_space": model.action_space.np_random.bit_generator.state,
+            "env": raw.np_random.bit_generator.state,
+            "layout": raw.layout.to_dict(), "instruction": raw.instruction.text}
+
+
+def restore_random_state(model: SAC, env, saved: dict) -> None:
+    """Put ``model`` and ``env`` back where :func:`capture_random_state` found them: the env
+    reset to the saved episode (its layout and instruction given, so no draw), SB3's last
+    observation that episode's first, and every generator's state the saved one. Call after
+    ``SAC.load`` (which re-seeds everything with the run's seed)."""
+    import random
+
+    vec = model.get_env()
+    vec.set_options({"layout": saved["layout"], "instruction": saved["instruction"]})
+    model._last_obs = vec.reset()  # SB3's learn then goes on from here instead of resetting
+    model._last_episode_starts = np.ones((vec.num_envs,), dtype=bool)
+    env.unwrapped.np_random.bit_generator.state = saved["env"]
+    model.action_space.np_random.bit_generator.state = saved["action_space"]
+    random.setstate(saved["python"])
+    np.random.set_state(saved["numpy"])
+    torch.set_rng_state(saved["torch"])
 
 
 class NonFiniteGuard(BaseCallback):
@@ -133,11 +174,17 @@ def train_sac_phase(
     unit: str = "step",
     load_kwargs: dict | None = None,
     return_scale: float = 1.0,
+    exact_resume: bool = False,
 ) -> SAC:
     """Train (or resume) ``build()``'s SAC model on ``env`` for ``total_steps`` steps of ``env``
     (``step_key`` names them in the curves), checkpointing every ``checkpoint_every``; returns the
     trained model. The final model is
-    ``ctx.output(phase) / model_file``."""
+    ``ctx.output(phase) / model_file``.
+
+    ``exact_resume``: for an ``env`` whose episodes are the task env's own (wrappers that keep no
+    state of their own), checkpoints fall at an episode's end and store every random state
+    (:func:`capture_random_state`), so a resumed phase is byte-identical to an uninterrupted one.
+    Without it, a resumed phase redraws its episodes from the run's seed."""
     if total_steps <= 0 or checkpoint_every <= 0:
         raise ValueError(f"{ctx.phase}: total_steps and checkpoint_every must be positive")
     resume = ctx.resume_point()
@@ -152,6 +199,12 @@ def train_sac_phase(
         _, folder, _ = resume
         model = SAC.load(folder / model_file, env=env, device="cpu", **(load_kwargs or {}))
         model.load_replay_buffer(folder / REPLAY_FILE)
+        if exact_resume and (folder / RNG_FILE).exists():  # older checkpoints resume with fresh draws
+            with open(folder / RNG_FILE, "rb") as handle:
+                restore_random_state(model, env, pickle.load(handle))
+    if exact_resume:  # one logger for every learn() call (SB3 makes a new, empty one per call otherwise), so
+        # the losses the curves read (sac_losses) do not vanish in the one-step calls below
+        model.set_logger(Logger(folder=None, output_formats=[]))
     start = model.num_timesteps if resume is not None else None
     episodes, losses = ctx.curve(curve, step_key), ctx.curve(f"{curve}_losses", step_key)
     episodes.truncate(start)
@@ -180,12 +233,21 @@ def train_sac_phase(
     def write(folder: Path) -> None:
         model.save(folder / model_file)
         model.save_replay_buffer(folder / REPLAY_FILE)
+        if exact_resume and state["length"] == 0:  # at an episode's start: a resume redoes exactly what follows
+            with open(folder / RNG_FILE, "wb") as handle:
+                pickle.dump(capture_random_state(model, env), handle)
 
     guard = NonFiniteGuard(log)
     try:
         while model.num_timesteps < total_steps:
             chunk = min(checkpoint_every, total_steps - model.num_timesteps)
             model.learn(chunk, reset_num_timesteps=False, callback=guard, progress_bar=False)
+            # Checkpoint at an episode's end (the next one, if an early success shifted them): the
+            # env then holds nothing a checkpoint cannot store (capture_random_state). One step at
+            # a time is SB3's own schedule only when it trains every step (train_freq 1).
+            while exact_resume and state["length"] > 0 and model.num_timesteps < total_steps \
+                    and model.train_freq.frequency == 1:
+                model.learn(1, reset_num_timesteps=False, callback=guard, progress_bar=False)
             episodes.flush()
             losses.flush()
             ctx.checkpoint(model.num_timesteps, write)
