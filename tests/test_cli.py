@@ -42,6 +42,7 @@ def test_bad_input_gets_a_clear_error():
     result = run_cli("evaluate", "--method", "ifig")
     assert result.returncode == 2 and "invalid choice: 'ifig'" in result.stderr
     result = run_cli("evaluate", "--episodes", "0")
-    assert result.returncode == 2 and "expected a positive integer, got '0'" in result.stderr
+    assert result.returncode == 2 and "expected a number of episodes from 1 to 100" in result.stderr \
+        and "got '0'" in result.stderr
     result = run_cli("render", "--out", "x.jpg")
     assert result.returncode == 2 and "must be a .png file" in result.stderr
