@@ -1,0 +1,135 @@
+"""GT Hier's high level on validation episodes (TASK_SPEC-protocol tuning, docs/methods.md): MuJoCo,
+reset seeds 500000+ (never the fixed evaluation set), one frozen controller.
+
+    python docs/results/tuning/gt_hier_high_level.py CONTROLLER_ZIP TASK FORM DECISIONS SEED [JSON_EXTRA]
+
+FORM: "relative" (the frozen configuration's RelativeGoals), "one-object" (the tried alternative,
+:class:`OneObjectGoals` below: the controller's own goal form), or "scripted" (no learning: an
+upper bound of the controller under a hand-written high level that knows each instruction's
+meaning; ARM/puck SELF: move that object 0.10 m in the direction once, everything else: stay).
+JSON_EXTRA: {"train_goals": k} trains on k-decision episodes (evaluation keeps 10); {"utd": u},
+{"ls": n}. Writes the validation scores after each quarter of DECISIONS to
+docs/results/tuning/gt_hier_<task>_<form>_<decisions>_s<seed>[_extra].json.
+"""
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from stable_baselines3 import SAC
+from stable_baselines3.common.buffers import DictReplayBuffer
+
+from ifig_bench.evaluation import family_scores
+from ifig_bench.experiment.runner import make_env
+from ifig_bench.methods.goal_choosing import GoalReachingController, HierarchicalPolicy
+from ifig_bench.methods.gt_hier import GTHierConfig, GTHierTrainer, ground_truth, moved_goal
+from ifig_bench.methods.sac import utd_schedule
+from ifig_bench.methods.state_coordinates import denormalise, movable_objects, normalise
+
+VALIDATION_SEED = 500_000
+VALIDATION_EPISODES = 60
+DIRECTIONS = {"NORTH": (0, 1), "SOUTH": (0, -1), "EAST": (1, 0), "WEST": (-1, 0)}
+
+
+class OneObjectGoals:
+    """Action [dx, dy, score per movable object] -> moved_goal of the argmax object by
+    max_step * (dx, dy): the form of the controller's training goals."""
+
+    def __init__(self, task, max_step):
+        self.task, self.max_step = task, max_step
+        self.action_space = spaces.Box(-1.0, 1.0, (2 + len(movable_objects(task)),), np.float32)
+
+    def __call__(self, code, action):
+        action = np.clip(np.asarray(action, np.float32), -1.0, 1.0)
+        entity = int(np.argmax(action[2:]))
+        return normalise(moved_goal(denormalise(code), self.task, entity, self.max_step * action[:2]))
+
+
+def scripted_goal(task, state, instruction, achieved):
+    words = instruction.split()
+    if words[2] == "SELF":
+        entity = 0 if words[0] == "ARM" else movable_objects(task).index(words[0].lower())
+        return normalise(moved_goal(state, task, entity, 0.10 * np.array(DIRECTIONS[words[1]], float)))
+    return normalise(state)[achieved]
+
+
+def validate(task, act, n=VALIDATION_EPISODES):
+    env, episodes = make_env(task, "mujoco", False), []
+    for k in range(n):
+        obs, info = env.reset(seed=VALIDATION_SEED + k)
+        act(obs, info, reset=True)
+        for _ in range(250):
+            obs, _, terminated, truncated, info = env.step(act(obs, info))
+            if terminated or truncated:
+                break
+        episodes.append((info["instruction"], info["error_cm"], info["success"]))
+    env.close()
+    return {"error_cm": round(float(np.mean([e for _, e, _ in episodes])), 2),
+            "success": round(100 * float(np.mean([s for *_, s in episodes])), 1),
+            "per_family": {k: [round(v["error_cm"], 2), round(v["success_rate"], 1), v["episodes"]]
+                           for k, v in family_scores(task, episodes).items()}}
+
+
+def main():
+    controller_zip, task, form = sys.argv[1:4]
+    decisions, seed = int(sys.argv[4]), int(sys.argv[5])
+    extra = json.loads(sys.argv[6]) if len(sys.argv) > 6 else {}
+    torch.set_num_threads(1)
+    cfg = GTHierConfig()
+    trainer = GTHierTrainer(cfg)
+    model = SAC.load(controller_zip, device="cpu", custom_objects={
+        "replay_buffer_class": DictReplayBuffer, "replay_buffer_kwargs": {}, "buffer_size": 1})
+    controller = GoalReachingController(model, achieved=trainer.achieved(task))
+    index = np.arange(6)[trainer.achieved(task)(np.arange(6))]
+    out = {"controller": controller_zip, "task": task, "form": form, "decisions": decisions, "seed": seed,
+           "extra": extra, "validation": f"reset seeds {VALIDATION_SEED}+, {VALIDATION_EPISODES} episodes",
+           "checkpoints": []}
+    if form == "scripted":
+        goal = {}
+
+        def act(obs, info, reset=False):
+            if reset:
+                goal["g"] = scripted_goal(task, np.asarray(obs["state"], np.float64), info["instruction"], index)
+                return None
+            return controller(ground_truth(obs), goal["g"])
+
+        out["checkpoints"].append(validate(task, act))
+    else:
+        goal_map = trainer.goal_map(task) if form == "relative" else OneObjectGoals(task, cfg.high_goal_step)
+        trainer.goal_map = lambda _task: goal_map
+        torch.manual_seed(seed)
+        env = trainer.goal_choosing_env(make_env(task, "mujoco", False), controller)
+        env.goals_per_episode = extra.get("train_goals", env.goals_per_episode)
+        env.reset(seed=seed)
+        train_freq, gradient_steps = utd_schedule(extra.get("utd", 4))
+        high = SAC("MlpPolicy", env, learning_rate=cfg.learning_rate, buffer_size=decisions + 1,
+                   learning_starts=extra.get("ls", 200), batch_size=cfg.batch_size, tau=cfg.tau, gamma=cfg.high_gamma,
+                   train_freq=train_freq, gradient_steps=gradient_steps, policy_kwargs={"net_arch": list(cfg.high_net)},
+                   seed=seed, device="cpu", verbose=0)
+        start, done = time.time(), 0
+        while done < decisions:
+            high.learn(decisions // 4, reset_num_timesteps=False)
+            done += decisions // 4
+            policy = HierarchicalPolicy(ground_truth, controller, high, goal_map, cfg.path_length)
+
+            def act(obs, info, reset=False):
+                if reset:
+                    policy.reset(obs, info)
+                    return None
+                return policy.act(obs, info)
+
+            row = {"decisions": done, "wall_s": round(time.time() - start), **validate(task, act)}
+            out["checkpoints"].append(row)
+            print(json.dumps(row), flush=True)
+    suffix = "".join(f"_{k}{v}" for k, v in extra.items())
+    path = Path(__file__).parent / f"gt_hier_{task}_{form}_{decisions}_s{seed}{suffix}.json"
+    path.write_text(json.dumps(out, indent=1))
+    print(path, json.dumps(out["checkpoints"][-1]))
+
+
+if __name__ == "__main__":
+    main()
