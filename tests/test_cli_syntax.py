@@ -26,6 +26,12 @@ def test_help_names_only_options_the_command_has(command):
     assert named <= options, f"{command} --help names options it does not have: {sorted(named - options)}"
 
 
+@pytest.mark.parametrize("command", COMMANDS)
+def test_help_prints_no_doubled_percent_signs(command):
+    # argparse %-formats option help but not a parser's description: "%%" there is printed as is
+    assert "%%" not in _subparsers()[command].format_help()
+
+
 @pytest.mark.parametrize("command", ["run", "sweep", "transfer"])
 @pytest.mark.parametrize("value, seeds", [("3", [3]), ("0", [0]), ("0-2", [0, 1, 2]), ("0,1,2", [0, 1, 2]),
                                           ("2,0,2", [2, 0]), ("0-1,5", [0, 1, 5])])

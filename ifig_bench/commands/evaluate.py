@@ -23,7 +23,7 @@ def register(subparsers) -> None:
         "evaluate",
         help=f"score a reference policy ({', '.join(REFERENCE_METHODS)}) on the fixed evaluation set",
         description="Run a reference policy on the task's fixed evaluation set (100 layouts and instructions) "
-        "and print mean final error (cm) and success rate (%%).",
+        "and print mean final error (cm) and success rate (%).",
     )
     add_backend_argument(parser, allow_all=True)
     add_task_argument(parser, allow_both=True, default="both")

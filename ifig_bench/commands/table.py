@@ -15,8 +15,8 @@ def register(subparsers) -> None:
     parser = subparsers.add_parser(
         "table",
         help="Table 1 per engine, timings, and whether each method's result holds across engines",
-        description="Read a runs directory and print the paper's Table 1 per engine (error cm, success %%: mean +- std "
-        "over seeds, 95 %% bootstrap intervals), the wall-clock per method and per phase, the cross-engine verdict "
+        description="Read a runs directory and print the paper's Table 1 per engine (error cm, success %: mean +- std "
+        "over seeds, 95 % bootstrap intervals), the wall-clock per method and per phase, the cross-engine verdict "
         "per method (holds / differs, criterion stated under the table), Kendall's tau of the methods' ordering "
         "between engines, and the train-on-A / evaluate-on-B matrices. Presets are never averaged together.",
     )
