@@ -89,14 +89,20 @@ def preset_name(value: str) -> str:
 preset_name.__name__ = "preset"
 
 
-def positive_int(value: str) -> int:
+def _bounded_int(value: str, low: int, high: int | None, expected: str) -> int:
+    """``value`` as an integer in [low, high] (no upper bound for None), else argparse's error
+    ``expected <expected>, got '<value>'``."""
     try:
         number = int(value)
     except ValueError:
-        number = 0
-    if number <= 0:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value!r}")
+        number = None
+    if number is None or number < low or (high is not None and number > high):
+        raise argparse.ArgumentTypeError(f"expected {expected}, got {value!r}")
     return number
+
+
+def positive_int(value: str) -> int:
+    return _bounded_int(value, 1, None, "a positive integer")
 
 
 positive_int.__name__ = "positive integer"
@@ -116,14 +122,8 @@ def episode_count(value: str) -> int:
     """How many of the fixed evaluation set's first episodes to use: 1 to ``EVAL_SET_SIZE``."""
     from tasks.spec import EVAL_SET_SIZE
 
-    try:
-        number = int(value)
-    except ValueError:
-        number = 0
-    if not 1 <= number <= EVAL_SET_SIZE:
-        raise argparse.ArgumentTypeError(f"expected a number of episodes from 1 to {EVAL_SET_SIZE} "
-                                         f"(the fixed evaluation set's), got {value!r}")
-    return number
+    return _bounded_int(value, 1, EVAL_SET_SIZE,
+                        f"a number of episodes from 1 to {EVAL_SET_SIZE} (the fixed evaluation set's)")
 
 
 episode_count.__name__ = "episode count"
@@ -156,13 +156,7 @@ seed_list.__name__ = "seeds"
 
 
 def non_negative_int(value: str) -> int:
-    try:
-        number = int(value)
-    except ValueError:
-        number = -1
-    if number < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {value!r}")
-    return number
+    return _bounded_int(value, 0, None, "a non-negative integer")
 
 
 non_negative_int.__name__ = "non-negative integer"
