@@ -33,6 +33,7 @@ from torch import nn
 
 from ifig_bench.env import STATE_BOUND
 from ifig_bench.methods.budgets import SACBudget
+from ifig_bench.methods.resume import EpisodeLog
 from ifig_bench.methods.sac import act_deterministic, per_task, sac_counts, sac_policy, train_sac_phase, utd_schedule
 from ifig_bench.methods.state_coordinates import SCALE, normalise
 from tasks import spec
@@ -290,7 +291,7 @@ class FlatSACTrainer:
     def run_phase(self, phase: str, ctx) -> None:
         c, b = self.config, ctx.budget
         torch.manual_seed(ctx.seed)
-        env = self.observation.wrap(ctx.make_env(include_image=self.observation.needs_images))
+        env = self.observation.wrap(EpisodeLog(ctx.make_env(include_image=self.observation.needs_images)))
         reward_scale = getattr(c, "reward_scale", 1.0)
         if reward_scale != 1.0:
             env = TransformReward(env, lambda r: reward_scale * r)

@@ -25,6 +25,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from ifig_bench.methods.resume import ResumableWrapper
 from ifig_bench.methods.sac import act_deterministic
 from tasks import spec
 
@@ -61,7 +62,7 @@ class RelativeGoals:
         return np.clip(np.asarray(code, np.float32)[self.entries] + step, self.low, self.high).astype(np.float32)
 
 
-class GoalChoosingEnv(gym.Wrapper):
+class GoalChoosingEnv(ResumableWrapper, gym.Wrapper):
     """The high level's MDP over a frozen controller.
 
     ``encode(observation)`` is what the high level and the controller see of the raw
@@ -69,7 +70,12 @@ class GoalChoosingEnv(gym.Wrapper):
     action into a goal (:class:`AbsoluteGoals`, :class:`RelativeGoals`) and gives the action
     space. ``info`` of a step adds the goal and the achieved code's distance to it
     (``achieved(code)``: the part of the code the goal names; all of it by default).
+
+    Resumable mid-episode (ifig_bench/methods/resume.py): a checkpoint stores the current code,
+    instruction, goal count and last info; the env below replays the task episode.
     """
+
+    resume_fields = ("_code", "_instruction", "_goals", "last_info")
 
     def __init__(self, env: gym.Env, encode: Callable[[dict], np.ndarray],
                  controller: Callable[[np.ndarray, np.ndarray], np.ndarray], goals,
@@ -90,6 +96,10 @@ class GoalChoosingEnv(gym.Wrapper):
         return np.concatenate([self._code, self._instruction]).astype(np.float32)
 
     def reset(self, *, seed=None, options=None):
+        if self.restoring():  # a checkpoint's episode, where it stood
+            self.env.reset(seed=seed, options=options)
+            self.apply_restore()
+            return self._obs(), self.last_info
         obs, info = self.env.reset(seed=seed, options=options)
         self._code = self.encode(obs)
         self._instruction = np.asarray(obs["instruction"], np.float32)

@@ -44,6 +44,7 @@ from ifig_bench.methods.goal_choosing import (
     HierarchicalPolicy,
     RelativeGoals,
 )
+from ifig_bench.methods.resume import EpisodeLog, ResumableWrapper
 from ifig_bench.methods.sac import per_task, sac_counts, sac_policy, train_sac_phase, utd_schedule
 from ifig_bench.methods.state_coordinates import SCALE, movable_box, movable_indices, movable_objects, normalise
 from tasks import spec
@@ -94,12 +95,15 @@ def reachable_goal(state, task: str, rng: np.random.Generator, max_distance: flo
     return moved_goal(state, task, entity, radius * np.array([np.cos(angle), np.sin(angle)]))
 
 
-class StateGoalEnv(gym.Wrapper):
+class StateGoalEnv(ResumableWrapper, gym.Wrapper):
     """The controller's MDP on the ground-truth state (SB3's goal-env convention, for HER):
     observation the normalised 6-d state, achieved and desired goals the normalised positions of
     the movable objects (state_coordinates.py; the landmark, which nothing moves, is in no goal);
     reward -|achieved - desired| in normalised units; 25-step paths toward :func:`reachable_goal`
-    goals, the task env reset every 10 paths."""
+    goals, the task env reset every 10 paths. Resumable at any step (ifig_bench/methods/resume.py:
+    its generator, counters, state and goal are stored; the task env below replays its episode)."""
+
+    resume_fields = ("rng", "_needs_reset", "_paths", "_t", "_s", "_goal")
 
     def __init__(self, env: gym.Env, *, seed: int = 0, path_length: int = CONTROLLER_PATH_LENGTH,
                  paths_per_reset: int = GOALS_PER_EPISODE, max_goal_distance: float = 0.15):
@@ -120,6 +124,10 @@ class StateGoalEnv(gym.Wrapper):
         return {"observation": code, "achieved_goal": code[self.index], "desired_goal": normalise(self._goal)}
 
     def reset(self, *, seed=None, options=None):
+        if self.restoring():  # a checkpoint's path, where it stood
+            self.env.reset(seed=seed, options=options)
+            self.apply_restore()
+            return self._obs(), {}
         if self._needs_reset or self._paths >= self.paths_per_reset:
             obs, _ = self.env.reset(seed=int(self.rng.integers(2**31)) if seed is None else seed)
             self._s = np.asarray(obs["state"], np.float64)
@@ -308,7 +316,7 @@ class GTHierTrainer:
             probe.append({"observation": code, "achieved_goal": code[movable_indices(ctx.task)],
                           "desired_goal": normalise(reachable_goal(state, ctx.task, rng, c.controller_goal_distance))})
         resume = ctx.resume_point()
-        env = StateGoalEnv(base,
+        env = StateGoalEnv(EpisodeLog(base),
                            seed=int(np.random.default_rng([ctx.seed, 12, 0 if resume is None else resume[0]])
                                     .integers(2**31)),
                            path_length=c.path_length, paths_per_reset=c.goals_per_episode,
@@ -326,7 +334,8 @@ class GTHierTrainer:
         model = train_sac_phase(ctx, env=env, build=build, total_steps=p.steps,
                                 checkpoint_every=p.checkpoint_every, model_file=self.controller_file,
                                 curve="controller", desc="gt-hier controller (goal reaching, HER)",
-                                episode_fields=lambda info: {"final_distance": info.get("distance")}, probe=probe)
+                                episode_fields=lambda info: {"final_distance": info.get("distance")}, probe=probe,
+                                exact_resume=True)
         env.close()
         evaluation_env = ctx.make_env(include_image=False)
         try:
@@ -363,7 +372,7 @@ class GTHierTrainer:
     def _phase_high(self, ctx) -> None:
         c, p = self.config, ctx.budget.high
         torch.manual_seed(ctx.seed)
-        env = self.goal_choosing_env(ctx.make_env(include_image=False), self.load_controller(ctx))
+        env = self.goal_choosing_env(EpisodeLog(ctx.make_env(include_image=False)), self.load_controller(ctx))
         probe = [env.reset(seed=s)[0] for s in PROBE_SEEDS]
         train_freq, gradient_steps = utd_schedule(p.utd)
 
@@ -376,7 +385,7 @@ class GTHierTrainer:
         train_sac_phase(ctx, env=env, build=build, total_steps=p.steps,
                         checkpoint_every=p.checkpoint_every, model_file=self.high_file,
                         curve="high_level", desc="gt-hier high level (25 env steps per goal)", loss_every=1,
-                        step_key="decision", unit="goal", probe=probe)
+                        step_key="decision", unit="goal", probe=probe, exact_resume=True)
         env.close()
 
     def make_policy(self, ctx) -> HierarchicalPolicy:

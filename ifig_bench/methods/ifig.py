@@ -38,13 +38,19 @@ from ifig_bench.methods.goal_choosing import (
     GoalReachingController,
     HierarchicalPolicy,
 )
+from ifig_bench.methods.resume import EpisodeLog
 from ifig_bench.methods.sac import (
+    RNG_FILE,
     NonFiniteGuard,
     act_deterministic,
+    capture_random_state,
     count,
+    load_random_state,
+    restore_random_state,
     sac_counts,
     sac_losses,
     sac_policy,
+    save_pickle,
     train_sac_phase,
     utd_schedule,
 )
@@ -217,7 +223,8 @@ class IFIGTrainer:
         capacity = len(explore) + total + total // c.path_length + 64
         pool = GoalPool(capacity, latent_dim=c.vae.latent_dim, alpha=c.skew_alpha)
         resume = ctx.resume_point()
-        env = ctx.make_env(include_image=True)
+        env = EpisodeLog(ctx.make_env(include_image=True))
+        restored = None
         if resume is None:
             vae, _ = BetaVAE.load(ctx.output("vae") / "vae.pt")
             pool.add_many(explore, vae.encode(explore))
@@ -228,7 +235,11 @@ class IFIGTrainer:
             saved = np.load(folder / "pool.npz")
             pool.load_state({"images": saved["images"], "latents": saved["latents"]})
             done_rounds = int(extra["round"])
+            if (folder / RNG_FILE).exists():  # older checkpoints resume with fresh draws
+                restored = load_random_state(folder / RNG_FILE)
         pool.update_weights(np.random.default_rng([ctx.seed, 3]))
+        if restored is not None:  # the weights the uninterrupted run had after its last re-encoding
+            pool._weights = saved["weights"].copy()
         wrapper = LatentGoalEnv(env, vae, pool,
                                 seed=int(np.random.default_rng([ctx.seed, 4, done_rounds]).integers(2**31)),
                                 path_length=c.path_length, paths_per_reset=c.goals_per_episode)
@@ -246,7 +257,8 @@ class IFIGTrainer:
             )
         else:
             model = SAC.load(folder / "controller.zip", env=wrapper, device="cpu")
-            model.load_replay_buffer(folder / "replay_buffer.pkl")
+            # with the env's state, the HER trajectory under way goes on; without, it is cut
+            model.load_replay_buffer(folder / "replay_buffer.pkl", truncate_last_traj=restored is None)
             wrapper.transitions = [tuple(t) for t in saved["transitions"].tolist()]
             wrapper.path_distances = saved["path_distances"].tolist()
         curve = ctx.curve("controller", "env_step")
@@ -277,6 +289,9 @@ class IFIGTrainer:
             probe_curve.append({"env_step": 0, "round": 0,
                                 **controller_probe(model, vae, probe_env, probe_goals, ctx.seed)})
             probe_curve.flush()
+        if restored is not None:  # every generator and the env where the checkpoint found them
+            restore_random_state(model, wrapper, restored)
+            finetune_rng.bit_generator.state = restored["finetune"]
         try:
             for round_index in range(done_rounds, p.skewfit_rounds):
                 model.learn(steps_per_round, reset_num_timesteps=False, callback=guard, progress_bar=False)
@@ -293,7 +308,8 @@ class IFIGTrainer:
                 probe_curve.flush()
                 low, high = latent_bounds(pool.latents[: pool.size])
                 ctx.checkpoint(model.num_timesteps,
-                               lambda folder: self._save_controller(folder, model, vae, pool, wrapper, low, high),
+                               lambda folder: self._save_controller(folder, model, vae, pool, wrapper, low, high,
+                                                                    finetune_rng),
                                {"round": round_index + 1})
         except NonFiniteLoss:
             curve.flush()
@@ -309,12 +325,16 @@ class IFIGTrainer:
         probe_env.close()
 
     @staticmethod
-    def _save_controller(folder: Path, model, vae, pool, wrapper, low, high) -> None:
+    def _save_controller(folder: Path, model, vae, pool, wrapper, low, high, finetune_rng) -> None:
         model.save(folder / "controller.zip")
         model.save_replay_buffer(folder / "replay_buffer.pkl")
         vae.save(folder / "vae.pt", {"low": low, "high": high})
         _savez(folder / "pool.npz", images=pool.images[: pool.size], latents=pool.latents[: pool.size],
-               transitions=wrapper.transition_log(), path_distances=np.asarray(wrapper.path_distances, np.float64))
+               transitions=wrapper.transition_log(), path_distances=np.asarray(wrapper.path_distances, np.float64),
+               weights=pool.weights)
+        # every generator and where the env stands: a resumed phase is the uninterrupted one
+        save_pickle(folder / RNG_FILE, {**capture_random_state(model, wrapper),
+                                        "finetune": finetune_rng.bit_generator.state})
 
     # -- phase 4 ------------------------------------------------------------------------------
     def load_controller(self, ctx):
@@ -330,7 +350,7 @@ class IFIGTrainer:
         c, p = self.config, ctx.budget.meta
         torch.manual_seed(ctx.seed)
         vae, controller, low, high = self.load_controller(ctx)
-        env = meta_controller_env(ctx.make_env(include_image=True), vae, controller, low, high,
+        env = meta_controller_env(EpisodeLog(ctx.make_env(include_image=True)), vae, controller, low, high,
                                   goal_steps=c.path_length, goals_per_episode=c.goals_per_episode)
         env.reset(seed=int(np.random.default_rng([ctx.seed, 6]).integers(2**31)))
         train_freq, gradient_steps = utd_schedule(p.utd)
@@ -346,7 +366,7 @@ class IFIGTrainer:
         # chunks of checkpoint_every decisions, each a checkpoint; curves/meta.csv per episode
         train_sac_phase(ctx, env=env, build=build, total_steps=p.steps, checkpoint_every=p.checkpoint_every,
                         model_file="meta_controller.zip", curve="meta", step_key="meta_step", unit="goal",
-                        loss_every=1, desc="meta (meta-controller, 25 env steps per goal)")
+                        loss_every=1, desc="meta (meta-controller, 25 env steps per goal)", exact_resume=True)
         env.close()
 
     # -- evaluation ---------------------------------------------------------------------------

@@ -10,10 +10,12 @@ resumes from ``ctx.resume_point()``: the model, its optimiser state and the buff
 (SB3 truncates a HER buffer's unfinished trajectory itself), the curves are cut back to the
 checkpoint's step, and the work after it is redone once. The env is reset on resume (SB3 starts
 ``learn`` with a reset when it has no last observation), so the episode that was running is
-dropped from the curves, never logged twice. With ``exact_resume`` (the flat baselines, whose
-training env is the task env), checkpoints fall at an episode's end and store every random
-state and the episode just begun (``rng_state.pkl``): the resumed phase redoes exactly what the
-uninterrupted one did, byte for byte (tests/test_resume_identity.py).
+dropped from the curves, never logged twice. With ``exact_resume`` (every SAC phase of the
+suite), each checkpoint also stores every random state, the training env where it stands (the
+task episode under way, replayed on resume, and the state of the wrappers above it:
+ifig_bench/methods/resume.py) and the loop's episode so far (``rng_state.pkl``): the resumed
+phase redoes exactly what the uninterrupted one did, byte for byte, wherever the checkpoint fell
+(tests/test_resume_identity.py).
 
 Written per phase:
 
@@ -42,6 +44,7 @@ from stable_baselines3.common.logger import Logger
 from stable_baselines3.sac.policies import SACPolicy
 
 from ifig_bench.files import atomic_write_via
+from ifig_bench.methods.resume import capture_chain, restore_chain, supports_exact_resume
 from ifig_bench.methods.vae import NonFiniteLoss
 
 REPLAY_FILE = "replay_buffer.pkl"
@@ -52,28 +55,32 @@ RNG_FILE = "rng_state.pkl"
 
 
 def capture_random_state(model: SAC, env) -> dict:
-    """Every generator the training loop draws from, at an episode's start (the checkpoint's):
-    python's, numpy's (SB3 samples the replay buffer with it), torch's (SAC's actions), the action
-    space's (the random steps before ``learning_starts``) and the task env's, with the layout and
-    instruction of the episode the env has just reset to."""
+    """Every generator the training loop draws from, and where the training env stands: python's,
+    numpy's (SB3 samples the replay buffer with it), torch's (SAC's actions), the action space's
+    (the random steps before ``learning_starts``), the task env's, and the state of every wrapper
+    of ``env`` that keeps one (ifig_bench/methods/resume.py: the task episode under way, replayed
+    on resume, and a goal wrapper's goal, counters and generator)."""
     import random
 
-    raw = env.unwrapped
     return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
             "action_space": model.action_space.np_random.bit_generator.state,
-            "env": raw.np_random.bit_generator.state,
-            "layout": raw.layout.to_dict(), "instruction": raw.instruction.text}
+            "env": env.unwrapped.np_random.bit_generator.state, "wrappers": capture_chain(env)}
 
 
 def restore_random_state(model: SAC, env, saved: dict) -> None:
-    """Put ``model`` and ``env`` back where :func:`capture_random_state` found them: the env
-    reset to the saved episode (its layout and instruction given, so no draw), SB3's last
-    observation that episode's first, and every generator's state the saved one. Call after
-    ``SAC.load`` (which re-seeds everything with the run's seed)."""
+    """Put ``model`` and ``env`` back where :func:`capture_random_state` found them: every
+    stateful wrapper restored on one reset of SB3's env (the task env replays the episode under
+    way), SB3's last observation the one it held, and every generator's state the saved one. Call
+    after ``SAC.load`` (which re-seeds everything with the run's seed). A checkpoint of the first
+    format (the flat baselines at an episode's start: ``layout`` and ``instruction``) resets the
+    env to that episode."""
     import random
 
     vec = model.get_env()
-    vec.set_options({"layout": saved["layout"], "instruction": saved["instruction"]})
+    if "wrappers" in saved:
+        restore_chain(env, saved["wrappers"])
+    else:
+        vec.set_options({"layout": saved["layout"], "instruction": saved["instruction"]})
     model._last_obs = vec.reset()  # SB3's learn then goes on from here instead of resetting
     model._last_episode_starts = np.ones((vec.num_envs,), dtype=bool)
     env.unwrapped.np_random.bit_generator.state = saved["env"]
@@ -81,6 +88,21 @@ def restore_random_state(model: SAC, env, saved: dict) -> None:
     random.setstate(saved["python"])
     np.random.set_state(saved["numpy"])
     torch.set_rng_state(saved["torch"])
+
+
+def save_pickle(path, value) -> None:
+    with open(path, "wb") as handle:
+        pickle.dump(value, handle)
+
+
+def load_random_state(path: Path) -> dict:
+    """A checkpoint's ``rng_state.pkl``; an unreadable one names the file."""
+    try:
+        with open(path, "rb") as handle:
+            return pickle.load(handle)
+    except (pickle.UnpicklingError, EOFError, AttributeError, ValueError) as exc:
+        raise RuntimeError(f"checkpoint file {str(path)!r} is unreadable ({exc}); remove the run folder "
+                           f"{str(path.parents[2])!r} and run it again") from None
 
 
 class NonFiniteGuard(BaseCallback):
@@ -181,13 +203,19 @@ def train_sac_phase(
     trained model. The final model is
     ``ctx.output(phase) / model_file``.
 
-    ``exact_resume``: for an ``env`` whose episodes are the task env's own (wrappers that keep no
-    state of their own), checkpoints fall at an episode's end and store every random state
-    (:func:`capture_random_state`), so a resumed phase is byte-identical to an uninterrupted one.
-    Without it, a resumed phase redraws its episodes from the run's seed."""
+    ``exact_resume``: ``env``'s task env is wrapped in an
+    :class:`~ifig_bench.methods.resume.EpisodeLog` (and every wrapper above it with state of its
+    own is a :class:`~ifig_bench.methods.resume.ResumableWrapper`): each checkpoint stores every
+    random state, the env where it stands and the loop's episode so far
+    (:func:`capture_random_state`), so a resumed phase is byte-identical to an uninterrupted one,
+    wherever the checkpoint fell. Without it, a resumed phase redraws its episodes from the run's
+    seed."""
     if total_steps <= 0 or checkpoint_every <= 0:
         raise ValueError(f"{ctx.phase}: total_steps and checkpoint_every must be positive")
+    if exact_resume and not supports_exact_resume(env):
+        raise ValueError(f"{ctx.phase}: exact_resume needs the task env wrapped in EpisodeLog")
     resume = ctx.resume_point()
+    restored: dict | None = None
     if resume is None:
         model = build()
         if probe is not None:
@@ -198,18 +226,23 @@ def train_sac_phase(
     else:
         _, folder, _ = resume
         model = SAC.load(folder / model_file, env=env, device="cpu", **(load_kwargs or {}))
-        model.load_replay_buffer(folder / REPLAY_FILE)
         if exact_resume and (folder / RNG_FILE).exists():  # older checkpoints resume with fresh draws
-            with open(folder / RNG_FILE, "rb") as handle:
-                restore_random_state(model, env, pickle.load(handle))
+            restored = load_random_state(folder / RNG_FILE)
+        # a checkpoint with the env's state continues the HER trajectory under way; without, it is cut
+        model.load_replay_buffer(folder / REPLAY_FILE,
+                                 truncate_last_traj=restored is None or "wrappers" not in restored)
+        if restored is not None:
+            restore_random_state(model, env, restored)
     if exact_resume:  # one logger for every learn() call (SB3 makes a new, empty one per call otherwise), so
-        # the losses the curves read (sac_losses) do not vanish in the one-step calls below
+        # the losses the curves read (sac_losses) do not vanish at the start of a call
         model.set_logger(Logger(folder=None, output_formats=[]))
     start = model.num_timesteps if resume is not None else None
     episodes, losses = ctx.curve(curve, step_key), ctx.curve(f"{curve}_losses", step_key)
     episodes.truncate(start)
     losses.truncate(start)
     state = {"return": 0.0, "length": 0, "episode": len(episodes.rows)}
+    if restored is not None and "loop" in restored:  # the episode under way at the checkpoint
+        state.update(restored["loop"])
     bar = ctx.progress(total_steps, desc, unit=unit, initial=model.num_timesteps)
 
     def log(callback) -> None:
@@ -233,21 +266,16 @@ def train_sac_phase(
     def write(folder: Path) -> None:
         model.save(folder / model_file)
         model.save_replay_buffer(folder / REPLAY_FILE)
-        if exact_resume and state["length"] == 0:  # at an episode's start: a resume redoes exactly what follows
-            with open(folder / RNG_FILE, "wb") as handle:
-                pickle.dump(capture_random_state(model, env), handle)
+        if exact_resume:
+            saved = {**capture_random_state(model, env),
+                     "loop": {"return": state["return"], "length": state["length"]}}
+            save_pickle(folder / RNG_FILE, saved)
 
     guard = NonFiniteGuard(log)
     try:
         while model.num_timesteps < total_steps:
             chunk = min(checkpoint_every, total_steps - model.num_timesteps)
             model.learn(chunk, reset_num_timesteps=False, callback=guard, progress_bar=False)
-            # Checkpoint at an episode's end (the next one, if an early success shifted them): the
-            # env then holds nothing a checkpoint cannot store (capture_random_state). One step at
-            # a time is SB3's own schedule only when it trains every step (train_freq 1).
-            while exact_resume and state["length"] > 0 and model.num_timesteps < total_steps \
-                    and model.train_freq.frequency == 1:
-                model.learn(1, reset_num_timesteps=False, callback=guard, progress_bar=False)
             episodes.flush()
             losses.flush()
             ctx.checkpoint(model.num_timesteps, write)

@@ -29,6 +29,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ifig_bench.methods.goal_choosing import CONTROLLER_PATH_LENGTH, GOALS_PER_EPISODE
+from ifig_bench.methods.resume import ResumableWrapper
 
 #: TASK_SPEC "Agents": Skew-Fit's skew exponent.
 SKEW_ALPHA = -1.0
@@ -141,7 +142,14 @@ def latent_reward(achieved, desired) -> np.ndarray:
                            axis=-1).astype(np.float32)
 
 
-class LatentGoalEnv(gym.Wrapper):
+class LatentGoalEnv(ResumableWrapper, gym.Wrapper):
+    """Skew-Fit's controller MDP in the VAE's latent space (module docstring). Resumable at any
+    step (ifig_bench/methods/resume.py): its generator, counters, current frame, goal and latents
+    are stored; the task env below replays its episode; the pool and the transition log are the
+    checkpoint's own files."""
+
+    resume_fields = ("rng", "_needs_reset", "_paths", "_t", "_frame", "_goal", "_z", "_zg")
+
     def __init__(self, env: gym.Env, vae, pool: GoalPool, *, seed: int = 0,
                  path_length: int = CONTROLLER_PATH_LENGTH, paths_per_reset: int = GOALS_PER_EPISODE):
         super().__init__(env)
@@ -171,6 +179,10 @@ class LatentGoalEnv(gym.Wrapper):
         self._frame = self.pool.add(image, self._z)
 
     def reset(self, *, seed=None, options=None):
+        if self.restoring():  # a checkpoint's path, where it stood (its frames are in the pool already)
+            self.env.reset(seed=seed, options=options)
+            self.apply_restore()
+            return self._obs(), {}
         if self._needs_reset or self._paths >= self.paths_per_reset:
             obs, _ = self.env.reset(seed=int(self.rng.integers(2**31)) if seed is None else seed)
             self._store(obs["image"])
