@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 from dataclasses import replace
@@ -68,6 +69,35 @@ def test_table_reports_every_readable_run_and_lists_the_unreadable_ones_as_faile
         assert f"seed0 failed: cannot read '{folder / name}'" in out
     assert "| gt-hier " in out and "| gt-flat-goal " in out  # the readable runs are all in Table 1
     assert "| random " in out  # seeds 1 and 2 are readable
+
+
+@pytest.mark.parametrize("how", ["empty", "truncated"])
+def test_table_lists_an_unreadable_transfer_among_the_failed_and_reports_the_rest(capsys, tmp_path, how):
+    """A transfer's metrics.json cut short: table still reports every run and the readable
+    transfer, and names the unreadable file among the failed."""
+    runs = tmp_path / "runs"
+    shutil.copytree(QUICK_RUNS / "single", runs / "single")
+    seed0 = runs / "single" / "mujoco" / "{}" / "seed0"
+    # Still needs no training: its transfer to PyBullet is PyBullet's own run (tests/test_transfer.py)
+    direct = json.loads((runs / "single" / "pybullet" / "still" / "seed0" / "metrics.json").read_text())
+    keys = ("task", "method", "seed", "preset", "episodes", "error_cm", "success_rate", "physics_faults",
+            "eval_set_size")
+    for method in ("still", "random"):
+        folder = Path(str(seed0).format(method)) / "transfer" / "pybullet"
+        folder.mkdir(parents=True)
+        (folder / "metrics.json").write_text(json.dumps(
+            {**{k: direct[k] for k in keys}, "method": method, "trained_on": "mujoco", "evaluated_on": "pybullet",
+             "wall_s": 1.0}, indent=1))
+    broken = Path(str(seed0).format("random")) / "transfer" / "pybullet" / "metrics.json"
+    _cut(broken, how)
+    assert main(["table", "--runs-dir", str(runs), "--format", "md"]) == 0
+    out = capsys.readouterr().out
+    assert "missing, failed or unfinished (not averaged)" in out
+    assert (f"transfer of random single mujoco seed0 to pybullet failed: cannot read '{broken}'" in out
+            and f"remove the folder '{broken.parent}' and run `transfer` again" in out)
+    assert "## Transfer, single, still" in out and f"{direct['error_cm']:.2f} cm" in out
+    assert "## Transfer, single, random" not in out
+    assert "| gt-hier " in out and "| gt-flat " in out  # every run is still in Table 1
 
 
 @pytest.mark.parametrize("layout, named", [

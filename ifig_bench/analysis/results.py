@@ -174,12 +174,29 @@ def collect_phase_timings(runs_dir, preset: str | None = None) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=PHASE_COLUMNS)
 
 
-def collect_transfers(runs_dir, preset: str | None = None) -> pd.DataFrame:
-    """One row per finished transfer evaluation (a policy trained on one engine, evaluated on another)."""
+def collect_transfers(runs_dir, preset: str | None = None, failed: list[str] | None = None) -> pd.DataFrame:
+    """One row per finished transfer evaluation (a policy trained on one engine, evaluated on another).
+
+    A transfer whose ``metrics.json`` is unreadable (empty, cut short, not the object the
+    ``transfer`` command writes) is left out; when ``failed`` is a list, a line naming it, the
+    file and what to do is appended to it (``table`` lists it with the failed runs)."""
     rows = []
     for folder in iter_run_dirs(runs_dir):
         for metrics_path in sorted((folder / TRANSFER_DIR).glob(f"*/{METRICS_FILE}")):
-            m = read_json(metrics_path)
+            fix = f"remove the folder {str(metrics_path.parent)!r} and run `transfer` again"
+            try:
+                m = read_json(metrics_path, fix=fix)
+                if not isinstance(m, dict):
+                    raise UnreadableFile(metrics_path, f"expected a JSON object, found {type(m).__name__}", fix)
+                missing = [k for k in TRANSFER_METRIC_KEYS if k not in m]
+                if missing:
+                    raise UnreadableFile(metrics_path, f"it lacks {', '.join(missing)}", fix)
+            except UnreadableFile as exc:
+                run_preset = _config_or_empty(folder).get("preset", {}).get("name")
+                if failed is not None and (preset is None or run_preset in (preset, None)):
+                    failed.append(f"transfer of {folder.parts[-2]} {folder.parts[-4]} {folder.parts[-3]} "
+                                  f"{folder.name} to {metrics_path.parent.name} failed: {exc}")
+                continue
             if preset is not None and m.get("preset") != preset:
                 continue
             rows.append({"task": m["task"], "trained_on": m["trained_on"], "evaluated_on": m["evaluated_on"],
@@ -187,6 +204,11 @@ def collect_transfers(runs_dir, preset: str | None = None) -> pd.DataFrame:
                          "episodes": m["episodes"], "error_cm": m["error_cm"], "success_rate": m["success_rate"],
                          "physics_faults": m.get("physics_faults", 0), "path": str(metrics_path.parent)})
     return pd.DataFrame(rows, columns=TRANSFER_COLUMNS)
+
+
+#: The keys of a transfer's metrics.json the tables read.
+TRANSFER_METRIC_KEYS = ("task", "trained_on", "evaluated_on", "method", "seed", "episodes", "error_cm",
+                        "success_rate")
 
 
 def read_curve(run_path, name: str) -> pd.DataFrame:

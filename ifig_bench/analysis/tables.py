@@ -312,7 +312,7 @@ def _sweeps_section(sweeps: pd.DataFrame) -> Section:
                    "parallel overlap, so it can exceed the sweep's wall-clock); records in <runs-dir>/sweeps/.")
 
 
-def _header(runs: pd.DataFrame, preset: str, runs_dir) -> list[str]:
+def _header(runs: pd.DataFrame, preset: str, runs_dir, failed_transfers: list[str] = ()) -> list[str]:
     done = cross_engine.finished(runs)
     episodes = sorted({int(e) for e in done["episodes"].dropna()})
     budget = "; ".join(f"{m} {steps}" for m, steps in cross_engine.budgets(runs).items())
@@ -324,7 +324,7 @@ def _header(runs: pd.DataFrame, preset: str, runs_dir) -> list[str]:
              f"training env steps per method: {budget or 'none'}",
              "runs: " + ", ".join(f"{counts.get(s, 0)} {s}" for s in ("done", "failed", "stopped", "running", "new")
                                   if counts.get(s, 0))]
-    gaps = cross_engine.grid_gaps(runs, TASK_ORDER)
+    gaps = cross_engine.grid_gaps(runs, TASK_ORDER) + list(failed_transfers)
     if gaps:
         lines.append("missing, failed or unfinished (not averaged):")
         lines += [f"  {gap}" for gap in gaps]
@@ -346,7 +346,9 @@ def build_report(runs_dir, preset: str | None = None) -> list[Report]:
     for name in chosen:
         runs, configuration_notes = separate_configurations(collect_runs(runs_dir, name))
         summary = cross_engine.summarise(runs)
-        header = _header(runs, name, runs_dir) + configuration_notes
+        failed_transfers: list[str] = []  # unreadable transfer metrics: listed with the failed runs
+        transfers = collect_transfers(runs_dir, name, failed=failed_transfers)
+        header = _header(runs, name, runs_dir, failed_transfers) + configuration_notes
         if preset is None and len(present) > 1:
             header.insert(0, f"several presets present ({', '.join(present)}): one report each, never averaged "
                              f"together; pick one with --preset")
@@ -357,7 +359,7 @@ def build_report(runs_dir, preset: str | None = None) -> list[Report]:
             report.sections.append(_verdict_section(summary))
             report.sections.append(_rank_section(summary))
             report.sections += _timing_sections(runs, collect_phase_timings(runs_dir, name))
-            report.sections += _transfer_sections(summary, collect_transfers(runs_dir, name),
+            report.sections += _transfer_sections(summary, transfers,
                                                   collect_image_agreement(runs_dir))
         sweeps = collect_sweeps(runs_dir, name)
         if not sweeps.empty:
