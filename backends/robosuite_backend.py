@@ -46,13 +46,21 @@ from tasks.layout import Layout
 
 class _UnusedRobotWarnings(logging.Filter):
     """robosuite warns on every import that it could not load robosuite_models and mink's
-    whole-body IK: optional extras for robots (GR1, ...) this suite never uses. Those two
-    messages only are dropped; every other robosuite message passes."""
+    whole-body IK (optional extras for robots, GR1 and others, this suite never uses), and, in three
+    lines, that it found no private macro file (its own settings file, which this suite does not
+    need: it reads only robosuite's default SIMULATION_TIMESTEP). Those messages only are dropped;
+    every other robosuite message passes."""
 
-    MESSAGES = ("Could not import robosuite_models.", "Could not load the mink-based whole-body IK.")
+    MESSAGES = ("Could not import robosuite_models.", "Could not load the mink-based whole-body IK.",
+                "No private macro file found!", "It is recommended to use a private macro file")
+    #: The macro warning's third line: "To setup, run: python <robosuite>/scripts/setup_macros.py".
+    MACRO_SETUP = ("To setup, run: python ", "setup_macros.py")
 
     def filter(self, record: logging.LogRecord) -> bool:
-        return not record.getMessage().startswith(self.MESSAGES)
+        message = record.getMessage()
+        if message.startswith(self.MACRO_SETUP[0]) and message.endswith(self.MACRO_SETUP[1]):
+            return False
+        return not message.startswith(self.MESSAGES)
 
 
 #: robosuite's logger (robosuite.utils.log_utils.DefaultLogger), filtered before robosuite is imported.
