@@ -184,14 +184,17 @@ def controller_goal_set(task: str, size: int = CONTROLLER_EVAL_GOALS) -> list[Co
 
 def evaluate_controller(controller, env: gym.Env, goals: list[ControllerGoal],
                         path_length: int = CONTROLLER_PATH_LENGTH) -> dict:
-    """The controller alone on the fixed goals: one 25-step path from each layout. Per kind of
+    """The controller alone on the fixed goals: one 25-step path from each layout (the instruction
+    reset draws for it, whose success ends the path, from a fixed seed per goal). Per kind of
     moved object ("hand", "puck"): the moved object's final and start distance to its goal (cm),
     and the mean final distance of the other movable objects to theirs (cm)."""
     task = env.unwrapped.task
     index, objects = movable_indices(task), movable_objects(task)
     rows: dict[str, list] = {"hand": [], "puck": []}
-    for g in goals:
-        obs, _ = env.reset(options={"layout": g.layout.to_dict()})
+    for k, g in enumerate(goals):
+        # the seed fixes the instruction reset draws for the layout (its success may end the path early):
+        # unseeded, the figures changed from one run to the next
+        obs, _ = env.reset(seed=CONTROLLER_EVAL_SEED + k, options={"layout": g.layout.to_dict()})
         start = np.asarray(obs["state"], np.float64)[index].reshape(-1, 2)
         for _ in range(path_length):
             obs, _, terminated, truncated, _ = env.step(controller(normalise(obs["state"]), normalise(g.goal)))
