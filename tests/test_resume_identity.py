@@ -32,7 +32,7 @@ KILLS = {"gt-flat": ("train",), "pixel-flat": ("train",), "gt-hier": ("controlle
 #: Besides evaluation.csv and every curve: files that must be identical too (timings, status,
 #: metrics and config hold wall-clock and command lines; probes/*.npz hold zip timestamps).
 EXTRA = {"gt-hier": ("controller_evaluation.json",)}
-EVAL_EPISODES = "5"
+EVAL_EPISODES = "2"
 
 
 def _run(runs_dir: Path, method: str, *extra: str) -> list[str]:

@@ -86,8 +86,9 @@ def _check(make, before: int, after: int) -> None:
     rng = np.random.default_rng(7)
     _roll(original, rng, before)
     saved = pickle.loads(pickle.dumps(capture_chain(original)))
-    actions_state = rng.bit_generator.state
+    actions_state, counted = rng.bit_generator.state, original.unwrapped.timing["steps"]
     expected = _roll(original, rng, after)
+    counted = original.unwrapped.timing["steps"] - counted
 
     fresh = make(False)
     restore_chain(fresh, saved)
@@ -98,6 +99,7 @@ def _check(make, before: int, after: int) -> None:
     for k, (e, g) in enumerate(zip(expected, got)):
         assert _same(e[0], g[0]) and e[1:] == g[1:], f"step {k} after the restore differs"
     assert fresh.unwrapped.np_random.bit_generator.state == original.unwrapped.np_random.bit_generator.state
+    assert fresh.unwrapped.timing["steps"] == counted  # the replay is not counted as the run's env steps
     for (_, _, a), (_, _, b) in zip(capture_chain(original), capture_chain(fresh)):
         assert _same(a, b)
     original.close()

@@ -100,6 +100,7 @@ class EpisodeLog(gym.Wrapper):
 
     def _replay(self, saved: dict):
         raw, start = self.env.unwrapped, saved["start"]
+        counted = dict(getattr(raw, "timing", {}))  # the replay is no work of the run: env steps as uninterrupted
         observation, info = self.env.reset(options={"layout": start["layout"], "instruction": start["instruction"]})
         raw.np_random.bit_generator.state = start["rng"]
         for k, action in enumerate(saved["actions"]):
@@ -108,6 +109,8 @@ class EpisodeLog(gym.Wrapper):
                 raise RuntimeError(f"replaying the checkpoint's episode ended it at step {k + 1} of "
                                    f"{len(saved['actions'])}: the engine did not repeat itself")
         raw.np_random.bit_generator.state = saved["rng"]
+        if counted:
+            raw.timing.update(counted)
         self._start, self._actions = copy.deepcopy(start), [np.array(a, copy=True) for a in saved["actions"]]
         return observation, info
 
