@@ -1,16 +1,12 @@
 """The paper's three baselines (Pixel Flat, GT Flat, GT Hierarchical) end to end on the real
 engines: smoke runs that must show learning, parameter counts against the architecture
-arithmetic, kill -9 and resume, and the small hand-written pieces (UTD schedule, wrappers)."""
+arithmetic, and the small hand-written pieces (UTD schedule, wrappers). Kill -9 and resume:
+tests/test_resume_identity.py (a resumed run is byte-identical to an uninterrupted one)."""
 
 from __future__ import annotations
 
 import csv
 import json
-import os
-import signal
-import subprocess
-import sys
-import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -297,59 +293,3 @@ def test_controller_goal_set_is_fixed_and_reproducible():
     for a, b in zip(first, second):
         assert a.layout == b.layout and a.entity == b.entity and np.array_equal(a.goal, b.goal)
     assert controller_goal_set("single")[0].layout.task == "single"
-
-
-# -- kill -9 and resume -------------------------------------------------------------------------
-def _run_cli(args, cwd, timeout=300):
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
-    return subprocess.run([sys.executable, "-m", "ifig_bench", "run", *args], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=timeout)
-
-
-def test_gt_hier_resume_after_kill_mid_controller_phase_loses_and_duplicates_nothing(tmp_path):
-    """Killed between two checkpoints of the HER controller phase, resumed with --resume: every
-    controller path is logged once, the curves are in order, the run finishes."""
-    args = ["--backend", "mujoco", "--method", "gt-hier", "--task", "single", "--preset", "smoke",
-            "--eval-episodes", "2", "--runs-dir", str(tmp_path / "runs"), "--no-progress"]
-    root = tmp_path / "runs" / "single" / "mujoco" / "gt-hier" / "seed0"
-    smoke = get_preset("smoke")
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
-    proc = subprocess.Popen([sys.executable, "-m", "ifig_bench", "run", *args], cwd=tmp_path, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    pointer = root / "checkpoints" / "controller.json"
-    deadline = time.time() + 200
-    while not pointer.exists() and time.time() < deadline and proc.poll() is None:
-        time.sleep(0.05)
-    assert pointer.exists(), "the run never reached its first controller checkpoint"
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    first = json.loads(pointer.read_text())["step"]
-    before = _rows(root / "curves" / "controller.csv")
-    status = json.loads((root / "status.json").read_text())
-    assert status["state"] == "running" and status["phase"] == "controller"
-    assert first < smoke.budgets["gt-hier"].controller.steps, "killed too late: the phase had finished"
-
-    resumed = _run_cli(args + ["--resume"], tmp_path)
-    assert resumed.returncode == 0, resumed.stderr[-2000:]
-    assert "[resume]" in resumed.stdout and "Table 1 on mujoco" in resumed.stdout
-    assert json.loads((root / "status.json").read_text())["state"] == "done"
-
-    paths = _rows(root / "curves" / "controller.csv")
-    episodes = [int(r["episode"]) for r in paths]
-    assert episodes == list(range(1, len(episodes) + 1))  # none twice, none skipped in the numbering
-    steps = [int(r["env_step"]) for r in paths]
-    # a path also ends early when the task env ends (a success by chance), so the last logged path
-    # ends within one path length of the budget
-    budget = smoke.budgets["gt-hier"].controller.steps
-    assert steps == sorted(set(steps)) and budget - 25 < steps[-1] <= budget
-    # every path logged before the checkpoint survives unchanged
-    kept = [r for r in before if int(r["env_step"]) <= first]
-    assert kept and paths[: len(kept)] == kept
-    losses = [int(r["env_step"]) for r in _rows(root / "curves" / "controller_losses.csv")]
-    assert losses == sorted(set(losses)) and losses[-1] == smoke.budgets["gt-hier"].controller.steps
-    high = [int(r["decision"]) for r in _rows(root / "curves" / "high_level.csv")]
-    assert high == sorted(set(high)) and high[-1] == smoke.budgets["gt-hier"].high.steps
-    assert [int(r["index"]) for r in _rows(root / "evaluation.csv")] == [0, 1]
-    assert (json.loads((root / "timings.json").read_text())["controller"]["env_steps"]
-            >= smoke.budgets["gt-hier"].controller.steps)
-    assert not list(root.rglob(".*")), "temporary files left behind"

@@ -9,6 +9,8 @@ checkpoint falls mid-episode (SB3 collects 4 steps per update there), so it also
 mid-episode replay (ifig_bench/methods/resume.py). The other phases (IFIG's exploration and VAE)
 checkpoint only at their end: a kill in them redoes them from their start.
 
+Byte-identity to a clean run implies what the earlier kill tests checked (no path or episode
+lost or logged twice, curves in order); this one also checks that no temporary file is left.
 Environment tests of the same machinery, without training: tests/test_resume_units.py.
 """
 
@@ -70,6 +72,7 @@ def test_resumed_at_checkpoints_equals_the_uninterrupted_run(tmp_path, method):
                              text=True, timeout=900)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert "[resume]" in resumed.stdout and rd.is_done()
+    assert not list(rd.root.rglob(".*")), "temporary files left behind"
 
     root = RunDir(whole, "single", "mujoco", method, 0).root
     names = _compared(root, method)

@@ -1,15 +1,13 @@
 """The experiment runner end to end on the real engine: a smoke run of IFIG on every registered
-backend, resume after kill -9, and clear errors for bad input."""
+backend, and clear errors for bad input. Resume after kill -9: tests/test_resume_identity.py."""
 
 from __future__ import annotations
 
 import csv
 import json
 import os
-import signal
 import subprocess
 import sys
-import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -98,42 +96,6 @@ def test_ifig_smoke_run_learns_and_writes_a_complete_run(backend, tmp_path):
     again = run_one(RunConfig("single", backend, "ifig", 0, TEST_PRESET, tmp_path), progress=False,
                     echo=lambda *a: None)
     assert again == metrics
-
-
-def test_resume_after_kill_mid_phase_loses_and_duplicates_nothing(tmp_path):
-    args = ["--backend", "mujoco", "--method", "ifig", "--task", "single", "--preset", "smoke",
-            "--eval-episodes", "2", "--runs-dir", str(tmp_path / "runs"), "--no-progress"]
-    root = tmp_path / "runs" / "single" / "mujoco" / "ifig" / "seed0"
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
-    proc = subprocess.Popen([sys.executable, "-m", "ifig_bench", "run", *args], cwd=tmp_path, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 400
-    pointer = root / "checkpoints" / "skewfit.json"
-    while not pointer.exists() and time.time() < deadline and proc.poll() is None:
-        time.sleep(0.2)
-    assert pointer.exists(), "the run never reached its first Skew-Fit checkpoint"
-    proc.send_signal(signal.SIGKILL)  # mid-phase: between the two Skew-Fit rounds' checkpoints
-    proc.wait()
-    status = json.loads((root / "status.json").read_text())
-    assert status["state"] == "running" and status["phase"] == "skewfit"
-
-    refused = _run_cli(args, tmp_path)
-    assert refused.returncode == 2 and "unfinished run" in refused.stderr and "--resume" in refused.stderr
-
-    resumed = _run_cli(args + ["--resume"], tmp_path)
-    assert resumed.returncode == 0, resumed.stderr[-2000:]
-    assert "[resume]" in resumed.stdout and "Table 1 on mujoco" in resumed.stdout
-    assert json.loads((root / "status.json").read_text())["state"] == "done"
-
-    paths = _rows(root / "curves" / "controller.csv")
-    assert [int(r["path"]) for r in paths] == list(range(1, 500 // 25 + 1))  # none lost, none twice
-    steps = [int(r["env_step"]) for r in paths]
-    assert steps == sorted(steps) and steps[-1] == 500
-    assert [int(r["round"]) for r in _rows(root / "curves" / "controller_probe.csv")] == [0, 1, 2]
-    meta = [int(r["meta_step"]) for r in _rows(root / "curves" / "meta.csv")]
-    assert meta == sorted(set(meta)) and meta[-1] == 20
-    assert [int(r["index"]) for r in _rows(root / "evaluation.csv")] == [0, 1]
-    assert not list(root.rglob(".*")), "temporary files left behind"
 
 
 def _error(capsys, argv) -> str:
