@@ -6,16 +6,17 @@ Hand-written because SB3 has no notion of the runner's checkpoints: SB3's ``lear
 chunks of ``checkpoint_every`` env steps (``reset_num_timesteps=False``, so the schedule, the
 counters and the replay buffer carry on), and after each chunk the model and its replay buffer
 are written as one checkpoint of the run directory (atomic, ifig_bench/files.py). A fresh process
-resumes from ``ctx.resume_point()``: the model, its optimiser state and the buffer are loaded
-(SB3 truncates a HER buffer's unfinished trajectory itself), the curves are cut back to the
-checkpoint's step, and the work after it is redone once. The env is reset on resume (SB3 starts
-``learn`` with a reset when it has no last observation), so the episode that was running is
-dropped from the curves, never logged twice. With ``exact_resume`` (every SAC phase of the
-suite), each checkpoint also stores every random state, the training env where it stands (the
-task episode under way, replayed on resume, and the state of the wrappers above it:
-ifig_bench/methods/resume.py) and the loop's episode so far (``rng_state.pkl``): the resumed
-phase redoes exactly what the uninterrupted one did, byte for byte, wherever the checkpoint fell
-(tests/test_resume_identity.py).
+resumes from ``ctx.resume_point()``: the model, its optimiser state and the buffer are loaded,
+the curves are cut back to the checkpoint's step, and the work after it is redone once. With
+``exact_resume`` (every SAC phase of the suite), each checkpoint also stores every random state,
+the training env where it stands (the task episode under way, replayed on resume, and the state
+of the wrappers above it: ifig_bench/methods/resume.py) and the loop's episode so far
+(``rng_state.pkl``): the resumed phase redoes exactly what the uninterrupted one did, byte for
+byte, wherever the checkpoint fell, a HER trajectory under way included
+(tests/test_resume_identity.py). Without it (or from a checkpoint written before it existed),
+SB3 truncates a HER buffer's unfinished trajectory, the env is reset (SB3 starts ``learn`` with
+a reset when it has no last observation), so the episode that was running is dropped from the
+curves, never logged twice, and the episodes after it are drawn afresh.
 
 Written per phase:
 
