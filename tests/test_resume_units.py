@@ -11,6 +11,7 @@ import pickle
 import numpy as np
 import pytest
 
+from backends.registry import available_backends
 from ifig_bench.experiment.runner import make_env
 from ifig_bench.methods.flat_sac import IMAGE_INSTRUCTION, STATE_INSTRUCTION, STATE_INSTRUCTION_GOAL
 from ifig_bench.methods.goal_choosing import AbsoluteGoals, GoalChoosingEnv
@@ -44,8 +45,8 @@ def _latent(image: bool):
     return LatentGoalEnv(EpisodeLog(make_env("single", "mujoco", True)), vae, pool, seed=3)
 
 
-def _flat(observation):
-    return lambda image: observation.wrap(EpisodeLog(make_env("single", "mujoco", observation.needs_images)))
+def _flat(observation, backend: str = "mujoco"):
+    return lambda image: observation.wrap(EpisodeLog(make_env("single", backend, observation.needs_images)))
 
 
 #: name -> (chain factory, steps before the capture, steps after).
@@ -110,6 +111,24 @@ def _check(make, before: int, after: int) -> None:
 def test_a_restored_env_chain_goes_on_as_the_original(name):
     make, before, after = CHAINS[name]
     _check(make, before, after)
+
+
+@pytest.mark.parametrize("backend", [b for b in available_backends() if b != "mujoco"])
+def test_the_replay_repeats_the_episode_on_every_engine(backend):
+    """The other engines repeat an episode as exactly as MuJoCo (the replay relies on it)."""
+    _check(_flat(STATE_INSTRUCTION, backend), 30, 20)
+
+
+def test_a_replay_that_does_not_end_in_the_stored_state_warns():
+    original = _flat(STATE_INSTRUCTION)(False)
+    original.reset(seed=1)
+    _roll(original, np.random.default_rng(7), 5)
+    saved = capture_chain(original)
+    saved[-1][2]["state"] = saved[-1][2]["state"] + 0.01  # as if the engine had not repeated itself
+    fresh = _flat(STATE_INSTRUCTION)(False)
+    restore_chain(fresh, saved)
+    with pytest.warns(RuntimeWarning, match="did not end in the state it stored"):
+        fresh.reset()
 
 
 def test_latent_goal_env_restores_without_adding_frames():

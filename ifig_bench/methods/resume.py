@@ -23,6 +23,7 @@ each puts itself back instead of starting anything new.
 from __future__ import annotations
 
 import copy
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -71,6 +72,7 @@ class EpisodeLog(gym.Wrapper):
         super().__init__(env)
         self._start: dict | None = None
         self._actions: list[np.ndarray] = []
+        self._state: np.ndarray | None = None  # the task env's state vector now, checked after a replay
         self._pending_restore: dict | None = None
 
     def reset(self, *, seed=None, options=None):
@@ -82,18 +84,20 @@ class EpisodeLog(gym.Wrapper):
         self._start = {"layout": raw.layout.to_dict(), "instruction": raw.instruction.text,
                        "rng": raw.np_random.bit_generator.state}
         self._actions = []
+        self._state = np.array(observation["state"], copy=True)
         return observation, info
 
     def step(self, action):
         result = self.env.step(action)
         self._actions.append(np.array(action, copy=True))
+        self._state = np.array(result[0]["state"], copy=True)
         return result
 
     def resume_state(self) -> dict:
         if self._start is None:
             raise RuntimeError("EpisodeLog: no episode to store (the env was never reset through it)")
         return {"start": copy.deepcopy(self._start), "actions": [a.copy() for a in self._actions],
-                "rng": self.env.unwrapped.np_random.bit_generator.state}
+                "rng": self.env.unwrapped.np_random.bit_generator.state, "state": self._state.copy()}
 
     def restore_on_reset(self, saved: dict) -> None:
         self._pending_restore = saved
@@ -108,10 +112,15 @@ class EpisodeLog(gym.Wrapper):
             if terminated or truncated:
                 raise RuntimeError(f"replaying the checkpoint's episode ended it at step {k + 1} of "
                                    f"{len(saved['actions'])}: the engine did not repeat itself")
+        if "state" in saved and not np.array_equal(observation["state"], saved["state"]):
+            warnings.warn(f"replaying the checkpoint's episode ({len(saved['actions'])} steps) did not end in the "
+                          f"state it stored (the engine did not repeat itself): this resumed run goes on from a "
+                          f"slightly different state than an uninterrupted one would", RuntimeWarning, stacklevel=2)
         raw.np_random.bit_generator.state = saved["rng"]
         if counted:
             raw.timing.update(counted)
         self._start, self._actions = copy.deepcopy(start), [np.array(a, copy=True) for a in saved["actions"]]
+        self._state = np.array(observation["state"], copy=True)
         return observation, info
 
 
