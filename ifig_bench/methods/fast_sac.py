@@ -1,0 +1,246 @@
+"""SB3's SAC and HerReplayBuffer with less per-call overhead and the same arithmetic (issue 14).
+
+Every SAC phase of every method trains :class:`FastSAC` (with :class:`FastHerReplayBuffer` where
+it relabels goals). Both are subclasses of SB3's own classes: checkpoints are SB3's (``SAC.load``
+reads them; ``FastSAC.load`` reads SB3's), SB3's ``learn`` loop, callbacks and HER stay as they
+are. What is hand-written, and why (SB3 has no option for any of it):
+
+* :meth:`FastSAC.train` is SB3 2.9's ``SAC.train`` (same operations in the same order, so the same
+  random draws and bit-identical parameters: tests/test_fast_sac.py) without the work that does
+  not change a number:
+
+  - no ``set_training_mode`` toggles (a walk over every module, twice per update) when no module
+    of the policy behaves differently in training (no batch norm, no dropout);
+  - the critic's parameters are frozen while the actor loss goes through the critic, so its
+    backward pass skips the critic's weight gradients, which SB3 computes and then discards
+    (``critic.optimizer.zero_grad`` clears them before they are used). The gradient reaching the
+    actor is the same; for Pixel Flat this also skips the critics' CNN backward;
+  - the target update is one ``torch._foreach_mul_`` and one ``torch._foreach_add_`` over all
+    tensors (SB3's ``polyak_update`` loops over them in Python with the same two operations);
+  - Adam runs torch's ``foreach`` implementation (torch picks the per-tensor loop on CPU); on CPU
+    in torch 2.13 it gives bit-identical results (tests/test_fast_sac.py checks it on every run).
+    The fused CPU Adam is *not* identical (differences ~5e-5 after 200 steps) and is not used.
+
+* :meth:`FastSAC._sample_action` calls the actor as ``predict`` does, without ``predict``'s
+  mode toggle and per-call checks (SB3's observations here are always a VecEnv's).
+
+* :class:`FastHerReplayBuffer` keeps SB3's ``sample`` but remembers the indices of sampleable
+  transitions (``flatnonzero(ep_length > 0)``, a scan of the whole buffer on every sample in SB3)
+  until an episode ends or is overwritten, and assembles each batch in numpy before one tensor
+  conversion per field (SB3 converts the real and the relabelled halves separately and
+  concatenates). Same random draws in the same order, so the same batches.
+
+Anything outside the fast path (gSDE, batch norm, dropout, a policy without squashing, n-step
+returns) falls back to SB3's own code.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+from gymnasium import spaces
+from stable_baselines3 import SAC, HerReplayBuffer
+from stable_baselines3.common.type_aliases import DictReplayBufferSamples
+from torch import nn
+
+#: Modules whose output depends on ``train()``/``eval()``; a policy with none of them may skip the toggles.
+_MODE_SENSITIVE = (nn.modules.batchnorm._BatchNorm, nn.modules.dropout._DropoutNd,
+                   nn.modules.instancenorm._InstanceNorm)
+
+
+class FastSAC(SAC):
+    """SB3 SAC, same algorithm and numbers, less Python per update and per action (module docstring)."""
+
+    _fast: bool | None = None
+
+    def _fast_path(self) -> bool:
+        """Whether this model's configuration is the one :meth:`train` reproduces exactly."""
+        if self._fast is None:
+            modules = list(self.policy.modules())
+            self._fast = (not self.use_sde and not self.batch_norm_stats and self.policy.squash_output
+                          and isinstance(self.action_space, spaces.Box)
+                          and not any(isinstance(m, _MODE_SENSITIVE) for m in modules))
+            actor_params = {id(p) for p in self.actor.parameters()}
+            # critic parameters the actor loss need not differentiate (a shared extractor is the actor's)
+            self._critic_only = [p for p in self.critic.parameters() if id(p) not in actor_params]
+            self._critic_params = list(self.critic.parameters())
+            self._target_params = list(self.critic_target.parameters())
+        return self._fast
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_fast", "_critic_only", "_critic_params", "_target_params"]
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        self._fast = None  # parameters are new objects: recompute the lists
+
+    def set_parameters(self, *args, **kwargs) -> None:
+        super().set_parameters(*args, **kwargs)
+        self._fast = None
+
+    def _sample_action(self, learning_starts: int, action_noise=None, n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        if not self._fast_path() or self.num_timesteps < learning_starts:
+            return super()._sample_action(learning_starts, action_noise, n_envs)
+        # SB3: predict(self._last_obs) -> obs_to_tensor, actor, unscale; the observation is a VecEnv's (batched)
+        obs_tensor, _ = self.policy.obs_to_tensor(self._last_obs)
+        with th.no_grad():
+            actions = self.policy._predict(obs_tensor, deterministic=False)
+        unscaled_action = self.policy.unscale_action(actions.cpu().numpy().reshape((-1, *self.action_space.shape)))
+        # from here SB3's _sample_action verbatim
+        scaled_action = self.policy.scale_action(unscaled_action)
+        if action_noise is not None:
+            scaled_action = np.clip(scaled_action + action_noise(), -1, 1)
+        buffer_action = scaled_action
+        action = self.policy.unscale_action(scaled_action)
+        return action, buffer_action
+
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        if not self._fast_path():
+            return super().train(gradient_steps, batch_size)
+        optimizers = [self.actor.optimizer, self.critic.optimizer]
+        if self.ent_coef_optimizer is not None:
+            optimizers += [self.ent_coef_optimizer]
+        self._update_learning_rate(optimizers)
+        for optimizer in optimizers:  # bit-identical to the per-tensor loop on CPU (module docstring)
+            for group in optimizer.param_groups:
+                group["foreach"] = True
+
+        ent_coef_losses, ent_coefs = [], []
+        actor_losses, critic_losses = [], []
+        actor, critic = self.actor, self.critic
+        for gradient_step in range(gradient_steps):
+            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
+
+            actions_pi, log_prob = actor.action_log_prob(replay_data.observations)
+            log_prob = log_prob.reshape(-1, 1)
+
+            ent_coef_loss = None
+            if self.ent_coef_optimizer is not None and self.log_ent_coef is not None:
+                ent_coef = th.exp(self.log_ent_coef.detach())
+                ent_coef_loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach()).mean()
+                ent_coef_losses.append(ent_coef_loss.item())
+            else:
+                ent_coef = self.ent_coef_tensor
+            ent_coefs.append(ent_coef.item())
+
+            if ent_coef_loss is not None and self.ent_coef_optimizer is not None:
+                self.ent_coef_optimizer.zero_grad()
+                ent_coef_loss.backward()
+                self.ent_coef_optimizer.step()
+
+            with th.no_grad():
+                next_actions, next_log_prob = actor.action_log_prob(replay_data.next_observations)
+                next_q_values = th.cat(self.critic_target(replay_data.next_observations, next_actions), dim=1)
+                next_q_values, _ = th.min(next_q_values, dim=1, keepdim=True)
+                next_q_values = next_q_values - ent_coef * next_log_prob.reshape(-1, 1)
+                target_q_values = replay_data.rewards + (1 - replay_data.dones) * discounts * next_q_values
+
+            current_q_values = critic(replay_data.observations, replay_data.actions)
+            critic_loss = 0.5 * sum(F.mse_loss(current_q, target_q_values) for current_q in current_q_values)
+            critic_losses.append(critic_loss.item())
+            critic.optimizer.zero_grad()
+            critic_loss.backward()
+            critic.optimizer.step()
+
+            for p in self._critic_only:  # the actor loss's gradient w.r.t. the critic's weights is never used
+                p.requires_grad_(False)
+            try:
+                q_values_pi = th.cat(critic(replay_data.observations, actions_pi), dim=1)
+            finally:
+                for p in self._critic_only:
+                    p.requires_grad_(True)
+            min_qf_pi, _ = th.min(q_values_pi, dim=1, keepdim=True)
+            actor_loss = (ent_coef * log_prob - min_qf_pi).mean()
+            actor_losses.append(actor_loss.item())
+            actor.optimizer.zero_grad()
+            actor_loss.backward()
+            actor.optimizer.step()
+
+            if gradient_step % self.target_update_interval == 0:
+                with th.no_grad():  # SB3's polyak_update, all tensors at once
+                    th._foreach_mul_(self._target_params, 1 - self.tau)
+                    th._foreach_add_(self._target_params, self._critic_params, alpha=self.tau)
+
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/ent_coef", np.mean(ent_coefs))
+        self.logger.record("train/actor_loss", np.mean(actor_losses))
+        self.logger.record("train/critic_loss", np.mean(critic_losses))
+        if len(ent_coef_losses) > 0:
+            self.logger.record("train/ent_coef_loss", np.mean(ent_coef_losses))
+
+
+class FastHerReplayBuffer(HerReplayBuffer):
+    """SB3's HerReplayBuffer, same samples, without the whole-buffer scan per sample (module docstring)."""
+
+    _valid: np.ndarray | None = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = super().__getstate__()
+        state.pop("_valid", None)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        super().__setstate__(state)
+        self._valid = None
+
+    def add(self, obs, next_obs, action, reward, done, infos) -> None:
+        if (self.ep_length[self.pos] > 0).any():  # SB3 zeroes the episode this overwrites
+            self._valid = None
+        super().add(obs, next_obs, action, reward, done, infos)
+
+    def _compute_episode_length(self, env_idx: int) -> None:  # an episode ended (or was truncated)
+        super()._compute_episode_length(env_idx)
+        self._valid = None
+
+    def valid_indices(self) -> np.ndarray:
+        """SB3's ``np.flatnonzero(self.ep_length > 0)``, recomputed only after ``ep_length`` changed."""
+        if self._valid is None:
+            self._valid = np.flatnonzero(self.ep_length > 0)
+        return self._valid
+
+    def sample(self, batch_size: int, env=None) -> DictReplayBufferSamples:
+        valid_indices = self.valid_indices()
+        if valid_indices.size == 0:
+            raise RuntimeError(
+                "Unable to sample before the end of the first episode. We recommend choosing a value "
+                "for learning_starts that is greater than the maximum number of timesteps in the environment.")
+        # SB3's draws, in SB3's order: the transitions, then (in _sample_goals) the future goals
+        sampled_indices = np.random.choice(valid_indices, size=batch_size, replace=True)
+        batch_indices, env_indices = np.unravel_index(sampled_indices, self.ep_length.shape)
+        nb_virtual = int(self.her_ratio * batch_size)
+        # SB3 returns [real; virtual]: the first nb_virtual draws are relabelled, the rest real
+        order = np.concatenate([np.arange(nb_virtual, batch_size), np.arange(nb_virtual)])
+        batch_indices, env_indices = batch_indices[order], env_indices[order]
+        n_real = batch_size - nb_virtual
+        obs = {key: o[batch_indices, env_indices, :] for key, o in self.observations.items()}
+        next_obs = {key: o[batch_indices, env_indices, :] for key, o in self.next_observations.items()}
+        rewards = self.rewards[batch_indices, env_indices].reshape(-1, 1)
+        if nb_virtual > 0:
+            vb, ve = batch_indices[n_real:], env_indices[n_real:]
+            if self.copy_info_dict:
+                import copy
+                infos = copy.deepcopy(self.infos[vb, ve])
+            else:
+                infos = [{} for _ in range(nb_virtual)]
+            new_goals = self._sample_goals(vb, ve)
+            obs["desired_goal"][n_real:] = new_goals
+            next_obs["desired_goal"][n_real:] = new_goals
+            virtual_rewards = self.env.env_method("compute_reward", next_obs["achieved_goal"][n_real:], new_goals,
+                                                  infos, indices=[0])[0].astype(np.float32)
+            rewards = rewards.copy()
+            rewards[n_real:] = virtual_rewards.reshape(-1, 1)
+        obs = self._normalize_obs(obs, env)
+        next_obs = self._normalize_obs(next_obs, env)
+        return DictReplayBufferSamples(
+            observations={key: self.to_torch(o) for key, o in obs.items()},
+            actions=self.to_torch(self.actions[batch_indices, env_indices]),
+            next_observations={key: self.to_torch(o) for key, o in next_obs.items()},
+            dones=self.to_torch(self.dones[batch_indices, env_indices]
+                                * (1 - self.timeouts[batch_indices, env_indices])).reshape(-1, 1),
+            rewards=self.to_torch(self._normalize_reward(rewards, env)),
+        )
