@@ -33,6 +33,7 @@ from torch import nn
 
 from ifig_bench.env import STATE_BOUND
 from ifig_bench.methods.budgets import SACBudget
+from ifig_bench.methods.fast_sac import FastSAC
 from ifig_bench.methods.sac import act_deterministic, per_task, sac_counts, sac_policy, train_sac_phase, utd_schedule
 from ifig_bench.methods.state_coordinates import SCALE, normalise
 from tasks import spec
@@ -298,10 +299,11 @@ class FlatSACTrainer:
         train_freq, gradient_steps = utd_schedule(b.utd)
 
         def build() -> SAC:
-            return SAC(self.observation.sb3_policy, env, learning_rate=c.learning_rate, buffer_size=b.replay_capacity,
-                       learning_starts=b.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
-                       train_freq=train_freq, gradient_steps=gradient_steps, policy_kwargs=self.policy_kwargs(),
-                       seed=ctx.seed, device="cpu", verbose=0)
+            return FastSAC(self.observation.sb3_policy, env, learning_rate=c.learning_rate,
+                           buffer_size=b.replay_capacity, learning_starts=b.learning_starts,
+                           batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
+                           train_freq=train_freq, gradient_steps=gradient_steps,
+                           policy_kwargs=self.policy_kwargs(), seed=ctx.seed, device="cpu", verbose=0)
 
         train_sac_phase(ctx, env=env, build=build, total_steps=b.steps, checkpoint_every=b.checkpoint_every,
                         model_file=self.model_file, curve=self.curve_name,

@@ -31,11 +31,12 @@ import gymnasium as gym
 import numpy as np
 import torch
 from gymnasium import spaces
-from stable_baselines3 import SAC, HerReplayBuffer
+from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import DictReplayBuffer
 
 from ifig_bench.files import atomic_write_json, read_json
 from ifig_bench.methods.budgets import GTHierBudget
+from ifig_bench.methods.fast_sac import FastHerReplayBuffer, FastSAC
 from ifig_bench.methods.goal_choosing import (
     CONTROLLER_PATH_LENGTH,
     GOALS_PER_EPISODE,
@@ -316,9 +317,9 @@ class GTHierTrainer:
         train_freq, gradient_steps = utd_schedule(p.utd)
 
         def build() -> SAC:
-            return SAC("MultiInputPolicy", env, learning_rate=c.learning_rate, buffer_size=p.replay_capacity,
+            return FastSAC("MultiInputPolicy", env, learning_rate=c.learning_rate, buffer_size=p.replay_capacity,
                        learning_starts=p.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.controller_gamma,
-                       train_freq=train_freq, gradient_steps=gradient_steps, replay_buffer_class=HerReplayBuffer,
+                       train_freq=train_freq, gradient_steps=gradient_steps, replay_buffer_class=FastHerReplayBuffer,
                        replay_buffer_kwargs={"n_sampled_goal": c.her_goals_per_transition,
                                              "goal_selection_strategy": "future"},
                        policy_kwargs={"net_arch": list(c.controller_net)}, seed=ctx.seed, device="cpu", verbose=0)
@@ -368,7 +369,7 @@ class GTHierTrainer:
         train_freq, gradient_steps = utd_schedule(p.utd)
 
         def build() -> SAC:
-            return SAC("MlpPolicy", env, learning_rate=c.learning_rate, buffer_size=p.replay_capacity,
+            return FastSAC("MlpPolicy", env, learning_rate=c.learning_rate, buffer_size=p.replay_capacity,
                        learning_starts=p.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.high_gamma,
                        train_freq=train_freq, gradient_steps=gradient_steps,
                        policy_kwargs={"net_arch": list(c.high_net)}, seed=ctx.seed, device="cpu", verbose=0)

@@ -25,11 +25,12 @@ from pathlib import Path
 import numpy as np
 import torch
 from gymnasium import spaces
-from stable_baselines3 import SAC, HerReplayBuffer
+from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import DictReplayBuffer
 
 from ifig_bench.files import atomic_write_via
 from ifig_bench.methods.budgets import IFIGBudget
+from ifig_bench.methods.fast_sac import FastHerReplayBuffer, FastSAC
 from ifig_bench.methods.goal_choosing import (
     CONTROLLER_PATH_LENGTH,
     GOALS_PER_EPISODE,
@@ -234,18 +235,18 @@ class IFIGTrainer:
                                 path_length=c.path_length, paths_per_reset=c.goals_per_episode)
         if resume is None:
             train_freq, gradient_steps = utd_schedule(p.controller.utd)
-            model = SAC(
+            model = FastSAC(
                 "MultiInputPolicy", wrapper, learning_rate=c.learning_rate,
                 buffer_size=total + 1 if p.controller.buffer_size is None else p.controller.buffer_size,
                 learning_starts=p.controller.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
                 train_freq=train_freq, gradient_steps=gradient_steps,
-                replay_buffer_class=HerReplayBuffer,
+                replay_buffer_class=FastHerReplayBuffer,
                 replay_buffer_kwargs={"n_sampled_goal": c.her_goals_per_transition,
                                       "goal_selection_strategy": "future"},
                 policy_kwargs={"net_arch": list(c.controller_net)}, seed=ctx.seed, device="cpu", verbose=0,
             )
         else:
-            model = SAC.load(folder / "controller.zip", env=wrapper, device="cpu")
+            model = FastSAC.load(folder / "controller.zip", env=wrapper, device="cpu")
             model.load_replay_buffer(folder / "replay_buffer.pkl")
             wrapper.transitions = [tuple(t) for t in saved["transitions"].tolist()]
             wrapper.path_distances = saved["path_distances"].tolist()
@@ -336,7 +337,7 @@ class IFIGTrainer:
         train_freq, gradient_steps = utd_schedule(p.utd)
 
         def build() -> SAC:
-            return SAC(
+            return FastSAC(
                 "MlpPolicy", env, learning_rate=c.learning_rate, buffer_size=p.replay_capacity,
                 learning_starts=p.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
                 train_freq=train_freq, gradient_steps=gradient_steps,

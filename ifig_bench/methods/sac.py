@@ -42,6 +42,7 @@ from stable_baselines3.common.logger import Logger
 from stable_baselines3.sac.policies import SACPolicy
 
 from ifig_bench.files import atomic_write_via
+from ifig_bench.methods.fast_sac import FastSAC
 from ifig_bench.methods.vae import NonFiniteLoss
 
 REPLAY_FILE = "replay_buffer.pkl"
@@ -197,7 +198,7 @@ def train_sac_phase(
             atomic_write_via(path, lambda tmp: np.savez(tmp, **saved))
     else:
         _, folder, _ = resume
-        model = SAC.load(folder / model_file, env=env, device="cpu", **(load_kwargs or {}))
+        model = FastSAC.load(folder / model_file, env=env, device="cpu", **(load_kwargs or {}))
         model.load_replay_buffer(folder / REPLAY_FILE)
         if exact_resume and (folder / RNG_FILE).exists():  # older checkpoints resume with fresh draws
             with open(folder / RNG_FILE, "rb") as handle:
