@@ -123,6 +123,26 @@ def learner_table(frame: pd.DataFrame) -> pd.DataFrame:
                          for _, r in learner.iterrows()])
 
 
+#: The issue-14 targets for ours / stock SB3 (training loop, same run).
+TRAINING_TARGETS = {"gt-flat": 2.0, "gt-hier": 2.0, "ifig": 2.0, "pixel-flat": 1.5}
+
+
+def training_table(frame: pd.DataFrame) -> pd.DataFrame:
+    """Per method and phase: env steps/s of our training loop and of stock SB3 ``SAC.learn()``
+    (benchmarks/test_speed_training.py), updates per env step, and the ratio ours / stock."""
+    training = frame[frame["subject"] == "training"] if "subject" in frame else frame.iloc[:0]
+    rows = []
+    for (method, phase), group in training.groupby(["method", "phase"], sort=False):
+        rate = {impl: float((g["env_steps_per_call"] / g["mean_s"]).mean()) for impl, g in group.groupby("impl")}
+        ours, stock = rate.get("ours", float("nan")), rate.get("stock-sb3", float("nan"))
+        first = group.iloc[0]
+        rows.append({"method": method, "phase": phase,
+                     "updates per env step": first["updates_per_call"] / first["env_steps_per_call"],
+                     "ours: env steps/s": ours, "stock SB3: env steps/s": stock, "ours / stock": ours / stock,
+                     "target": TRAINING_TARGETS.get(method, float("nan"))})
+    return pd.DataFrame(rows)
+
+
 def markdown_report(path: Path) -> str:
     frame, meta = load_benchmarks(path)
     machine = meta["machine"]
@@ -130,12 +150,14 @@ def markdown_report(path: Path) -> str:
     lines = [
         f"Measured {meta.get('datetime', '?')} on {machine.get('node', '?')}: {cpu}, "
         f"{machine.get('cpu_count', '?')} cores, MUJOCO_GL={machine.get('mujoco_gl', '?')}.",
-        "",
-        engine_table(frame).to_markdown(index=False, floatfmt=".3g"),
     ]
+    engines = engine_table(frame)
+    if len(engines):
+        lines += ["", engines.to_markdown(index=False, floatfmt=".3g")]
     for title, table in (("Anchors in the same run", anchor_table(frame)),
                          ("Vector envs (AsyncVectorEnv, forkserver)", vector_table(frame)),
-                         ("Learner side", learner_table(frame))):
+                         ("Learner side", learner_table(frame)),
+                         ("Training loops, ours vs stock SB3 (same run)", training_table(frame))):
         if len(table):
             lines += ["", f"**{title}**", "", table.to_markdown(index=False, floatfmt=".3g")]
     return "\n".join(lines) + "\n"

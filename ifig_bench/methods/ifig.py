@@ -128,6 +128,28 @@ def controller_probe(model: SAC, vae: BetaVAE, env, goal_images: np.ndarray, see
     return {"initial_latent_distance": float(np.mean(initial)), "final_latent_distance": float(np.mean(final))}
 
 
+def path_logger(wrapper: LatentGoalEnv, curve, bar):
+    """The Skew-Fit phase's per-step hook (for NonFiniteGuard): advances ``bar`` and appends one
+    ``curve`` row per path ``wrapper`` finished since the last call. Also what
+    benchmarks/test_speed_training.py runs as "ours"."""
+    logged = len(wrapper.path_distances)
+
+    def log_paths(callback):
+        nonlocal logged
+        bar.update(1)
+        while logged < len(wrapper.path_distances):
+            logged += 1
+            curve.append({"env_step": callback.model.num_timesteps, "path": logged,
+                          "final_latent_distance": wrapper.path_distances[logged - 1],
+                          **sac_losses(callback.model)})
+            if logged % 20 == 0:
+                recent = wrapper.path_distances[-20:]
+                bar.set_postfix(latent_dist=f"{np.mean(recent):.2f}")
+                curve.flush()
+
+    return log_paths
+
+
 class IFIGTrainer:
     """The IFIG method for the runner: phases, the evaluation policy, pictures."""
 
@@ -252,23 +274,8 @@ class IFIGTrainer:
             wrapper.path_distances = saved["path_distances"].tolist()
         curve = ctx.curve("controller", "env_step")
         curve.truncate(model.num_timesteps if resume is not None else None)
-        logged = len(wrapper.path_distances)
         bar = ctx.progress(total, "skewfit (goal-reaching controller)", unit="step", initial=model.num_timesteps)
-
-        def log_paths(callback):
-            nonlocal logged
-            bar.update(1)
-            while logged < len(wrapper.path_distances):
-                logged += 1
-                curve.append({"env_step": callback.model.num_timesteps, "path": logged,
-                              "final_latent_distance": wrapper.path_distances[logged - 1],
-                              **sac_losses(callback.model)})
-                if logged % 20 == 0:
-                    recent = wrapper.path_distances[-20:]
-                    bar.set_postfix(latent_dist=f"{np.mean(recent):.2f}")
-                    curve.flush()
-
-        guard = NonFiniteGuard(log_paths)
+        guard = NonFiniteGuard(path_logger(wrapper, curve, bar))
         finetune_rng = np.random.default_rng([ctx.seed, 5, done_rounds])
         probe_env = ctx.make_env(include_image=True)
         probe_goals = explore[np.random.default_rng([ctx.seed, 7]).choice(len(explore), PROBE_PATHS, replace=False)]

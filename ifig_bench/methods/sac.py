@@ -158,6 +158,34 @@ def probe_actions(model: SAC, observations: Sequence) -> np.ndarray:
     return np.stack([act_deterministic(model, o) for o in observations]).astype(np.float32)
 
 
+def step_logger(episodes, losses, bar, *, loss_every: int = 50, step_key: str = "env_step",
+                episode_fields: Callable[[dict], dict] = task_episode_fields, return_scale: float = 1.0):
+    """The per-step hook of :func:`train_sac_phase` (for :class:`NonFiniteGuard`) and its state:
+    advances ``bar``, appends SAC's losses to ``losses`` every ``loss_every`` steps and one row per
+    finished episode to ``episodes``. Also what benchmarks/test_speed_training.py runs as "ours"."""
+    state = {"return": 0.0, "length": 0, "episode": len(episodes.rows)}
+
+    def log(callback) -> None:
+        bar.update(1)
+        step = callback.model.num_timesteps
+        state["return"] += float(callback.locals["rewards"][0]) / return_scale
+        state["length"] += 1
+        if step % loss_every == 0:
+            current = sac_losses(callback.model)
+            if current:
+                losses.append({step_key: step, **current})
+        if callback.locals["dones"][0]:
+            state["episode"] += 1
+            episodes.append({step_key: step, "episode": state["episode"], "episode_return": state["return"],
+                             "episode_steps": state["length"], **episode_fields(callback.locals["infos"][0]),
+                             **sac_losses(callback.model)})
+            state["return"], state["length"] = 0.0, 0
+            if state["episode"] % 10 == 0:
+                bar.set_postfix(ret=f"{np.mean([float(r['episode_return']) for r in episodes.rows[-10:]]):.1f}")
+
+    return log, state
+
+
 def train_sac_phase(
     ctx,
     *,
@@ -210,26 +238,9 @@ def train_sac_phase(
     episodes, losses = ctx.curve(curve, step_key), ctx.curve(f"{curve}_losses", step_key)
     episodes.truncate(start)
     losses.truncate(start)
-    state = {"return": 0.0, "length": 0, "episode": len(episodes.rows)}
     bar = ctx.progress(total_steps, desc, unit=unit, initial=model.num_timesteps)
-
-    def log(callback) -> None:
-        bar.update(1)
-        step = callback.model.num_timesteps
-        state["return"] += float(callback.locals["rewards"][0]) / return_scale
-        state["length"] += 1
-        if step % loss_every == 0:
-            current = sac_losses(callback.model)
-            if current:
-                losses.append({step_key: step, **current})
-        if callback.locals["dones"][0]:
-            state["episode"] += 1
-            episodes.append({step_key: step, "episode": state["episode"], "episode_return": state["return"],
-                             "episode_steps": state["length"], **episode_fields(callback.locals["infos"][0]),
-                             **sac_losses(callback.model)})
-            state["return"], state["length"] = 0.0, 0
-            if state["episode"] % 10 == 0:
-                bar.set_postfix(ret=f"{np.mean([float(r['episode_return']) for r in episodes.rows[-10:]]):.1f}")
+    log, state = step_logger(episodes, losses, bar, loss_every=loss_every, step_key=step_key,
+                             episode_fields=episode_fields, return_scale=return_scale)
 
     def write(folder: Path) -> None:
         model.save(folder / model_file)
