@@ -43,12 +43,33 @@ import torch as th
 import torch.nn.functional as F
 from gymnasium import spaces
 from stable_baselines3 import SAC, HerReplayBuffer
+from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from torch import nn
+from torch.distributions import Distribution
 
 #: Modules whose output depends on ``train()``/``eval()``; a policy with none of them may skip the toggles.
 _MODE_SENSITIVE = (nn.modules.batchnorm._BatchNorm, nn.modules.dropout._DropoutNd,
                    nn.modules.instancenorm._InstanceNorm)
+
+
+class _NoArgumentChecks:
+    """torch.distributions' argument validation off inside the block (SB3 builds a Normal per
+    actor call and torch checks its parameters and every log_prob input against their
+    constraints); the numbers are the same, a non-finite value then reaches the losses, where
+    sac.NonFiniteGuard stops the phase, instead of a ValueError from the check."""
+
+    def __enter__(self):
+        self.previous = Distribution._validate_args
+        Distribution.set_default_validate_args(False)
+
+    def __exit__(self, *exc):
+        Distribution.set_default_validate_args(self.previous)
+        return False
+
+
+def _keep_mode(self, mode: bool) -> None:
+    """A policy's set_training_mode where no module depends on the mode (FastSAC._fast_path)."""
 
 
 class FastSAC(SAC):
@@ -68,10 +89,25 @@ class FastSAC(SAC):
             self._critic_only = [p for p in self.critic.parameters() if id(p) not in actor_params]
             self._critic_params = list(self.critic.parameters())
             self._target_params = list(self.critic_target.parameters())
+            space = self.observation_space
+            self._plain_dict = isinstance(space, spaces.Dict) and not any(
+                is_image_space(sub) for sub in space.spaces.values())
+            if self._fast:  # SB3's collect_rollouts toggles the mode once per call; it changes nothing here
+                self.policy.set_training_mode = _keep_mode.__get__(self.policy)
         return self._fast
 
+    def _obs_tensor(self, observation):
+        """``policy.obs_to_tensor`` for a VecEnv's observation; for a dict without images the same
+        tensors without its deep copy of the dict."""
+        if not self._plain_dict:
+            return self.policy.obs_to_tensor(observation)[0]
+        spaces_ = self.observation_space.spaces
+        return {key: th.as_tensor(np.array(obs).reshape((-1, *spaces_[key].shape)), device=self.device)
+                for key, obs in observation.items()}
+
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_fast", "_critic_only", "_critic_params", "_target_params"]
+        return [*super()._excluded_save_params(), "_fast", "_critic_only", "_critic_params", "_target_params",
+                "_plain_dict"]
 
     def _setup_model(self) -> None:
         super()._setup_model()
@@ -85,8 +121,8 @@ class FastSAC(SAC):
         if not self._fast_path() or self.num_timesteps < learning_starts:
             return super()._sample_action(learning_starts, action_noise, n_envs)
         # SB3: predict(self._last_obs) -> obs_to_tensor, actor, unscale; the observation is a VecEnv's (batched)
-        obs_tensor, _ = self.policy.obs_to_tensor(self._last_obs)
-        with th.no_grad():
+        obs_tensor = self._obs_tensor(self._last_obs)
+        with th.no_grad(), _NoArgumentChecks():
             actions = self.policy._predict(obs_tensor, deterministic=False)
         unscaled_action = self.policy.unscale_action(actions.cpu().numpy().reshape((-1, *self.action_space.shape)))
         # from here SB3's _sample_action verbatim
@@ -100,6 +136,10 @@ class FastSAC(SAC):
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         if not self._fast_path():
             return super().train(gradient_steps, batch_size)
+        with _NoArgumentChecks():
+            self._train(gradient_steps, batch_size)
+
+    def _train(self, gradient_steps: int, batch_size: int) -> None:
         optimizers = [self.actor.optimizer, self.critic.optimizer]
         if self.ent_coef_optimizer is not None:
             optimizers += [self.ent_coef_optimizer]
@@ -236,11 +276,13 @@ class FastHerReplayBuffer(HerReplayBuffer):
             rewards[n_real:] = virtual_rewards.reshape(-1, 1)
         obs = self._normalize_obs(obs, env)
         next_obs = self._normalize_obs(next_obs, env)
+        # every array here is a fresh one (fancy indexing, products): wrap it instead of copying it again
+        tensor = th.from_numpy if self.device.type == "cpu" else self.to_torch
         return DictReplayBufferSamples(
-            observations={key: self.to_torch(o) for key, o in obs.items()},
-            actions=self.to_torch(self.actions[batch_indices, env_indices]),
-            next_observations={key: self.to_torch(o) for key, o in next_obs.items()},
-            dones=self.to_torch(self.dones[batch_indices, env_indices]
-                                * (1 - self.timeouts[batch_indices, env_indices])).reshape(-1, 1),
-            rewards=self.to_torch(self._normalize_reward(rewards, env)),
+            observations={key: tensor(o) for key, o in obs.items()},
+            actions=tensor(self.actions[batch_indices, env_indices]),
+            next_observations={key: tensor(o) for key, o in next_obs.items()},
+            dones=tensor(self.dones[batch_indices, env_indices]
+                         * (1 - self.timeouts[batch_indices, env_indices])).reshape(-1, 1),
+            rewards=tensor(np.ascontiguousarray(self._normalize_reward(rewards, env))),
         )
