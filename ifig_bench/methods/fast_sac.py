@@ -30,8 +30,13 @@ are. What is hand-written, and why (SB3 has no option for any of it):
   conversion per field (SB3 converts the real and the relabelled halves separately and
   concatenates). Same random draws in the same order, so the same batches.
 
-Anything outside the fast path (gSDE, batch norm, dropout, a policy without squashing, n-step
-returns) falls back to SB3's own code.
+* SB3 builds a ``torch.distributions.Normal`` per actor call, and torch validates its parameters
+  and every ``log_prob`` input; FastSAC turns that validation off around its actor calls (same
+  numbers; a non-finite value then reaches the losses, where sac.NonFiniteGuard stops the phase,
+  instead of raising a ValueError in the check).
+
+Anything outside the fast path (gSDE, batch norm, dropout, instance norm, a policy without
+squashing) falls back to SB3's own code.
 """
 
 from __future__ import annotations
