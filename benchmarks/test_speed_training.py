@@ -30,9 +30,9 @@ from ifig_bench.methods.sac import NonFiniteGuard, step_logger, utd_schedule
 TASK = "single"
 STEPS = int(os.environ.get("IFIG_BENCH_TRAINING_STEPS", "8"))
 ROUNDS = int(os.environ.get("IFIG_BENCH_TRAINING_ROUNDS", "1"))
-#: Env steps before the timed calls (random actions, then updates): past learning_starts and two
-#: 25-step goal paths, so HER can sample.
-WARM_UP = 64
+#: Env steps before the timed calls: LEARNING_STARTS random ones (past the first 25-step goal
+#: path, so HER can sample), then updates.
+WARM_UP, LEARNING_STARTS = 40, 30
 QUICK = PRESETS["quick"]
 
 
@@ -62,10 +62,10 @@ def _sac(impl: str, policy: str, env, *, utd: float, her: bool, config, gamma: f
         extra = {"replay_buffer_class": FastHerReplayBuffer if impl == "ours" else HerReplayBuffer,
                  "replay_buffer_kwargs": {"n_sampled_goal": config.her_goals_per_transition,
                                           "goal_selection_strategy": "future"}}
-    return cls(policy, env, learning_rate=config.learning_rate, buffer_size=buffer_size, learning_starts=WARM_UP // 2,
-               batch_size=config.batch_size, tau=config.tau, gamma=gamma, train_freq=train_freq,
-               gradient_steps=gradient_steps, policy_kwargs=policy_kwargs or {"net_arch": list(net)}, seed=0,
-               device="cpu", verbose=0, **extra)
+    return cls(policy, env, learning_rate=config.learning_rate, buffer_size=buffer_size,
+               learning_starts=LEARNING_STARTS, batch_size=config.batch_size, tau=config.tau, gamma=gamma,
+               train_freq=train_freq, gradient_steps=gradient_steps,
+               policy_kwargs=policy_kwargs or {"net_arch": list(net)}, seed=0, device="cpu", verbose=0, **extra)
 
 
 def _gt_flat(impl, tmp_path):
