@@ -143,6 +143,8 @@ def test_fast_sac_saves_and_loads_as_sb3(tmp_path):
         for p, q in zip(fast.policy.parameters(), loaded.policy.parameters()):
             assert torch.equal(p, q)
         loaded.learn(20, reset_num_timesteps=False)  # trains on after loading
+    restored = pickle.loads(pickle.dumps(fast.policy))  # the policy pickles as it is
+    assert all(torch.equal(p, q) for p, q in zip(fast.policy.parameters(), restored.parameters()))
     stock = SAC("MlpPolicy", PointEnv(), buffer_size=100, learning_starts=10, policy_kwargs={"net_arch": [8]}, seed=0,
                 device="cpu")
     stock.save(tmp_path / "stock.zip")

@@ -73,8 +73,9 @@ class _NoArgumentChecks:
         return False
 
 
-def _keep_mode(self, mode: bool) -> None:
-    """A policy's set_training_mode where no module depends on the mode (FastSAC._fast_path)."""
+def set_training_mode(self, mode: bool) -> None:
+    """A policy's set_training_mode where no module depends on the mode (FastSAC._fast_path). Named
+    as the method it stands in for, so a pickled policy unpickles (to SB3's own method)."""
 
 
 class FastSAC(SAC):
@@ -98,7 +99,7 @@ class FastSAC(SAC):
             self._plain_dict = isinstance(space, spaces.Dict) and not any(
                 is_image_space(sub) for sub in space.spaces.values())
             if self._fast:  # SB3's collect_rollouts toggles the mode once per call; it changes nothing here
-                self.policy.set_training_mode = _keep_mode.__get__(self.policy)
+                self.policy.set_training_mode = set_training_mode.__get__(self.policy)
         return self._fast
 
     def _obs_tensor(self, observation):
