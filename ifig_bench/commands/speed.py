@@ -12,7 +12,8 @@ def register(subparsers) -> None:
         help="turn a pytest-benchmark JSON file from benchmarks/ into markdown tables",
         description="Make the file with `pytest benchmarks/ --benchmark-only --benchmark-json BENCH.json`, then "
         "summarise it: per engine steps/s with and without images, ms per frame, simulated seconds per wall "
-        "second, and the ratios to the raw engine and the stock env measured in the same run.",
+        "second, and the ratios to the raw engine and the stock env measured in the same run; per method "
+        "(benchmarks/test_speed_training.py) env steps/s of our training loop and of stock SB3 and their ratio.",
     )
     parser.add_argument("--json", type=path_argument, required=True, metavar="BENCH.json",
                         help="pytest-benchmark JSON file")
