@@ -25,11 +25,12 @@ from pathlib import Path
 import numpy as np
 import torch
 from gymnasium import spaces
-from stable_baselines3 import SAC, HerReplayBuffer
+from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import DictReplayBuffer
 
 from ifig_bench.files import atomic_write_via
 from ifig_bench.methods.budgets import IFIGBudget
+from ifig_bench.methods.fast_sac import FastHerReplayBuffer, FastSAC
 from ifig_bench.methods.goal_choosing import (
     CONTROLLER_PATH_LENGTH,
     GOALS_PER_EPISODE,
@@ -131,6 +132,28 @@ def controller_probe(model: SAC, vae: BetaVAE, env, goal_images: np.ndarray, see
                 break
         final.append(float(np.linalg.norm(z - goal)))
     return {"initial_latent_distance": float(np.mean(initial)), "final_latent_distance": float(np.mean(final))}
+
+
+def path_logger(wrapper: LatentGoalEnv, curve, bar):
+    """The Skew-Fit phase's per-step hook (for NonFiniteGuard): advances ``bar`` and appends one
+    ``curve`` row per path ``wrapper`` finished since the last call. Also what
+    benchmarks/test_speed_training.py runs as "ours"."""
+    logged = len(wrapper.path_distances)
+
+    def log_paths(callback):
+        nonlocal logged
+        bar.update(1)
+        while logged < len(wrapper.path_distances):
+            logged += 1
+            curve.append({"env_step": callback.model.num_timesteps, "path": logged,
+                          "final_latent_distance": wrapper.path_distances[logged - 1],
+                          **sac_losses(callback.model)})
+            if logged % 20 == 0:
+                recent = wrapper.path_distances[-20:]
+                bar.set_postfix(latent_dist=f"{np.mean(recent):.2f}")
+                curve.flush()
+
+    return log_paths
 
 
 class IFIGTrainer:
@@ -245,41 +268,26 @@ class IFIGTrainer:
                                 path_length=c.path_length, paths_per_reset=c.goals_per_episode)
         if resume is None:
             train_freq, gradient_steps = utd_schedule(p.controller.utd)
-            model = SAC(
+            model = FastSAC(
                 "MultiInputPolicy", wrapper, learning_rate=c.learning_rate,
                 buffer_size=total + 1 if p.controller.buffer_size is None else p.controller.buffer_size,
                 learning_starts=p.controller.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
                 train_freq=train_freq, gradient_steps=gradient_steps,
-                replay_buffer_class=HerReplayBuffer,
+                replay_buffer_class=FastHerReplayBuffer,
                 replay_buffer_kwargs={"n_sampled_goal": c.her_goals_per_transition,
                                       "goal_selection_strategy": "future"},
                 policy_kwargs={"net_arch": list(c.controller_net)}, seed=ctx.seed, device="cpu", verbose=0,
             )
         else:
-            model = SAC.load(folder / "controller.zip", env=wrapper, device="cpu")
+            model = FastSAC.load(folder / "controller.zip", env=wrapper, device="cpu")
             # with the env's state, the HER trajectory under way goes on; without, it is cut
             model.load_replay_buffer(folder / "replay_buffer.pkl", truncate_last_traj=restored is None)
             wrapper.transitions = [tuple(t) for t in saved["transitions"].tolist()]
             wrapper.path_distances = saved["path_distances"].tolist()
         curve = ctx.curve("controller", "env_step")
         curve.truncate(model.num_timesteps if resume is not None else None)
-        logged = len(wrapper.path_distances)
         bar = ctx.progress(total, "skewfit (goal-reaching controller)", unit="step", initial=model.num_timesteps)
-
-        def log_paths(callback):
-            nonlocal logged
-            bar.update(1)
-            while logged < len(wrapper.path_distances):
-                logged += 1
-                curve.append({"env_step": callback.model.num_timesteps, "path": logged,
-                              "final_latent_distance": wrapper.path_distances[logged - 1],
-                              **sac_losses(callback.model)})
-                if logged % 20 == 0:
-                    recent = wrapper.path_distances[-20:]
-                    bar.set_postfix(latent_dist=f"{np.mean(recent):.2f}")
-                    curve.flush()
-
-        guard = NonFiniteGuard(log_paths)
+        guard = NonFiniteGuard(path_logger(wrapper, curve, bar))
         finetune_rng = np.random.default_rng([ctx.seed, 5, done_rounds])
         probe_env = ctx.make_env(include_image=True)
         probe_goals = explore[np.random.default_rng([ctx.seed, 7]).choice(len(explore), PROBE_PATHS, replace=False)]
@@ -356,7 +364,7 @@ class IFIGTrainer:
         train_freq, gradient_steps = utd_schedule(p.utd)
 
         def build() -> SAC:
-            return SAC(
+            return FastSAC(
                 "MlpPolicy", env, learning_rate=c.learning_rate, buffer_size=p.replay_capacity,
                 learning_starts=p.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
                 train_freq=train_freq, gradient_steps=gradient_steps,
