@@ -1,0 +1,80 @@
+"""GT Flat (the paper's observation, the frozen configuration) trained past `quick`'s 50k steps,
+scored on validation episodes after every quarter: what budget would it need? MuJoCo, reset seeds
+500000+ (never the fixed evaluation set), TASK_SPEC-protocol tuning (docs/methods.md).
+
+    python docs/results/tuning/gt_flat_long.py TASK STEPS SEED [METHOD]
+
+METHOD: gt-flat (default) or gt-flat-goal. Writes docs/results/tuning/<method>_<task>_<steps>_s<seed>.json
+after every checkpoint (a killed run keeps what it had finished).
+"""
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from gymnasium.wrappers import TransformReward
+
+from ifig_bench.evaluation import family_scores
+from ifig_bench.experiment.runner import make_env
+from ifig_bench.methods.fast_sac import FastSAC
+from ifig_bench.methods.flat_sac import (
+    GTFlatConfig,
+    StateInstructionGoalObservation,
+    StateInstructionObservation,
+    state_instruction,
+    state_instruction_goal,
+)
+from ifig_bench.methods.sac import act_deterministic
+
+VALIDATION_SEED, VALIDATION_EPISODES = 500_000, 60
+LEARNING_STARTS = 5_000  # quick's
+
+
+def validate(task, model, select):
+    env, episodes = make_env(task, "mujoco", False), []
+    for k in range(VALIDATION_EPISODES):
+        obs, info = env.reset(seed=VALIDATION_SEED + k)
+        for _ in range(250):
+            obs, _, terminated, truncated, info = env.step(act_deterministic(model, select(obs, info)))
+            if terminated or truncated:
+                break
+        episodes.append((info["instruction"], info["error_cm"], info["success"]))
+    env.close()
+    return {"error_cm": round(float(np.mean([e for _, e, _ in episodes])), 2),
+            "success": round(100 * float(np.mean([s for *_, s in episodes])), 1),
+            "per_family": {k: [round(v["error_cm"], 2), round(v["success_rate"], 1), v["episodes"]]
+                           for k, v in family_scores(task, episodes).items()}}
+
+
+def main():
+    task, steps, seed = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+    method = sys.argv[4] if len(sys.argv) > 4 else "gt-flat"
+    wrap, select = {"gt-flat": (StateInstructionObservation, state_instruction),
+                    "gt-flat-goal": (StateInstructionGoalObservation, state_instruction_goal)}[method]
+    torch.set_num_threads(1)
+    torch.manual_seed(seed)
+    c = GTFlatConfig()
+    env = TransformReward(wrap(make_env(task, "mujoco", False)), lambda r: c.reward_scale * r)
+    env.reset(seed=seed)
+    model = FastSAC("MlpPolicy", env, learning_rate=c.learning_rate, buffer_size=steps, learning_starts=LEARNING_STARTS,
+                    batch_size=c.batch_size, tau=c.tau, gamma=c.gamma, train_freq=1, gradient_steps=1,
+                    policy_kwargs=c.policy_kwargs(), seed=seed, device="cpu", verbose=0)
+    path = Path(__file__).parent / f"{method.replace('-', '_')}_{task}_{steps}_s{seed}.json"
+    out = {"method": method, "task": task, "steps": steps, "seed": seed, "config": c.to_dict(),
+           "learning_starts": LEARNING_STARTS,
+           "validation": f"reset seeds {VALIDATION_SEED}+, {VALIDATION_EPISODES} episodes",
+           "checkpoints": []}
+    start = time.time()
+    while model.num_timesteps < steps:
+        model.learn(steps // 4, reset_num_timesteps=False)
+        row = {"env_steps": model.num_timesteps, "wall_s": round(time.time() - start), **validate(task, model, select)}
+        out["checkpoints"].append(row)
+        path.write_text(json.dumps(out, indent=1))
+        print(json.dumps(row), flush=True)
+
+
+if __name__ == "__main__":
+    main()
