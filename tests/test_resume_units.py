@@ -30,8 +30,8 @@ def _state_goal(image: bool):
     return StateGoalEnv(EpisodeLog(make_env("single", "mujoco", image)), seed=3)
 
 
-def _goal_choosing(image: bool):
-    trainer = GTHierTrainer(GTHierConfig())
+def _goal_choosing(image: bool, context: str = "none"):
+    trainer = GTHierTrainer(GTHierConfig(high_context=context))
     return trainer.goal_choosing_env(EpisodeLog(make_env("single", "mujoco", False)), _toward)
 
 
@@ -56,6 +56,8 @@ CHAINS = {
     "pixel-flat": (_flat(IMAGE_INSTRUCTION), 30, 20),
     "gt-hier controller (StateGoalEnv)": (_state_goal, 37, 230),
     "goal choosing (GoalChoosingEnv)": (_goal_choosing, 4, 8),
+    "goal choosing, start context": (lambda image: _goal_choosing(image, "start"), 4, 8),
+    "goal choosing, goal context": (lambda image: _goal_choosing(image, "goal"), 4, 8),
 }
 
 

@@ -36,7 +36,7 @@ from ifig_bench.methods.budgets import SACBudget
 from ifig_bench.methods.fast_sac import FastSAC
 from ifig_bench.methods.resume import EpisodeLog
 from ifig_bench.methods.sac import act_deterministic, per_task, sac_counts, sac_policy, train_sac_phase, utd_schedule
-from ifig_bench.methods.state_coordinates import SCALE, normalise
+from ifig_bench.methods.state_coordinates import SCALE, goal_offsets, normalise
 from tasks import spec
 from tasks.instructions import encoding_dim
 
@@ -75,22 +75,13 @@ class StateInstructionObservation(gym.ObservationWrapper):
 
 
 # -- GT Flat + goal's observation (a variant, not the paper's baseline) ------------------------
-#: The objects whose goal offsets the variant sees, in the state's order. The third slot is the
-#: green puck in the multi task; in the single task it is the landmark, never scored, so zero.
-GOAL_OBJECTS = ("hand", "blue", "green")
-
-
 def state_instruction_goal(observation, info) -> np.ndarray:
     """[normalised state (6); L(l); goal - position of hand, A, B (6, normalised; zero for an object
     that is not scored: the hand under a puck instruction, the landmark)]. The goals are the
-    instruction's meaning (info["goals"], tasks.goals): what the paper's flat agent must infer."""
-    state = np.asarray(observation["state"], np.float64).reshape(3, 2)
-    goals = info["goals"]
-    offsets = np.zeros((3, 2))
-    for k, name in enumerate(GOAL_OBJECTS):
-        if name in goals:
-            offsets[k] = (np.asarray(goals[name], np.float64) - state[k]) / SCALE
-    return np.concatenate([state_instruction(observation), offsets.reshape(-1).astype(np.float32)]).astype(np.float32)
+    instruction's meaning (info["goals"], tasks.goals): what the paper's flat agent must infer
+    (state_coordinates.goal_offsets)."""
+    return np.concatenate([state_instruction(observation),
+                           goal_offsets(observation["state"], info["goals"])]).astype(np.float32)
 
 
 def state_instruction_goal_space(task: str) -> spaces.Box:

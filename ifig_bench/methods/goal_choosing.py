@@ -1,7 +1,8 @@
 """The two-level structure IFIG and GT Hierarchical share: a high level chooses a goal every 25
 steps, a frozen goal-reaching controller acts toward it.
 
-* :class:`GoalChoosingEnv` (the high level's MDP): observation ``[encode(o_t); L(l)]``, action a
+* :class:`GoalChoosingEnv` (the high level's MDP): observation ``[encode(o_t); L(l)]`` (plus an
+  optional ``context``, below), action a
   goal in a box; one step runs the frozen controller for 25 env steps toward the goal and
   returns the sum of the task rewards; 10 goals per episode. ``encode`` is the hook that makes
   the two methods: IFIG's VAE (z = encoder mean of the image; goals are latents), or GT
@@ -9,6 +10,9 @@ steps, a frozen goal-reaching controller acts toward it.
 * How an action becomes a goal is the second hook: :class:`AbsoluteGoals` (the action is the goal,
   in a box: IFIG's latent goals) or :class:`RelativeGoals` (the goal is the current code of the
   movable entities plus a bounded step, so the zero action means "stay where you are": GT Hier).
+* ``context(code, info, start)``: what a variant's high level sees besides ``[encode(o_t); L(l)]``
+  (``start`` is the episode's first code), appended to its observation; None for the paper's
+  methods. GT Hier's variants use it (ifig_bench/methods/gt_hier.py: ``HIGH_CONTEXTS``).
 * :class:`GoalReachingController`: a trained SB3 goal-conditioned SAC, (code, goal) -> action.
 * :class:`HierarchicalPolicy`: both levels on the raw env, for evaluation.
 
@@ -71,20 +75,31 @@ class GoalChoosingEnv(ResumableWrapper, gym.Wrapper):
     space. ``info`` of a step adds the goal and the achieved code's distance to it
     (``achieved(code)``: the part of the code the goal names; all of it by default).
 
+    ``context(code, info, start)`` (optional): appended to the observation after L(l), computed at
+    reset and after every step (``start``: the episode's first code).
+
     Resumable mid-episode (ifig_bench/methods/resume.py): a checkpoint stores the current code,
-    instruction, goal count and last info; the env below replays the task episode.
+    instruction, goal count and last info (and with a context, the start code and the context);
+    the env below replays the task episode.
     """
 
     resume_fields = ("_code", "_instruction", "_goals", "last_info")
+    context_resume_fields = ("_start", "_context")
 
     def __init__(self, env: gym.Env, encode: Callable[[dict], np.ndarray],
                  controller: Callable[[np.ndarray, np.ndarray], np.ndarray], goals,
                  observation_space: spaces.Box, *, goal_steps: int = CONTROLLER_PATH_LENGTH,
                  goals_per_episode: int = GOALS_PER_EPISODE,
-                 achieved: Callable[[np.ndarray], np.ndarray] | None = None):
+                 achieved: Callable[[np.ndarray], np.ndarray] | None = None,
+                 context: Callable[[np.ndarray, dict, np.ndarray], np.ndarray] | None = None):
         super().__init__(env)
         self.encode, self.controller, self.goals = encode, controller, goals
         self.achieved = achieved or (lambda code: code)
+        self.context = context
+        if context is not None:  # only then: checkpoints of the paper's methods keep their fields
+            self.resume_fields = type(self).resume_fields + self.context_resume_fields
+        self._start = None
+        self._context = np.zeros(0, np.float32)
         self.observation_space = observation_space
         self.action_space = goals.action_space
         self.goal_steps, self.goals_per_episode = goal_steps, goals_per_episode
@@ -93,7 +108,11 @@ class GoalChoosingEnv(ResumableWrapper, gym.Wrapper):
         self.last_info: dict = {}
 
     def _obs(self) -> np.ndarray:
-        return np.concatenate([self._code, self._instruction]).astype(np.float32)
+        return np.concatenate([self._code, self._instruction, self._context]).astype(np.float32)
+
+    def _update_context(self, info) -> None:
+        if self.context is not None:
+            self._context = np.asarray(self.context(self._code, info, self._start), np.float32)
 
     def reset(self, *, seed=None, options=None):
         if self.restoring():  # a checkpoint's episode, where it stood
@@ -102,9 +121,11 @@ class GoalChoosingEnv(ResumableWrapper, gym.Wrapper):
             return self._obs(), self.last_info
         obs, info = self.env.reset(seed=seed, options=options)
         self._code = self.encode(obs)
+        self._start = self._code.copy()
         self._instruction = np.asarray(obs["instruction"], np.float32)
         self._goals = 0
         self.last_info = info
+        self._update_context(info)
         return self._obs(), info
 
     def step(self, action):
@@ -119,6 +140,7 @@ class GoalChoosingEnv(ResumableWrapper, gym.Wrapper):
         self._goals += 1
         truncated = bool(truncated or (not terminated and self._goals >= self.goals_per_episode))
         self.last_info = info
+        self._update_context(info)
         distance = float(np.linalg.norm(np.asarray(self.achieved(self._code), np.float32) - goal))
         return self._obs(), total, bool(terminated), truncated, {**info, "goal": goal, "goal_distance": distance}
 
@@ -141,24 +163,30 @@ class GoalReachingController:
 
 class HierarchicalPolicy:
     """Both levels on the raw env: every ``goal_steps`` steps the high level chooses an action from
-    ``[encode(o_t); L(l)]``, ``goal_map`` makes it a goal (as in :class:`GoalChoosingEnv`), and the
-    controller acts toward it. ``goals`` keeps the episode's goals (IFIG pictures them)."""
+    ``[encode(o_t); L(l)]`` (plus ``context(code, info, start)`` if given, as in
+    :class:`GoalChoosingEnv`), ``goal_map`` makes it a goal, and the controller acts toward it.
+    ``goals`` keeps the episode's goals (IFIG pictures them)."""
 
     def __init__(self, encode: Callable[[dict], np.ndarray], controller: GoalReachingController, high_level,
-                 goal_map, goal_steps: int):
+                 goal_map, goal_steps: int,
+                 context: Callable[[np.ndarray, dict, np.ndarray], np.ndarray] | None = None):
         self.encode, self.controller, self.high_level = encode, controller, high_level
-        self.goal_map, self.goal_steps = goal_map, goal_steps
+        self.goal_map, self.goal_steps, self.context = goal_map, goal_steps, context
         self.goals: list[np.ndarray] = []
         self._t = 0
-        self._goal = None
+        self._goal = self._start = None
 
     def reset(self, observation, info) -> None:
         self.goals, self._t = [], 0
+        self._start = self.encode(observation) if self.context is not None else None
 
     def act(self, observation, info) -> np.ndarray:
         code = self.encode(observation)
         if self._t % self.goal_steps == 0:
-            high_obs = np.concatenate([code, np.asarray(observation["instruction"], np.float32)]).astype(np.float32)
+            parts = [code, np.asarray(observation["instruction"], np.float32)]
+            if self.context is not None:
+                parts.append(np.asarray(self.context(code, info, self._start), np.float32))
+            high_obs = np.concatenate(parts).astype(np.float32)
             self._goal = self.goal_map(code, act_deterministic(self.high_level, high_obs))
             self.goals.append(self._goal.copy())
         self._t += 1

@@ -47,7 +47,15 @@ from ifig_bench.methods.goal_choosing import (
 )
 from ifig_bench.methods.resume import EpisodeLog, ResumableWrapper
 from ifig_bench.methods.sac import per_task, sac_counts, sac_policy, train_sac_phase, utd_schedule
-from ifig_bench.methods.state_coordinates import SCALE, movable_box, movable_indices, movable_objects, normalise
+from ifig_bench.methods.state_coordinates import (
+    SCALE,
+    denormalise,
+    goal_offsets,
+    movable_box,
+    movable_indices,
+    movable_objects,
+    normalise,
+)
 from tasks import spec
 from tasks.instructions import encoding_dim
 from tasks.layout import Layout, sample_layout
@@ -218,11 +226,28 @@ def ground_truth(observation) -> np.ndarray:
     return normalise(observation["state"])
 
 
-def high_level_observation_space(task: str) -> spaces.Box:
-    """[normalised state (6); L(l)]."""
-    n = encoding_dim(task)
-    low = np.concatenate([np.full(STATE_DIM, -np.inf), np.zeros(n)]).astype(np.float32)
-    high = np.concatenate([np.full(STATE_DIM, np.inf), np.ones(n)]).astype(np.float32)
+def start_context(code, info, start) -> np.ndarray:
+    """The episode's start state (normalised): what a SELF instruction's goal is measured from."""
+    return np.asarray(start, np.float32)
+
+
+def goal_context(code, info, start) -> np.ndarray:
+    """GT Flat + goal's goal offsets at the current state (state_coordinates.goal_offsets)."""
+    return goal_offsets(denormalise(code), info["goals"])
+
+
+#: What a GT Hier high level sees besides the paper's [state; L(l)] (GoalChoosingEnv's ``context``):
+#: nothing (the paper's GT Hier), the episode's start state, or the goal offsets. Each non-paper
+#: choice is a variant with its own method record (ifig_bench/methods/__init__.py).
+HIGH_CONTEXTS = {"none": None, "start": start_context, "goal": goal_context}
+_CONTEXT_DIM = {"none": 0, "start": STATE_DIM, "goal": 6}
+
+
+def high_level_observation_space(task: str, context: str = "none") -> spaces.Box:
+    """[normalised state (6); L(l)], then the context's entries (unbounded)."""
+    n, extra = encoding_dim(task), _CONTEXT_DIM[context]
+    low = np.concatenate([np.full(STATE_DIM, -np.inf), np.zeros(n), np.full(extra, -np.inf)]).astype(np.float32)
+    high = np.concatenate([np.full(STATE_DIM, np.inf), np.ones(n), np.full(extra, np.inf)]).astype(np.float32)
     return spaces.Box(low, high, dtype=np.float32)
 
 
@@ -259,9 +284,18 @@ class GTHierConfig:
     path_length: int = CONTROLLER_PATH_LENGTH
     #: TASK_SPEC: 10 goals per episode.
     goals_per_episode: int = GOALS_PER_EPISODE
+    #: What the high level sees besides [state; L(l)] (:data:`HIGH_CONTEXTS`): "none" is the paper's.
+    high_context: str = "none"
+
+    def __post_init__(self):
+        if self.high_context not in HIGH_CONTEXTS:
+            raise ValueError(f"high_context {self.high_context!r} is not one of {', '.join(map(repr, HIGH_CONTEXTS))}")
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        out = asdict(self)
+        if out["high_context"] == "none":  # the paper's: left out, so GT Hier's fingerprint is the one of
+            del out["high_context"]        # the runs made before the field existed (same configuration)
+        return out
 
 
 class GTHierTrainer:
@@ -287,7 +321,8 @@ class GTHierTrainer:
                                              "achieved_goal": goal, "desired_goal": goal}),
                                 spaces.Box(-1.0, 1.0, (spec.ACTION_DIM,), np.float32),
                                 {"net_arch": list(self.config.controller_net)}, multi_input=True)
-        high_level = sac_policy(high_level_observation_space(task), self.goal_map(task).action_space,
+        high_level = sac_policy(high_level_observation_space(task, self.config.high_context),
+                                self.goal_map(task).action_space,
                                 {"net_arch": list(self.config.high_net)})
         out = {"controller": sac_counts(controller), "high_level": sac_counts(high_level)}
         out["trained_total"] = out["controller"]["trained_total"] + out["high_level"]["trained_total"]
@@ -369,9 +404,10 @@ class GTHierTrainer:
         movable objects' positions (:meth:`goal_map`)."""
         task = env.unwrapped.task
         goal_map = self.goal_map(task)
-        return GoalChoosingEnv(env, ground_truth, controller, goal_map, high_level_observation_space(task),
+        context = self.config.high_context
+        return GoalChoosingEnv(env, ground_truth, controller, goal_map, high_level_observation_space(task, context),
                                goal_steps=self.config.path_length, goals_per_episode=self.config.goals_per_episode,
-                               achieved=self.achieved(task))
+                               achieved=self.achieved(task), context=HIGH_CONTEXTS[context])
 
     def _phase_high(self, ctx) -> None:
         c, p = self.config, ctx.budget.high
@@ -395,4 +431,4 @@ class GTHierTrainer:
     def make_policy(self, ctx) -> HierarchicalPolicy:
         high = SAC.load(ctx.output("high") / self.high_file, device="cpu", custom_objects={"buffer_size": 1})
         return HierarchicalPolicy(ground_truth, self.load_controller(ctx), high, self.goal_map(ctx.task),
-                                  self.config.path_length)
+                                  self.config.path_length, context=HIGH_CONTEXTS[self.config.high_context])

@@ -59,3 +59,21 @@ def movable_box(task: str) -> tuple[np.ndarray, np.ndarray]:
     low = np.array([[b.x_min, b.y_min] for b in boxes], np.float64).reshape(-1)
     high = np.array([[b.x_max, b.y_max] for b in boxes], np.float64).reshape(-1)
     return low, high
+
+
+#: The objects whose goal offsets :func:`goal_offsets` gives, in the state's order. The third slot
+#: is the green puck in the multi task; in the single task it is the landmark, never scored, so zero.
+GOAL_OBJECTS = ("hand", "blue", "green")
+
+
+def goal_offsets(state, goals: dict) -> np.ndarray:
+    """goal - position of hand, A, B (6, normalised units, float32; zero for an object that is not
+    scored: the hand under a puck instruction, the landmark). ``state`` is the 6-d state in metres,
+    ``goals`` the task's goals (the step info's ``"goals"``, tasks.goals): an instruction's meaning,
+    which the paper's agents must infer and the "+ goal" variants are given."""
+    state = np.asarray(state, np.float64).reshape(3, 2)
+    offsets = np.zeros((3, 2))
+    for k, name in enumerate(GOAL_OBJECTS):
+        if name in goals:
+            offsets[k] = (np.asarray(goals[name], np.float64) - state[k]) / SCALE
+    return offsets.reshape(-1).astype(np.float32)

@@ -7,8 +7,11 @@ FORM: "relative" (the frozen configuration's RelativeGoals), "one-object" (the t
 :class:`OneObjectGoals` below: the controller's own goal form), or "scripted" (no learning: an
 upper bound of the controller under a hand-written high level that knows each instruction's
 meaning; ARM/puck SELF: move that object 0.10 m in the direction once, everything else: stay).
-JSON_EXTRA: {"train_goals": k} trains on k-decision episodes (evaluation keeps 10); {"utd": u},
-{"ls": n}. Writes the validation scores after each quarter of DECISIONS to
+JSON_EXTRA (all optional): {"train_goals": k} trains on k-decision episodes (evaluation keeps 10);
+{"utd": u}; {"ls": n} (learning starts); {"batch": b}; {"gamma": g}; {"reward_scale": k} (SAC's
+rewards times k; the validation scores are the task's); {"obs": "start"} / {"obs": "goal"}: the high level
+also sees the episode's start state / GT Flat + goal's goal offsets (GTHierConfig.high_context).
+Writes the validation scores after each quarter of DECISIONS to
 docs/results/tuning/gt_hier_<task>_<form>_<decisions>_s<seed>[_extra].json.
 """
 
@@ -17,6 +20,7 @@ import sys
 import time
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import torch
 from gymnasium import spaces
@@ -25,8 +29,9 @@ from stable_baselines3.common.buffers import DictReplayBuffer
 
 from ifig_bench.evaluation import family_scores
 from ifig_bench.experiment.runner import make_env
+from ifig_bench.methods.fast_sac import FastSAC
 from ifig_bench.methods.goal_choosing import GoalReachingController, HierarchicalPolicy
-from ifig_bench.methods.gt_hier import GTHierConfig, GTHierTrainer, ground_truth, moved_goal
+from ifig_bench.methods.gt_hier import HIGH_CONTEXTS, GTHierConfig, GTHierTrainer, ground_truth, moved_goal
 from ifig_bench.methods.sac import utd_schedule
 from ifig_bench.methods.state_coordinates import denormalise, movable_objects, normalise
 
@@ -79,7 +84,7 @@ def main():
     decisions, seed = int(sys.argv[4]), int(sys.argv[5])
     extra = json.loads(sys.argv[6]) if len(sys.argv) > 6 else {}
     torch.set_num_threads(1)
-    cfg = GTHierConfig()
+    cfg = GTHierConfig(high_context=extra.get("obs", "none"))
     trainer = GTHierTrainer(cfg)
     model = SAC.load(controller_zip, device="cpu", custom_objects={
         "replay_buffer_class": DictReplayBuffer, "replay_buffer_kwargs": {}, "buffer_size": 1})
@@ -104,17 +109,21 @@ def main():
         torch.manual_seed(seed)
         env = trainer.goal_choosing_env(make_env(task, "mujoco", False), controller)
         env.goals_per_episode = extra.get("train_goals", env.goals_per_episode)
+        if "reward_scale" in extra:  # SAC sees scaled rewards; the validation scores are the task's
+            env = gym.wrappers.TransformReward(env, lambda r, k=float(extra["reward_scale"]): k * r)
         env.reset(seed=seed)
         train_freq, gradient_steps = utd_schedule(extra.get("utd", 4))
-        high = SAC("MlpPolicy", env, learning_rate=cfg.learning_rate, buffer_size=decisions + 1,
-                   learning_starts=extra.get("ls", 200), batch_size=cfg.batch_size, tau=cfg.tau, gamma=cfg.high_gamma,
+        high = FastSAC("MlpPolicy", env, learning_rate=cfg.learning_rate, buffer_size=decisions + 1,
+                   learning_starts=extra.get("ls", 200), batch_size=extra.get("batch", cfg.batch_size), tau=cfg.tau,
+                       gamma=extra.get("gamma", cfg.high_gamma),
                    train_freq=train_freq, gradient_steps=gradient_steps, policy_kwargs={"net_arch": list(cfg.high_net)},
                    seed=seed, device="cpu", verbose=0)
         start, done = time.time(), 0
         while done < decisions:
             high.learn(decisions // 4, reset_num_timesteps=False)
             done += decisions // 4
-            policy = HierarchicalPolicy(ground_truth, controller, high, goal_map, cfg.path_length)
+            policy = HierarchicalPolicy(ground_truth, controller, high, goal_map, cfg.path_length,
+                                        context=HIGH_CONTEXTS[cfg.high_context])
 
             def act(obs, info, reset=False):
                 if reset:
