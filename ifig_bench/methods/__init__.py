@@ -156,6 +156,12 @@ def _gt_hier(**overrides):
     return GTHierTrainer(GTHierConfig(**overrides))
 
 
+def _gt_hier_goal(**overrides):
+    from ifig_bench.methods.gt_hier import GTHierConfig, GTHierTrainer
+
+    return GTHierTrainer(GTHierConfig(high_context="goal", **overrides), name="gt-hier-goal")
+
+
 def _ifig(**overrides):
     from ifig_bench.methods.ifig import IFIGConfig, IFIGTrainer
 
@@ -184,6 +190,10 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            "GT Flat that also sees each scored object's goal offset (not the paper's; "
            "shows what the paper's observation withholds)", "tab:cyan", make_trainer=_gt_flat_goal,
            budget_type=SACBudget, budget_of="gt-flat", curve=_flat_curve("gt-flat-goal")),
+    Method("gt-hier-goal", "GT Hier + goal",
+           "GT Hier whose high level also sees GT Flat + goal's goal offsets (not the paper's; the "
+           "hierarchical twin of GT Flat + goal)", "tab:pink", make_trainer=_gt_hier_goal,
+           budget_type=GTHierBudget, budget_of="gt-hier", curve=CurveSource("high_level", "decision")),
     Method("oracle", "Oracle", "scripted pusher on ground truth (upper bound)", "tab:gray",
            make_policy=lambda task, seed: OraclePolicy(task), seed_free=True, eval_step_fraction=0.5),
     Method("still", "Still", "zero action (the error of doing nothing)", "tab:brown",

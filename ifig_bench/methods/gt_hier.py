@@ -306,8 +306,8 @@ class GTHierTrainer:
     #: The controller's goal-reaching figures (:func:`evaluate_controller`), written after its phase.
     controller_evaluation_file = "controller_evaluation.json"
 
-    def __init__(self, config: GTHierConfig = GTHierConfig()):
-        self.config = config
+    def __init__(self, config: GTHierConfig = GTHierConfig(), name: str = "gt-hier"):
+        self.config, self.name = config, name
 
     def goal_map(self, task: str) -> RelativeGoals:
         """The high level's action -> goal: the movable objects' normalised positions plus at most
