@@ -1,6 +1,7 @@
 """A run killed (kill -9) at a checkpoint and resumed is the run that was never stopped: for every
-trained method at the smoke preset, byte-identical evaluation.csv, learning curves (and GT Hier's
-controller evaluation) to an uninterrupted run.
+trained method, byte-identical evaluation.csv, learning curves (and GT Hier's controller
+evaluation) to an uninterrupted run. The runs use RESUME_PRESET (tests/tiny_presets.py): smaller
+than smoke, with every checkpoint that smoke's phases have that matters here.
 
 Each method is killed once in each phase that checkpoints more than once, in order (IFIG: after
 its first Skew-Fit round, then after its first meta-controller checkpoint; GT Hier: in its
@@ -19,11 +20,11 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
+from tiny_presets import RESUME_PRESET, cli_command
 
 from ifig_bench.experiment.run_dir import RunDir
 
@@ -38,8 +39,8 @@ EVAL_EPISODES = "2"
 
 
 def _run(runs_dir: Path, method: str, *extra: str) -> list[str]:
-    return [sys.executable, "-m", "ifig_bench", "run", "--backend", "mujoco", "--method", method, "--task",
-            "single", "--preset", "smoke", "--eval-episodes", EVAL_EPISODES, "--runs-dir", str(runs_dir),
+    return [*cli_command(), "run", "--backend", "mujoco", "--method", method, "--task",
+            "single", "--preset", RESUME_PRESET.name, "--eval-episodes", EVAL_EPISODES, "--runs-dir", str(runs_dir),
             "--no-progress", *extra]
 
 

@@ -7,12 +7,12 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
 
 import pytest
+from tiny_presets import RESUME_PRESET, cli_command
 
 from ifig_bench.cli import main
 from ifig_bench.experiment import runner
@@ -24,8 +24,8 @@ from ifig_bench.methods import get_method
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _args(runs_dir: Path, *extra: str) -> list[str]:
-    return ["run", "--backend", "mujoco", "--method", "gt-flat", "--task", "single", "--preset", "smoke",
+def _args(runs_dir: Path, *extra: str, preset: str = "smoke") -> list[str]:
+    return ["run", "--backend", "mujoco", "--method", "gt-flat", "--task", "single", "--preset", preset,
             "--eval-episodes", "2", "--runs-dir", str(runs_dir), "--no-progress", *extra]
 
 
@@ -33,7 +33,8 @@ def test_sigterm_stops_a_run_gracefully_and_leaves_it_resumable(tmp_path):
     runs_dir = tmp_path / "runs"
     rd = RunDir(runs_dir, "single", "mujoco", "gt-flat", 0)
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    proc = subprocess.Popen([sys.executable, "-m", "ifig_bench", *_args(runs_dir)], cwd=tmp_path, env=env,
+    # the real command line, with RESUME_PRESET (smaller than smoke, its train phase checkpoints twice)
+    proc = subprocess.Popen([*cli_command(), *_args(runs_dir, preset=RESUME_PRESET.name)], cwd=tmp_path, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 300
     while not (rd.checkpoints / "train.json").exists():
@@ -50,8 +51,8 @@ def test_sigterm_stops_a_run_gracefully_and_leaves_it_resumable(tmp_path):
     with rd.lock():  # and nobody holds it
         pass
 
-    resumed = subprocess.run([sys.executable, "-m", "ifig_bench", *_args(runs_dir, "--resume")], cwd=tmp_path,
-                             env=env, capture_output=True, text=True, timeout=300)
+    resumed = subprocess.run([*cli_command(), *_args(runs_dir, "--resume", preset=RESUME_PRESET.name)],
+                             cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert "[resume] single/mujoco/gt-flat/seed0" in resumed.stdout and rd.is_done()
 
