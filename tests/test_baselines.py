@@ -42,19 +42,22 @@ BASELINES = ("pixel-flat", "gt-flat", "gt-hier")
 #: The smoke preset shrunk for tests: the fewest steps that still give each SAC a few dozen updates.
 TEST_PRESET = replace(get_preset("smoke"), eval_episodes=2, figure_episodes=0, budgets={
     **get_preset("smoke").budgets,
-    "pixel-flat": SACBudget(steps=400, learning_starts=100, utd=0.25, buffer_size=400, checkpoint_every=200),
+    "pixel-flat": SACBudget(steps=300, learning_starts=100, utd=0.25, buffer_size=300, checkpoint_every=150),
     "gt-flat": SACBudget(steps=600, learning_starts=100, utd=1, buffer_size=600, checkpoint_every=300),
     "gt-hier": GTHierBudget(controller=SACBudget(steps=600, learning_starts=100, utd=1, buffer_size=600,
                                                  checkpoint_every=300),
                             high=SACBudget(steps=20, learning_starts=10, utd=2, checkpoint_every=10)),
 })
-#: Pybullet and robosuite render more slowly: Pixel Flat gets fewer steps there.
-OTHER_BACKEND_PRESET = replace(TEST_PRESET, budgets={
+#: Pybullet and robosuite step and render more slowly (robosuite about 40 env steps/s on one core):
+#: fewer steps for the state-based SACs, one evaluation episode (the order of several is checked
+#: on MuJoCo), and 10 high-level decisions for GT Hier (still 10 updates, 5 loss rows: learning shows).
+OTHER_BACKEND_PRESET = replace(TEST_PRESET, eval_episodes=1, budgets={
     **TEST_PRESET.budgets,
-    "pixel-flat": replace(TEST_PRESET.budgets["pixel-flat"], steps=300, buffer_size=300, checkpoint_every=300),
+    "pixel-flat": replace(TEST_PRESET.budgets["pixel-flat"], checkpoint_every=300),
     "gt-flat": replace(TEST_PRESET.budgets["gt-flat"], steps=400, checkpoint_every=400),
-    "gt-hier": replace(TEST_PRESET.budgets["gt-hier"], controller=replace(
-        TEST_PRESET.budgets["gt-hier"].controller, steps=400, checkpoint_every=400)),
+    "gt-hier": GTHierBudget(
+        controller=replace(TEST_PRESET.budgets["gt-hier"].controller, steps=400, checkpoint_every=400),
+        high=replace(TEST_PRESET.budgets["gt-hier"].high, steps=10, learning_starts=5, checkpoint_every=10)),
 })
 
 #: (phase, model file, curve) per baseline.

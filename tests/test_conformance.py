@@ -7,6 +7,7 @@ Measured figures are printed side by side at the end of the run (see conftest.py
 
 from __future__ import annotations
 
+import collections
 import ctypes
 import gc
 import resource
@@ -25,6 +26,7 @@ from ifig_bench.experiment.image_agreement import object_centroids
 from ifig_bench.methods.reference import OraclePolicy
 from tasks import spec
 from tasks.evaluation_set import evaluation_set
+from tasks.instructions import instruction_set
 from tasks.layout import Layout
 
 BACKENDS = available_backends()
@@ -174,17 +176,43 @@ def test_same_layout_renders_the_same_picture(backend_name, task, reference_imag
         assert np.linalg.norm(ours[obj] - projected) <= 1.5
 
 
+#: Oracle episodes per instruction where the whole set is slow: robosuite steps about 3x slower than
+#: MuJoCo (all 200 episodes cost 2 minutes of CPU there). The first ones of each instruction in the
+#: set's order: a fixed subset, balanced over the instructions (30 single, 44 multi episodes).
+#: The other engines run all 100 episodes of each task.
+ORACLE_EPISODES_PER_INSTRUCTION = {"robosuite": 2}
+
+
+def oracle_episodes(backend: str, task: str) -> list:
+    episodes = list(evaluation_set(task))
+    per_instruction = ORACLE_EPISODES_PER_INSTRUCTION.get(backend)
+    if per_instruction is None:
+        return episodes
+    taken = collections.Counter()
+    chosen = []
+    for episode in episodes:
+        if taken[episode.instruction.text] < per_instruction:
+            taken[episode.instruction.text] += 1
+            chosen.append(episode)
+    assert set(taken.values()) == {per_instruction} and len(taken) == len(instruction_set(task))
+    return chosen
+
+
 @pytest.mark.parametrize("task", ["single", "multi"])
 def test_oracle_succeeds_on_the_evaluation_set(backend_name, task, report):
+    episodes = oracle_episodes(backend_name, task)
     env = _make(backend_name, task)
     try:
         result = evaluate(env, OraclePolicy(task), task=task, backend=backend_name,
-                          method="oracle", progress=False)
+                          method="oracle", episodes=episodes, progress=False)
     finally:
         env.close()
     report(backend_name, f"oracle success {task} (%)", result.success_rate)
     report(backend_name, f"oracle error {task} (cm)", result.error_cm)
-    assert len(result.episodes) == spec.EVAL_SET_SIZE
+    report(backend_name, f"oracle episodes {task}", str(len(result.episodes)))
+    assert [e.index for e in result.episodes] == [e.index for e in episodes]
+    if backend_name not in ORACLE_EPISODES_PER_INSTRUCTION:
+        assert len(result.episodes) == spec.EVAL_SET_SIZE
     assert result.success_rate >= 80.0
 
 
@@ -264,10 +292,16 @@ def _rss_mb() -> float:
         return int(f.read().split()[1]) * resource.getpagesize() / 2**20
 
 
+#: Measured make/close cycles per backend (20 unless named): robosuite's cost 3 s of CPU each.
+MAKE_CLOSE_CYCLES = {"robosuite": 10}
+
+
 def test_make_close_cycles_do_not_leak(backend_name, report):
-    """RSS after each of 20 make/close cycles, with freed heap handed back to the OS first
-    (glibc keeps a closed renderer's 14 MB around or not, at random, without any leak), and
-    the floor compared: a leak raises the lowest RSS of the last cycles above the first's."""
+    """RSS after each of 20 make/close cycles (10 on robosuite), with freed heap handed back to
+    the OS first (glibc keeps a closed renderer's 14 MB around or not, at random, without any
+    leak), and the floor compared: a leak raises the lowest RSS of the last quarter of the cycles
+    above the first quarter's. 8 MB over 20 cycles catches a leak of about 0.5 MB per cycle, over 10 one
+    of about 1.2 MB (a renderer's 14 MB either way)."""
 
     def cycle():
         env = _make(backend_name, "single", include_image=True)
@@ -275,18 +309,22 @@ def test_make_close_cycles_do_not_leak(backend_name, report):
         env.step(np.zeros(2))
         env.close()
 
+    cycles = MAKE_CLOSE_CYCLES.get(backend_name, 20)
+    window = max(3, cycles // 4)
     for _ in range(3):  # warm caches and allocators
         cycle()
     samples = []
-    for _ in range(20):
+    for _ in range(cycles):
         cycle()
         gc.collect()
         _release_free_heap()
         samples.append(_rss_mb())
-    growth = min(samples[-5:]) - min(samples[:5])
-    report(backend_name, "RSS floor growth over 20 make/close (MB)", growth)
+    growth = min(samples[-window:]) - min(samples[:window])
+    report(backend_name, "RSS floor growth over the make/close cycles (MB)", growth)
+    report(backend_name, "make/close cycles", str(cycles))
     if backend_name == "robosuite" and growth >= 8.0:
         # Measured here: stock robosuite.make("Lift") + close grows RSS by 5.4, 2.9, 1.9, ... 0.2 MB
         # per cycle (tapering) with nothing of ours involved; our backend on top adds no more.
-        pytest.xfail(f"robosuite's own make/close growth ({growth:.1f} MB over 20 cycles, tapering)")
-    assert growth < 8.0, f"RSS floor grew {growth:.1f} MB over 20 make/close cycles: {np.round(samples, 1).tolist()}"
+        pytest.xfail(f"robosuite's own make/close growth ({growth:.1f} MB over {cycles} cycles, tapering)")
+    assert growth < 8.0, (f"RSS floor grew {growth:.1f} MB over {cycles} make/close cycles: "
+                          f"{np.round(samples, 1).tolist()}")

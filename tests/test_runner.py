@@ -27,6 +27,12 @@ _IFIG = _SMOKE.budgets["ifig"]
 TEST_PRESET = replace(_SMOKE, eval_episodes=4, figure_episodes=1, budgets={**_SMOKE.budgets, "ifig": replace(
     _IFIG, explore_steps=400, vae_updates=150, skewfit_rounds=2,
     controller=replace(_IFIG.controller, steps=1000, learning_starts=100), meta=replace(_IFIG.meta, steps=20))})
+#: PyBullet and robosuite step and render more slowly (robosuite about 40 env steps/s on one core): the
+#: same training up to the meta-controller (whose learning no assertion reads: 10 decisions, two
+#: checkpoints), one evaluation episode (MuJoCo checks four) and the one pictured.
+OTHER_BACKEND_PRESET = replace(TEST_PRESET, eval_episodes=1, budgets={**TEST_PRESET.budgets, "ifig": replace(
+    TEST_PRESET.budgets["ifig"], meta=replace(TEST_PRESET.budgets["ifig"].meta, steps=10, learning_starts=5,
+                                              checkpoint_every=5))})
 
 
 def _rows(path: Path) -> list[dict]:
@@ -40,18 +46,21 @@ def _run_cli(args, tmp_path, timeout=600):
                           capture_output=True, text=True, timeout=timeout)
 
 
-#: The other engines' smoke runs take 2-4 minutes each on 2 cores: CI runs them with -m slow.
+#: The other engines' smoke runs take 2-3 minutes each on one core (marked slow).
 BACKEND_PARAMS = [b if b == "mujoco" else pytest.param(b, marks=pytest.mark.slow) for b in available_backends()]
 
 
 @pytest.mark.parametrize("backend", BACKEND_PARAMS)
 def test_ifig_smoke_run_learns_and_writes_a_complete_run(backend, tmp_path):
-    metrics = run_one(RunConfig("single", backend, "ifig", 0, TEST_PRESET, tmp_path), progress=False,
+    preset = TEST_PRESET if backend == "mujoco" else OTHER_BACKEND_PRESET
+    episodes_asked, decisions = preset.eval_episodes, preset.budgets["ifig"].meta.steps
+    metrics = run_one(RunConfig("single", backend, "ifig", 0, preset, tmp_path), progress=False,
                       echo=lambda *a: None)
     root = tmp_path / "single" / backend / "ifig" / "seed0"
 
     config = json.loads((root / "config.json").read_text())
-    assert config["preset"]["eval_episodes"] == 4 and config["hyperparameters"]["controller_net"] == [400, 300]
+    assert config["preset"]["eval_episodes"] == episodes_asked
+    assert config["hyperparameters"]["controller_net"] == [400, 300]
     assert {"torch", "stable-baselines3", "gymnasium", "python"} <= set(config["versions"])
     assert config["backend_describe"]["engine"]
     assert json.loads((root / "status.json").read_text())["state"] == "done"
@@ -71,11 +80,12 @@ def test_ifig_smoke_run_learns_and_writes_a_complete_run(backend, tmp_path):
 
     # evaluation: every episode evaluated has its metrics
     episodes = _rows(root / "evaluation.csv")
-    assert [int(r["index"]) for r in episodes] == [0, 1, 2, 3]
+    assert [int(r["index"]) for r in episodes] == list(range(episodes_asked))
     for r in episodes:
         assert np.isfinite(float(r["error_cm"])) and r["success"] in ("0", "1") and r["instruction"]
         assert int(r["steps"]) >= 1
-    assert metrics["episodes"] == 4 and np.isfinite(metrics["error_cm"]) and 0 <= metrics["success_rate"] <= 100
+    assert (metrics["episodes"] == episodes_asked and np.isfinite(metrics["error_cm"])
+            and 0 <= metrics["success_rate"] <= 100)
 
     timings = json.loads((root / "timings.json").read_text())
     assert list(timings) == ["explore", "vae", "skewfit", "meta", "evaluate"]
@@ -83,7 +93,7 @@ def test_ifig_smoke_run_learns_and_writes_a_complete_run(backend, tmp_path):
         assert t["wall_s"] > 0 and t["learning_s"] >= 0
         assert (np.isclose(t["physics_s"] + t["render_s"] + t["learning_s"], t["wall_s"], rtol=1e-6)
                 or t["learning_s"] == 0)
-    assert timings["explore"]["env_steps"] == 400 and timings["meta"]["env_steps"] == 20 * 25
+    assert timings["explore"]["env_steps"] == 400 and timings["meta"]["env_steps"] == decisions * 25
     assert timings["vae"]["env_steps"] == 0 and timings["skewfit"]["env_steps"] >= 1000
 
     for picture in ("vae_reconstructions.png", "vae_reconstructions_pretrained.png", "imagined_goals.png"):
@@ -93,7 +103,7 @@ def test_ifig_smoke_run_learns_and_writes_a_complete_run(backend, tmp_path):
         assert (root / "checkpoints" / pointer["folder"]).is_dir()
 
     # a finished run is not redone
-    again = run_one(RunConfig("single", backend, "ifig", 0, TEST_PRESET, tmp_path), progress=False,
+    again = run_one(RunConfig("single", backend, "ifig", 0, preset, tmp_path), progress=False,
                     echo=lambda *a: None)
     assert again == metrics
 
