@@ -22,6 +22,10 @@ from ifig_bench.experiment.transfer import transfer_one
 from ifig_bench.files import read_csv
 from ifig_bench.methods.reference import StillPolicy
 
+#: One pytest-xdist worker runs them all (README: --dist loadgroup), so the module's trained runs
+#: and their transfer (the ``runs`` and ``first_transfer`` fixtures) are made once.
+pytestmark = pytest.mark.xdist_group("transfer")
+
 EPISODES = 2
 METHODS = ("gt-flat", "still")
 #: transfer/<engine>/metrics.json holds exactly these keys (the `table` command reads them).
