@@ -14,7 +14,8 @@ from ifig_bench.methods import get_method
 from ifig_bench.methods.goal_choosing import HierarchicalPolicy
 from ifig_bench.methods.gt_hier import HIGH_CONTEXTS, GTHierConfig, GTHierTrainer, ground_truth
 from ifig_bench.methods.sac import act_deterministic
-from ifig_bench.methods.state_coordinates import goal_offsets
+from ifig_bench.methods.state_coordinates import SCALE, goal_offsets
+from tasks import spec
 from tasks.instructions import encoding_dim
 
 
@@ -48,12 +49,12 @@ def test_the_goal_context_is_the_goal_offset_at_the_current_state(task):
     state = np.asarray(env.unwrapped.backend.state().vector(task), np.float64)
     np.testing.assert_allclose(obs[n:], goal_offsets(state, info["goals"]), atol=1e-5)
     # 10 cm East in normalised units (the hand settles within a millimetre of its layout position)
-    np.testing.assert_allclose(obs[n:n + 2], [0.10 / 0.2, 0.0], atol=5e-3)
+    np.testing.assert_allclose(obs[n:n + 2], [spec.GOAL_DISTANCE / SCALE, 0.0], atol=5e-3)
     np.testing.assert_allclose(obs[n + 2:], 0.0, atol=5e-3)  # every puck at its goal ("stay") at the start
     obs, _, _, _, info = env.step(np.array([0.4, 0.0] + [0.0] * (env.action_space.shape[0] - 2), np.float32))
     state = np.asarray(env.unwrapped.backend.state().vector(task), np.float64)
     np.testing.assert_allclose(obs[n:], goal_offsets(state, info["goals"]), atol=1e-5)
-    assert abs(obs[n]) < 0.10 / 0.2  # the hand went East, so less of the offset is left
+    assert abs(obs[n]) < spec.GOAL_DISTANCE / SCALE  # the hand went East, so less of the offset is left
     env.close()
 
 

@@ -48,6 +48,7 @@ from ifig_bench.methods.goal_choosing import (
 from ifig_bench.methods.resume import EpisodeLog, ResumableWrapper
 from ifig_bench.methods.sac import per_task, sac_counts, sac_policy, train_sac_phase, utd_schedule
 from ifig_bench.methods.state_coordinates import (
+    GOAL_OBJECTS,
     SCALE,
     denormalise,
     goal_offsets,
@@ -240,7 +241,7 @@ def goal_context(code, info, start) -> np.ndarray:
 #: nothing (the paper's GT Hier), the episode's start state, or the goal offsets. Each non-paper
 #: choice is a variant with its own method record (ifig_bench/methods/__init__.py).
 HIGH_CONTEXTS = {"none": None, "start": start_context, "goal": goal_context}
-_CONTEXT_DIM = {"none": 0, "start": STATE_DIM, "goal": 6}
+_CONTEXT_DIM = {"none": 0, "start": STATE_DIM, "goal": 2 * len(GOAL_OBJECTS)}
 
 
 def high_level_observation_space(task: str, context: str = "none") -> spaces.Box:

@@ -13,11 +13,11 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
+from gt_hier_high_level import VALIDATION_EPISODES, VALIDATION_SEED  # this folder: the same episodes
+from gt_hier_high_level import validate as validate_policy
 from gymnasium.wrappers import TransformReward
 
-from ifig_bench.evaluation import family_scores
 from ifig_bench.experiment.runner import make_env
 from ifig_bench.methods.fast_sac import FastSAC
 from ifig_bench.methods.flat_sac import (
@@ -29,24 +29,13 @@ from ifig_bench.methods.flat_sac import (
 )
 from ifig_bench.methods.sac import act_deterministic
 
-VALIDATION_SEED, VALIDATION_EPISODES = 500_000, 60
 LEARNING_STARTS = 5_000  # quick's
 
 
 def validate(task, model, select):
-    env, episodes = make_env(task, "mujoco", False), []
-    for k in range(VALIDATION_EPISODES):
-        obs, info = env.reset(seed=VALIDATION_SEED + k)
-        for _ in range(250):
-            obs, _, terminated, truncated, info = env.step(act_deterministic(model, select(obs, info)))
-            if terminated or truncated:
-                break
-        episodes.append((info["instruction"], info["error_cm"], info["success"]))
-    env.close()
-    return {"error_cm": round(float(np.mean([e for _, e, _ in episodes])), 2),
-            "success": round(100 * float(np.mean([s for *_, s in episodes])), 1),
-            "per_family": {k: [round(v["error_cm"], 2), round(v["success_rate"], 1), v["episodes"]]
-                           for k, v in family_scores(task, episodes).items()}}
+    """The validation score of a flat policy (gt_hier_high_level.validate: the same episodes)."""
+    return validate_policy(task, lambda obs, info, reset=False: None if reset
+                           else act_deterministic(model, select(obs, info)))
 
 
 def main():

@@ -34,6 +34,7 @@ from ifig_bench.methods.goal_choosing import GoalReachingController, Hierarchica
 from ifig_bench.methods.gt_hier import HIGH_CONTEXTS, GTHierConfig, GTHierTrainer, ground_truth, moved_goal
 from ifig_bench.methods.sac import utd_schedule
 from ifig_bench.methods.state_coordinates import denormalise, movable_objects, normalise
+from tasks import spec
 
 VALIDATION_SEED = 500_000
 VALIDATION_EPISODES = 60
@@ -67,7 +68,7 @@ def validate(task, act, n=VALIDATION_EPISODES):
     for k in range(n):
         obs, info = env.reset(seed=VALIDATION_SEED + k)
         act(obs, info, reset=True)
-        for _ in range(250):
+        for _ in range(spec.MAX_EPISODE_STEPS):
             obs, _, terminated, truncated, info = env.step(act(obs, info))
             if terminated or truncated:
                 break
