@@ -78,6 +78,18 @@ def test_ifig_smoke_run_learns_and_writes_a_complete_run(backend, tmp_path):
     paths = _rows(root / "curves" / "controller.csv")
     assert [int(r["path"]) for r in paths] == list(range(1, 1000 // 25 + 1))
 
+    # exploration covers many layouts (a fresh one every explore_layout_steps frames), the VAE is
+    # reported per object, the controller is measured on fixed goal pictures in true centimetres
+    explore_steps, per_layout = preset.budgets["ifig"].explore_steps, config["hyperparameters"]["explore_layout_steps"]
+    assert metrics["exploration"]["distinct_layouts"] >= explore_steps // per_layout
+    for stage in ("pretrained", "final"):
+        report = metrics["vae_reconstruction"][stage]
+        assert {"arm", "blue", "landmark", "table", "whole"} <= set(report) and "green" not in report
+        assert all(np.isfinite(v["pixel_error"]) and v["pixels_per_image"] > 0 for v in report.values())
+    reaching = metrics["controller_evaluation"]
+    assert set(reaching) == {"hand", "puck"} and reaching["hand"]["goals"] + reaching["puck"]["goals"] >= 20
+    assert all(np.isfinite(v["final_distance_cm"]) and v["start_distance_cm"] > 5 for v in reaching.values())
+
     # evaluation: every episode evaluated has its metrics
     episodes = _rows(root / "evaluation.csv")
     assert [int(r["index"]) for r in episodes] == list(range(episodes_asked))

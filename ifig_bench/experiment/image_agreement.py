@@ -15,20 +15,11 @@ import numpy as np
 from scipy import ndimage
 
 from tasks import spec
+from tasks.colours import colour_masks
 from tasks.layout import Layout
 
 #: Smallest colour region (pixels) counted as the object rather than a stray shaded pixel.
 MIN_REGION_PIXELS = 5
-
-
-def _colour_masks(image: np.ndarray) -> dict[str, np.ndarray]:
-    pixels = image.astype(int)
-    r, g, b = pixels[..., 0], pixels[..., 1], pixels[..., 2]
-    return {
-        "blue": (b > 120) & (r < 80) & (g < 80),
-        "green": (g > 120) & (r < 80) & (b < 80),
-        "landmark": (r < 40) & (g < 40) & (b < 40),
-    }
 
 
 def _projected_top(name: str, layout: Layout) -> np.ndarray:
@@ -45,7 +36,7 @@ def object_centroids(image: np.ndarray, layout: Layout) -> dict[str, np.ndarray]
     would mix the two. An object whose nearest region is smaller than MIN_REGION_PIXELS (hidden
     by the arm, say) is left out.
     """
-    masks = _colour_masks(image)
+    masks = colour_masks(image)
     centroids = {}
     for name in spec.get_task(layout.task).objects:
         regions, count = ndimage.label(masks[name])

@@ -8,8 +8,9 @@ steps, a frozen goal-reaching controller acts toward it.
   the two methods: IFIG's VAE (z = encoder mean of the image; goals are latents), or GT
   Hierarchical's ground truth (the 6-d state; goals are states).
 * How an action becomes a goal is the second hook: :class:`AbsoluteGoals` (the action is the goal,
-  in a box: IFIG's latent goals) or :class:`RelativeGoals` (the goal is the current code of the
-  movable entities plus a bounded step, so the zero action means "stay where you are": GT Hier).
+  in a box: the paper's IFIG) or :class:`RelativeGoals` (the goal is an anchor code plus a bounded
+  step, so the zero action means "stay": GT Hier from the current state, IFIG from the episode's
+  first latent code).
 * ``context(code, info, start)``: what a variant's high level sees besides ``[encode(o_t); L(l)]``
   (``start`` is the episode's first code), appended to its observation; None for the paper's
   methods. GT Hier's variants use it (ifig_bench/methods/gt_hier.py: ``HIGH_CONTEXTS``).
@@ -45,25 +46,41 @@ class AbsoluteGoals:
         self.low, self.high = np.asarray(low, np.float32), np.asarray(high, np.float32)
         self.action_space = spaces.Box(self.low, self.high, self.low.shape, np.float32)
 
-    def __call__(self, code, action) -> np.ndarray:
+    uses_start = False
+
+    def __call__(self, code, action, start=None) -> np.ndarray:
         return np.clip(np.asarray(action, np.float32), self.low, self.high)
 
 
-class RelativeGoals:
-    """goal = clip(code[entries] + max_step * action, low, high), action in [-1, 1]^k: the goal
-    moves the coded entities ``entries`` (indices into the code) by at most ``max_step`` each
-    coordinate, and the zero action keeps them where they are. What the code holds that no
-    goal names (a landmark nothing can move) is left out of the goal."""
+#: What a relative goal is measured from: the code now, or the episode's first code.
+GOAL_ANCHORS = ("current", "start")
 
-    def __init__(self, entries, max_step: float, low, high):
+
+class RelativeGoals:
+    """goal = clip(anchor[entries] + max_step * action, low, high), action in [-1, 1]^k: the goal
+    moves the coded entities ``entries`` (indices into the code) by at most ``max_step`` (a number,
+    or one per entry) each coordinate, and the zero action keeps them where the anchor has them.
+    The anchor is the current code (``anchor="current"``: zero means "stay where you are") or the
+    episode's first code (``"start"``: zero means "leave the scene as it began", and an instruction
+    measured from the start, SELF, asks for the same action at every decision). What the code
+    holds that no goal names (a landmark nothing can move) is left out of the goal."""
+
+    def __init__(self, entries, max_step, low, high, anchor: str = "current"):
+        if anchor not in GOAL_ANCHORS:
+            raise ValueError(f"unknown goal anchor {anchor!r}; allowed: {', '.join(GOAL_ANCHORS)}")
         self.entries = np.asarray(entries, int)
-        self.max_step = float(max_step)
+        self.max_step = np.asarray(max_step, np.float32)
         self.low, self.high = np.asarray(low, np.float32), np.asarray(high, np.float32)
+        self.anchor = anchor
+        self.uses_start = anchor == "start"
         self.action_space = spaces.Box(-1.0, 1.0, (len(self.entries),), np.float32)
 
-    def __call__(self, code, action) -> np.ndarray:
+    def __call__(self, code, action, start=None) -> np.ndarray:
+        if self.uses_start and start is None:
+            raise ValueError("a start-anchored goal needs the episode's first code (start=...)")
+        base = start if self.uses_start else code
         step = self.max_step * np.clip(np.asarray(action, np.float32), -1.0, 1.0)
-        return np.clip(np.asarray(code, np.float32)[self.entries] + step, self.low, self.high).astype(np.float32)
+        return np.clip(np.asarray(base, np.float32)[self.entries] + step, self.low, self.high).astype(np.float32)
 
 
 class GoalChoosingEnv(ResumableWrapper, gym.Wrapper):
@@ -98,6 +115,8 @@ class GoalChoosingEnv(ResumableWrapper, gym.Wrapper):
         self.context = context
         if context is not None:  # only then: checkpoints of the paper's methods keep their fields
             self.resume_fields = type(self).resume_fields + self.context_resume_fields
+        elif getattr(goals, "uses_start", False):  # start-anchored goals: the start code too
+            self.resume_fields = type(self).resume_fields + ("_start",)
         self._start = None
         self._context = np.zeros(0, np.float32)
         self.observation_space = observation_space
@@ -129,7 +148,7 @@ class GoalChoosingEnv(ResumableWrapper, gym.Wrapper):
         return self._obs(), info
 
     def step(self, action):
-        goal = self.goals(self._code, action)
+        goal = self.goals(self._code, action, start=self._start)
         total, terminated, truncated, info = 0.0, False, False, self.last_info
         for _ in range(self.goal_steps):
             obs, r, terminated, truncated, info = self.env.step(self.controller(self._code, goal))
@@ -178,7 +197,8 @@ class HierarchicalPolicy:
 
     def reset(self, observation, info) -> None:
         self.goals, self._t = [], 0
-        self._start = self.encode(observation) if self.context is not None else None
+        uses_start = self.context is not None or getattr(self.goal_map, "uses_start", False)
+        self._start = self.encode(observation) if uses_start else None
 
     def act(self, observation, info) -> np.ndarray:
         code = self.encode(observation)
@@ -187,7 +207,7 @@ class HierarchicalPolicy:
             if self.context is not None:
                 parts.append(np.asarray(self.context(code, info, self._start), np.float32))
             high_obs = np.concatenate(parts).astype(np.float32)
-            self._goal = self.goal_map(code, act_deterministic(self.high_level, high_obs))
+            self._goal = self.goal_map(code, act_deterministic(self.high_level, high_obs), start=self._start)
             self.goals.append(self._goal.copy())
         self._t += 1
         return self.controller(code, self._goal)

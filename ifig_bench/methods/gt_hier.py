@@ -193,13 +193,19 @@ def controller_goal_set(task: str, size: int = CONTROLLER_EVAL_GOALS) -> list[Co
 
 
 def evaluate_controller(controller, env: gym.Env, goals: list[ControllerGoal],
-                        path_length: int = CONTROLLER_PATH_LENGTH) -> dict:
+                        path_length: int = CONTROLLER_PATH_LENGTH, *, code=None, goal_codes=None) -> dict:
     """The controller alone on the fixed goals: one 25-step path from each layout (the instruction
     reset draws for it, whose success ends the path, from a fixed seed per goal). Per kind of
     moved object ("hand", "puck"): the moved object's final and start distance to its goal (cm),
-    and the mean final distance of the other movable objects to theirs (cm)."""
+    and the mean final distance of the other movable objects to theirs (cm).
+
+    ``code(observation)`` is what the controller sees and ``goal_codes[k]`` the goal it is given
+    for ``goals[k]``: by default the normalised state and goal (GT Hier); IFIG passes its VAE's
+    encoding of the picture and of each goal's picture. The distances are always the true ones."""
     task = env.unwrapped.task
     index, objects = movable_indices(task), movable_objects(task)
+    code = code or (lambda observation: normalise(observation["state"]))
+    goal_codes = [normalise(g.goal) for g in goals] if goal_codes is None else goal_codes
     rows: dict[str, list] = {"hand": [], "puck": []}
     for k, g in enumerate(goals):
         # the seed fixes the instruction reset draws for the layout (its success may end the path early):
@@ -207,7 +213,7 @@ def evaluate_controller(controller, env: gym.Env, goals: list[ControllerGoal],
         obs, _ = env.reset(seed=CONTROLLER_EVAL_SEED + k, options={"layout": g.layout.to_dict()})
         start = np.asarray(obs["state"], np.float64)[index].reshape(-1, 2)
         for _ in range(path_length):
-            obs, _, terminated, truncated, _ = env.step(controller(normalise(obs["state"]), normalise(g.goal)))
+            obs, _, terminated, truncated, _ = env.step(controller(code(obs), goal_codes[k]))
             if terminated or truncated:
                 break
         final = np.asarray(obs["state"], np.float64)[index].reshape(-1, 2)

@@ -2,16 +2,24 @@
 
 Phases, each resumable from its last checkpoint (see ifig_bench/experiment/runner.py for the context):
 
-1. ``explore``: frames from uniformly random actions on random layouts and instructions.
-2. ``vae``: the beta-VAE (:mod:`.vae`) on those frames; z = encoder mean.
-3. ``skewfit``: the task-agnostic goal-reaching controller: SB3 SAC (MLP 400-300) with
-   HerReplayBuffer ("future" relabelling) on :class:`~.skewfit.LatentGoalEnv`; rollout
+1. ``explore``: frames from uniformly random actions, a fresh seeded training layout every
+   ``explore_layout_steps`` steps (so 5,000 frames show 200 layouts, not the 20 of one layout per
+   250-step episode); the number of distinct layouts goes to ``explore_summary.json``.
+2. ``vae``: the beta-VAE (:mod:`.vae`) on those frames; z = encoder mean. Its reconstruction
+   error per object (arm, each puck, landmark, table) goes to ``vae_report.json``.
+3. ``skewfit``: the task-agnostic goal-reaching controller: SB3 SAC (MLP 400-300) on
+   :class:`~.skewfit.LatentGoalEnv` with Skew-Fit's relabelling
+   (:class:`~.skewfit.SkewFitReplayBuffer`: rollout / VAE-prior / future goals); rollout
    goals drawn from the visited frames skewed by p(z)^-1 (:mod:`.skewfit`); after each round the
-   VAE is fine-tuned on skewed frames and the replay buffer and goal pool are re-encoded.
+   VAE is fine-tuned on skewed frames and the replay buffer and goal pool are re-encoded. At the
+   end the controller is measured on fixed goal pictures (``controller_evaluation.json``: the true
+   final distance in cm of the moved hand or puck, the figure GT Hier's controller reports).
 4. ``meta``: the meta-controller: SB3 SAC (MLP 128-128) on
    :class:`~.goal_choosing.GoalChoosingEnv` with the VAE as its encoder (observation [z_t; L(l)],
-   action a latent goal in the VAE's latent box, 25 frozen-controller steps per goal, 10 goals
-   per episode, task reward).
+   action a bounded latent step from the episode's first encoding (``meta_goals="relative"``:
+   the zero action asks for the scene as it began) or, as the paper, an absolute latent goal in
+   the VAE's latent box (``"absolute"``); 25 frozen-controller steps per goal, 10 goals per
+   episode, task reward).
 
 The phases are disjoint (TASK_SPEC): the controller is frozen in phase 4, so no off-policy
 correction is needed. This module is the glue between SB3 and the hand-written parts.
@@ -28,9 +36,9 @@ from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import DictReplayBuffer
 
-from ifig_bench.files import atomic_write_via
+from ifig_bench.files import atomic_write_json, atomic_write_via, read_json
 from ifig_bench.methods.budgets import IFIGBudget
-from ifig_bench.methods.fast_sac import FastHerReplayBuffer, FastSAC
+from ifig_bench.methods.fast_sac import FastSAC
 from ifig_bench.methods.goal_choosing import (
     CONTROLLER_PATH_LENGTH,
     GOALS_PER_EPISODE,
@@ -38,7 +46,9 @@ from ifig_bench.methods.goal_choosing import (
     GoalChoosingEnv,
     GoalReachingController,
     HierarchicalPolicy,
+    RelativeGoals,
 )
+from ifig_bench.methods.gt_hier import ControllerGoal, controller_goal_set, evaluate_controller
 from ifig_bench.methods.resume import EpisodeLog
 from ifig_bench.methods.sac import (
     RNG_FILE,
@@ -55,9 +65,29 @@ from ifig_bench.methods.sac import (
     train_sac_phase,
     utd_schedule,
 )
-from ifig_bench.methods.skewfit import SKEW_ALPHA, GoalPool, LatentGoalEnv, reencode_replay_buffer
-from ifig_bench.methods.vae import BetaVAE, NonFiniteLoss, VAEConfig, latent_bounds, reconstruction_error, train_vae
+from ifig_bench.methods.skewfit import (
+    SKEW_ALPHA,
+    GoalPool,
+    LatentGoalEnv,
+    SkewFitReplayBuffer,
+    reencode_replay_buffer,
+)
+from ifig_bench.methods.state_coordinates import movable_objects
+from ifig_bench.methods.vae import (
+    BetaVAE,
+    NonFiniteLoss,
+    VAEConfig,
+    latent_bounds,
+    object_reconstruction_errors,
+    reconstruction_error,
+    train_vae,
+)
+from tasks import spec
 from tasks.instructions import encoding_dim
+from tasks.layout import Layout
+
+#: How the meta-controller's action becomes a latent goal (IFIGConfig.meta_goals).
+META_GOALS = ("relative", "absolute")
 
 
 @dataclass(frozen=True)
@@ -82,14 +112,46 @@ class IFIGConfig:
     #: Skew-Fit's exponent (TASK_SPEC: -1).
     skew_alpha: float = SKEW_ALPHA
     #: HER: relabelled goals per real transition, from the future of the trajectory (SB3 default 4).
+    #: Unused by Skew-Fit's relabelling (the two fractions below), kept for SB3's buffer signature.
     her_goals_per_transition: int = 4
+    #: Skew-Fit's relabelling (rlkit's pusher: 0.2 rollout, 0.5 VAE prior, 0.3 future): the
+    #: fraction of each batch that keeps its rollout goal, and the fraction relabelled with a goal
+    #: drawn from the VAE's prior; the rest get a future goal of the same trajectory.
+    relabel_rollout_fraction: float = 0.2
+    relabel_prior_fraction: float = 0.5
+    #: The controller's SAC learning rate and batch (the meta-controller keeps ``learning_rate``
+    #: and ``batch_size``): docs/methods.md, "IFIG's controller".
+    controller_learning_rate: float = 1e-3
+    controller_batch_size: int = 256
+    #: Exploration: frames from one layout before a fresh seeded one (the paper is silent; one
+    #: layout per 250-step episode gave the VAE 20 layouts in 5,000 frames).
+    explore_layout_steps: int = 25
+    #: The meta-controller's goals: "relative" (anchored at the episode's first encoding, a step of
+    #: at most ``meta_goal_step`` of the latent box's width per dimension) or "absolute" (the paper).
+    meta_goals: str = "relative"
+    meta_goal_step: float = 0.5
     #: Controller path length (TASK_SPEC: 25).
     path_length: int = CONTROLLER_PATH_LENGTH
     #: Goals per episode (TASK_SPEC: 10, so 250 steps).
     goals_per_episode: int = GOALS_PER_EPISODE
 
+    def __post_init__(self):
+        if self.meta_goals not in META_GOALS:
+            raise ValueError(f"unknown meta_goals {self.meta_goals!r}; allowed: {', '.join(META_GOALS)}")
+        if self.explore_layout_steps < 1:
+            raise ValueError(f"explore_layout_steps = {self.explore_layout_steps!r}; expected at least 1")
+        if not 0.0 < self.meta_goal_step <= 1.0:
+            raise ValueError(f"meta_goal_step = {self.meta_goal_step!r}; expected a fraction in (0, 1]")
+
     def to_dict(self) -> dict:
         return asdict(self)
+
+    def goal_map(self, low, high):
+        """The meta-controller's action -> latent goal (``meta_goals``)."""
+        low, high = np.asarray(low, np.float32), np.asarray(high, np.float32)
+        if self.meta_goals == "absolute":
+            return AbsoluteGoals(low, high)
+        return RelativeGoals(np.arange(len(low)), self.meta_goal_step * (high - low), low, high, anchor="start")
 
 
 def latent_encoder(vae: BetaVAE):
@@ -98,18 +160,80 @@ def latent_encoder(vae: BetaVAE):
 
 
 def meta_controller_env(env, vae: BetaVAE, controller, low, high, *, goal_steps: int = CONTROLLER_PATH_LENGTH,
-                        goals_per_episode: int = GOALS_PER_EPISODE) -> GoalChoosingEnv:
-    """The meta-controller's MDP: observation [z_t; L(l)], action a latent goal in [low, high]."""
+                        goals_per_episode: int = GOALS_PER_EPISODE, goal_map=None) -> GoalChoosingEnv:
+    """The meta-controller's MDP: observation [z_t; L(l)], action -> a latent goal in [low, high]
+    by ``goal_map`` (IFIGConfig.goal_map; absolute goals, the paper's, when None)."""
     if "image" not in env.observation_space.spaces:
         raise ValueError("the meta-controller needs an env made with include_image=True")
     d = vae.config.latent_dim + env.observation_space["instruction"].shape[0]
-    return GoalChoosingEnv(env, latent_encoder(vae), controller, AbsoluteGoals(low, high),
+    goal_map = AbsoluteGoals(low, high) if goal_map is None else goal_map
+    return GoalChoosingEnv(env, latent_encoder(vae), controller, goal_map,
                            spaces.Box(-np.inf, np.inf, (d,), np.float32), goal_steps=goal_steps,
                            goals_per_episode=goals_per_episode)
 
 
 #: Fixed (start, goal) pairs on which the controller is measured before training and after each round.
 PROBE_PATHS = 8
+#: In a goal picture where a puck has moved, the hand stands this far behind the puck along the
+#: push (a layout needs spec.HAND_PUCK_CLEARANCE between hand and puck; GT Hier's state goals put
+#: the hand 6 cm behind, which no picture of a valid layout can show).
+PICTURE_HAND_BEHIND_PUCK = spec.HAND_PUCK_CLEARANCE + 0.005
+
+
+def goal_picture_layout(goal: ControllerGoal, task: str) -> Layout | None:
+    """The layout whose picture shows controller goal ``goal`` (gt_hier.controller_goal_set): the
+    goal's movable objects where the goal puts them, the landmark where it was; for a moved puck
+    the hand PICTURE_HAND_BEHIND_PUCK behind it along the push. None where that is no valid layout
+    (a goal beyond a puck's sampling region, say)."""
+    names = movable_objects(task)
+    moved = np.asarray(goal.goal, np.float64).reshape(-1, 2)
+    positions = goal.layout.to_dict()
+    for name, xy in zip(names, moved):
+        positions[name] = xy.tolist()
+    if goal.entity != "hand":
+        puck = moved[names.index(goal.entity)]
+        push = puck - goal.layout.position(goal.entity)
+        if np.linalg.norm(push) < 1e-9:
+            return None
+        hand = puck - PICTURE_HAND_BEHIND_PUCK * push / np.linalg.norm(push)
+        positions["hand"] = spec.HAND_WORKSPACE.clip(hand).tolist()
+    try:
+        return Layout.from_positions(task, positions)
+    except ValueError:
+        return None
+
+
+def picture_goal_set(env) -> tuple[list[ControllerGoal], np.ndarray]:
+    """GT Hier's fixed controller goals (gt_hier.controller_goal_set) that a picture can show, as
+    (goal, picture) on ``env``'s engine: each goal's state is the picture layout's (so a puck goal's
+    hand is PICTURE_HAND_BEHIND_PUCK behind the puck). Fixed and reproducible: the same goals and
+    pictures on every call."""
+    task = env.unwrapped.task
+    names = movable_objects(task)
+    goals, pictures = [], []
+    for k, goal in enumerate(controller_goal_set(task)):
+        layout = goal_picture_layout(goal, task)
+        if layout is None:
+            continue
+        try:
+            obs, _ = env.reset(seed=k, options={"layout": layout.to_dict()})
+        except ValueError:  # no instruction is feasible for that layout: no picture through the env
+            continue
+        goals.append(ControllerGoal(goal.layout, goal.entity,
+                                    np.concatenate([layout.position(n) for n in names])))
+        pictures.append(obs["image"])
+    return goals, np.stack(pictures)
+
+
+def evaluate_picture_controller(controller, vae: BetaVAE, env, path_length: int = CONTROLLER_PATH_LENGTH) -> dict:
+    """IFIG's controller alone on :func:`picture_goal_set`: its encoder's latent of each picture and
+    of each goal picture, the true distances in cm (gt_hier.evaluate_controller's figures), plus the
+    number of goals and the final latent distance."""
+    goals, pictures = picture_goal_set(env)
+    goal_codes = vae.encode(pictures)
+    figures = evaluate_controller(controller, env, goals, path_length, code=lambda obs: vae.encode(obs["image"]),
+                                  goal_codes=list(goal_codes))
+    return figures
 
 
 def controller_probe(model: SAC, vae: BetaVAE, env, goal_images: np.ndarray, seed: int,
@@ -162,6 +286,21 @@ class IFIGTrainer:
     name = "ifig"
     phases = ("explore", "vae", "skewfit", "meta")
     needs_images = True
+    explore_summary_file = "explore_summary.json"
+    vae_report_file = "vae_report.json"
+    controller_evaluation_file = "controller_evaluation.json"
+
+    def run_metrics(self, run_root) -> dict:
+        """What the run's metrics.json adds: exploration coverage, the VAE's per-object
+        reconstruction, the controller's goal reaching on fixed goal pictures."""
+        return {"exploration": read_json(run_root / self.explore_summary_file, default=None),
+                "vae_reconstruction": read_json(run_root / self.vae_report_file, default=None),
+                "controller_evaluation": read_json(run_root / self.controller_evaluation_file, default=None)}
+
+    def _report_vae(self, ctx, key: str, vae, images) -> None:
+        report = read_json(ctx.run_dir.root / self.vae_report_file, default=None) or {}
+        report[key] = object_reconstruction_errors(vae, images)
+        atomic_write_json(ctx.run_dir.root / self.vae_report_file, report)
 
     def __init__(self, config: IFIGConfig = IFIGConfig()):
         self.config = config
@@ -190,20 +329,30 @@ class IFIGTrainer:
 
     # -- phase 1 ------------------------------------------------------------------------------
     def _phase_explore(self, ctx) -> None:
-        n = ctx.budget.explore_steps
+        n, per_layout = ctx.budget.explore_steps, self.config.explore_layout_steps
         env = ctx.make_env(include_image=True)
         rng = np.random.default_rng([ctx.seed, 1])
         images = np.zeros((n, 48, 48, 3), np.uint8)
-        obs, _ = env.reset(seed=int(rng.integers(2**31)))
+        layouts: set[tuple] = set()
+
+        def fresh_layout():  # a seeded training layout (the evaluation set is never drawn here)
+            obs, _ = env.reset(seed=int(rng.integers(2**31)))
+            layouts.add(tuple(np.round(env.unwrapped.layout.state_vector(), 6)))
+            return obs
+
+        obs, since_reset = fresh_layout(), 0
         bar = ctx.progress(n, "explore (random actions)", unit="step")
         for k in range(n):
             images[k] = obs["image"]
             obs, _, terminated, truncated, _ = env.step(rng.uniform(-1, 1, 2).astype(np.float32))
-            if terminated or truncated:
-                obs, _ = env.reset(seed=int(rng.integers(2**31)))
+            since_reset += 1
+            if terminated or truncated or since_reset >= per_layout:
+                obs, since_reset = fresh_layout(), 0
             bar.update(1)
         bar.close()
         env.close()
+        summary = {"frames": n, "distinct_layouts": len(layouts), "steps_per_layout": per_layout}
+        atomic_write_json(ctx.run_dir.root / self.explore_summary_file, summary)
         ctx.checkpoint(n, lambda folder: _savez(folder / "images.npz", images=images))
 
     # -- phase 2 ------------------------------------------------------------------------------
@@ -234,6 +383,7 @@ class IFIGTrainer:
             curve.flush()
         low, high = latent_bounds(vae.encode(images))
         ctx.figure_reconstructions(vae, held_out[:8], "vae_reconstructions_pretrained.png")
+        self._report_vae(ctx, "pretrained", vae, held_out)
         ctx.checkpoint(updates, lambda folder: vae.save(folder / "vae.pt", {"low": low, "high": high}))
 
     # -- phase 3 ------------------------------------------------------------------------------
@@ -269,13 +419,15 @@ class IFIGTrainer:
         if resume is None:
             train_freq, gradient_steps = utd_schedule(p.controller.utd)
             model = FastSAC(
-                "MultiInputPolicy", wrapper, learning_rate=c.learning_rate,
+                "MultiInputPolicy", wrapper, learning_rate=c.controller_learning_rate,
                 buffer_size=total + 1 if p.controller.buffer_size is None else p.controller.buffer_size,
-                learning_starts=p.controller.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
-                train_freq=train_freq, gradient_steps=gradient_steps,
-                replay_buffer_class=FastHerReplayBuffer,
+                learning_starts=p.controller.learning_starts, batch_size=c.controller_batch_size, tau=c.tau,
+                gamma=c.gamma, train_freq=train_freq, gradient_steps=gradient_steps,
+                replay_buffer_class=SkewFitReplayBuffer,
                 replay_buffer_kwargs={"n_sampled_goal": c.her_goals_per_transition,
-                                      "goal_selection_strategy": "future"},
+                                      "goal_selection_strategy": "future",
+                                      "rollout_fraction": c.relabel_rollout_fraction,
+                                      "prior_fraction": c.relabel_prior_fraction},
                 policy_kwargs={"net_arch": list(c.controller_net)}, seed=ctx.seed, device="cpu", verbose=0,
             )
         else:
@@ -329,8 +481,18 @@ class IFIGTrainer:
         vae, _ = BetaVAE.load(folder / "vae.pt")
         ctx.figure_reconstructions(vae, pool.images[np.random.default_rng(0).choice(pool.size, 8, replace=False)],
                                    "vae_reconstructions.png")
+        held_out = explore[np.random.default_rng([ctx.seed, 2]).choice(len(explore), min(256, len(explore) // 5),
+                                                                        replace=False)]
+        self._report_vae(ctx, "final", vae, held_out)
         env.close()
         probe_env.close()
+        evaluation_env = ctx.make_env(include_image=True)
+        try:
+            vae, controller, _, _ = self.load_controller(ctx)
+            figures = evaluate_picture_controller(controller, vae, evaluation_env, c.path_length)
+        finally:
+            evaluation_env.close()
+        atomic_write_json(ctx.run_dir.root / self.controller_evaluation_file, figures)
 
     @staticmethod
     def _save_controller(folder: Path, model, vae, pool, wrapper, low, high, finetune_rng) -> None:
@@ -359,7 +521,8 @@ class IFIGTrainer:
         torch.manual_seed(ctx.seed)
         vae, controller, low, high = self.load_controller(ctx)
         env = meta_controller_env(EpisodeLog(ctx.make_env(include_image=True)), vae, controller, low, high,
-                                  goal_steps=c.path_length, goals_per_episode=c.goals_per_episode)
+                                  goal_steps=c.path_length, goals_per_episode=c.goals_per_episode,
+                                  goal_map=c.goal_map(low, high))
         env.reset(seed=int(np.random.default_rng([ctx.seed, 6]).integers(2**31)))
         train_freq, gradient_steps = utd_schedule(p.utd)
 
@@ -381,7 +544,7 @@ class IFIGTrainer:
     def make_policy(self, ctx) -> HierarchicalPolicy:
         vae, controller, low, high = self.load_controller(ctx)
         meta = SAC.load(ctx.output("meta") / "meta_controller.zip", device="cpu", custom_objects={"buffer_size": 1})
-        return HierarchicalPolicy(latent_encoder(vae), controller, meta, AbsoluteGoals(low, high),
+        return HierarchicalPolicy(latent_encoder(vae), controller, meta, self.config.goal_map(low, high),
                                   self.config.path_length)
 
     def figures(self, ctx, env, policy, episodes) -> None:
@@ -414,7 +577,7 @@ def ifig_counts(task: str, config: IFIGConfig = IFIGConfig()) -> dict:
     controller = sac_policy(spaces.Dict({"observation": box, "achieved_goal": box, "desired_goal": box}), action,
                             {"net_arch": list(c.controller_net)}, multi_input=True)
     meta = sac_policy(spaces.Box(-np.inf, np.inf, (d + encoding_dim(task),), np.float32),
-                      spaces.Box(-3.0, 3.0, (d,), np.float32), {"net_arch": list(c.meta_net)})
+                      spaces.Box(-1.0, 1.0, (d,), np.float32), {"net_arch": list(c.meta_net)})
     vae = count(BetaVAE(c.vae))
     out = {"vae": vae, "controller": sac_counts(controller), "meta_controller": sac_counts(meta)}
     out["trained_total"] = vae + out["controller"]["trained_total"] + out["meta_controller"]["trained_total"]

@@ -26,8 +26,11 @@ from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
+import torch as th
 from gymnasium import spaces
+from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 
+from ifig_bench.methods.fast_sac import FastHerReplayBuffer
 from ifig_bench.methods.goal_choosing import CONTROLLER_PATH_LENGTH, GOALS_PER_EPISODE
 from ifig_bench.methods.resume import ResumableWrapper
 
@@ -245,3 +248,70 @@ def reencode_replay_buffer(buffer, transitions: np.ndarray, old_latents: np.ndar
         store["desired_goal"][pos, 0] = new_latents[goal]
     buffer.rewards[pos, 0] = latent_reward(new_latents[nxt], new_latents[goal])
     return len(t)
+
+
+class SkewFitReplayBuffer(FastHerReplayBuffer):
+    """Skew-Fit's goal relabelling: of each sampled batch, ``rollout_fraction`` keeps the goal the
+    path was collected with, ``prior_fraction`` gets a goal drawn from the VAE's prior N(0, I) and
+    the rest a goal from the same trajectory's future (SB3's "future" strategy); rewards of the
+    relabelled ones are recomputed with the env's ``compute_reward``. rlkit's Skew-Fit pusher uses
+    0.2 / 0.5 / 0.3. Hand-written because SB3's HerReplayBuffer relabels with one strategy only;
+    the batch assembly and the draws are FastHerReplayBuffer's (SB3's), the prior draws come after
+    them from numpy's global generator (which SB3 seeds), so a seed gives the same batches.
+    ``n_sampled_goal`` is unused (the fractions replace SB3's her_ratio)."""
+
+    def __init__(self, *args, rollout_fraction: float = 0.2, prior_fraction: float = 0.5, **kwargs):
+        super().__init__(*args, **kwargs)
+        for name, value in (("rollout_fraction", rollout_fraction), ("prior_fraction", prior_fraction)):
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"{name} = {value!r}; expected a fraction in [0, 1]")
+        if rollout_fraction + prior_fraction > 1.0 + 1e-9:
+            raise ValueError(f"rollout_fraction + prior_fraction = {rollout_fraction + prior_fraction}; "
+                             "they must leave a fraction >= 0 for future goals")
+        self.rollout_fraction, self.prior_fraction = float(rollout_fraction), float(prior_fraction)
+
+    def split(self, batch_size: int) -> tuple[int, int, int]:
+        """(rollout, prior, future) counts of a batch: the batch is laid out in that order."""
+        n_prior = int(self.prior_fraction * batch_size)
+        n_rollout = int(round(self.rollout_fraction * batch_size))
+        n_rollout = min(n_rollout, batch_size - n_prior)
+        return n_rollout, n_prior, batch_size - n_rollout - n_prior
+
+    def sample(self, batch_size: int, env=None) -> DictReplayBufferSamples:
+        valid_indices = self.valid_indices()
+        if valid_indices.size == 0:
+            raise RuntimeError("Unable to sample before the end of the first episode; raise learning_starts "
+                               "above the path length")
+        sampled = np.random.choice(valid_indices, size=batch_size, replace=True)
+        batch_indices, env_indices = np.unravel_index(sampled, self.ep_length.shape)
+        n_rollout, n_prior, n_future = self.split(batch_size)
+        obs = {key: o[batch_indices, env_indices, :] for key, o in self.observations.items()}
+        next_obs = {key: o[batch_indices, env_indices, :] for key, o in self.next_observations.items()}
+        rewards = self.rewards[batch_indices, env_indices].reshape(-1, 1).copy()
+        relabelled = slice(n_rollout, batch_size)
+        if n_future > 0:
+            future = slice(n_rollout + n_prior, batch_size)
+            goals = self._sample_goals(batch_indices[future], env_indices[future])
+            obs["desired_goal"][future] = goals
+            next_obs["desired_goal"][future] = goals
+        if n_prior > 0:
+            prior = slice(n_rollout, n_rollout + n_prior)
+            goals = np.random.standard_normal((n_prior, *obs["desired_goal"].shape[1:])).astype(np.float32)
+            obs["desired_goal"][prior] = goals
+            next_obs["desired_goal"][prior] = goals
+        if n_prior + n_future > 0:
+            infos = [{} for _ in range(n_prior + n_future)]
+            new = self.env.env_method("compute_reward", next_obs["achieved_goal"][relabelled],
+                                      next_obs["desired_goal"][relabelled], infos, indices=[0])[0]
+            rewards[relabelled] = np.asarray(new, np.float32).reshape(-1, 1)
+        obs = self._normalize_obs(obs, env)
+        next_obs = self._normalize_obs(next_obs, env)
+        tensor = th.from_numpy if self.device.type == "cpu" else self.to_torch
+        return DictReplayBufferSamples(
+            observations={key: tensor(np.ascontiguousarray(o)) for key, o in obs.items()},
+            actions=tensor(self.actions[batch_indices, env_indices]),
+            next_observations={key: tensor(np.ascontiguousarray(o)) for key, o in next_obs.items()},
+            dones=tensor(self.dones[batch_indices, env_indices]
+                         * (1 - self.timeouts[batch_indices, env_indices])).reshape(-1, 1),
+            rewards=tensor(np.ascontiguousarray(self._normalize_reward(rewards, env))),
+        )

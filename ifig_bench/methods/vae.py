@@ -18,6 +18,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from tasks.colours import MASKED_OBJECTS, colour_masks
+
 IMAGE_SIZE = 48
 
 
@@ -164,3 +166,28 @@ def latent_bounds(latents: np.ndarray, quantile: float = 0.01) -> tuple[np.ndarr
     high = np.quantile(latents, 1 - quantile, axis=0)
     margin = 0.1 * np.maximum(high - low, 1e-3)
     return (low - margin).astype(np.float32), (high + margin).astype(np.float32)
+
+
+@torch.no_grad()
+def object_reconstruction_errors(vae: BetaVAE, images: np.ndarray) -> dict:
+    """How well the deterministic reconstruction shows each object (tasks/colours.py masks of the
+    true images): per object, the mean squared error per pixel of that object (summed over the 3
+    channels, images in [0, 1]) and how many of its pixels an image holds on average; the same
+    for the whole picture and for what no mask covers (the table). A VAE that draws the table and
+    the arm but not the pucks has a small whole-picture error and a large puck error: the total
+    alone hides it. Objects no image shows (green on the single task) are left out."""
+    x = vae.to_tensor(images)
+    recon = vae.decode_tensor(vae.encode_tensor(x)[0])
+    squared = (recon - x).pow(2).sum(1).numpy()  # (N, H, W)
+    masks = colour_masks(images)
+    covered = np.zeros(squared.shape, bool)
+    out = {}
+    for name in MASKED_OBJECTS:
+        mask = masks[name]
+        covered |= mask
+        if mask.any():
+            out[name] = {"pixel_error": float(squared[mask].mean()), "pixels_per_image": float(mask.sum() / len(mask))}
+    out["table"] = {"pixel_error": float(squared[~covered].mean()),
+                    "pixels_per_image": float((~covered).sum() / len(covered))}
+    out["whole"] = {"pixel_error": float(squared.mean()), "pixels_per_image": float(squared[0].size)}
+    return out
