@@ -29,8 +29,10 @@ class VAEConfig:
 
     #: Latent dimension (TASK_SPEC: 6).
     latent_dim: int = 6
-    #: Weight of the KL term. TASK_SPEC gives none; 20 is Skew-Fit's value for its 48-px pusher.
-    beta: float = 20.0
+    #: Weight of the KL term. TASK_SPEC gives none. Skew-Fit's 48-px pusher uses 20; here a puck
+    #: covers about 40 of 2,304 pixels and at 20 no reconstruction drew it. 1 drew it in 175 of
+    #: 227 held-out frames (docs/methods.md, "IFIG's VAE"; docs/results/tuning/ifig_vae.py).
+    beta: float = 1.0
     #: Adam learning rate of VAE training (rlkit's Skew-Fit default, 1e-3).
     learning_rate: float = 1e-3
     #: Minibatch size of VAE training (TASK_SPEC: batch 64).
