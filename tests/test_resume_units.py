@@ -10,12 +10,14 @@ import pickle
 
 import numpy as np
 import pytest
+import torch
 
 from backends.registry import available_backends
 from ifig_bench.experiment.runner import make_env
 from ifig_bench.methods.flat_sac import IMAGE_INSTRUCTION, STATE_INSTRUCTION, STATE_INSTRUCTION_GOAL
 from ifig_bench.methods.goal_choosing import AbsoluteGoals, GoalChoosingEnv
 from ifig_bench.methods.gt_hier import GTHierConfig, GTHierTrainer, StateGoalEnv
+from ifig_bench.methods.ifig import IFIGConfig, meta_controller_env
 from ifig_bench.methods.resume import EpisodeLog, capture_chain, restore_chain, supports_exact_resume
 from ifig_bench.methods.skewfit import GoalPool, LatentGoalEnv
 from ifig_bench.methods.vae import BetaVAE
@@ -45,6 +47,18 @@ def _latent(image: bool):
     return LatentGoalEnv(EpisodeLog(make_env("single", "mujoco", True)), vae, pool, seed=3)
 
 
+def _meta(image: bool):
+    """IFIG's meta-controller env: a VAE encoder and start-anchored latent goals (the start code is
+    part of what a checkpoint stores). The same VAE weights in both chains, as a loaded checkpoint's."""
+    torch.manual_seed(0)
+    vae = BetaVAE()
+    vae.eval()
+    low, high = -np.ones(6, np.float32), np.ones(6, np.float32)
+    return meta_controller_env(EpisodeLog(make_env("single", "mujoco", True)), vae,
+                               lambda z, goal: np.clip(10 * (goal[:2] - z[:2]), -1, 1), low, high,
+                               goal_map=IFIGConfig().goal_map(low, high))
+
+
 def _flat(observation, backend: str = "mujoco"):
     return lambda image: observation.wrap(EpisodeLog(make_env("single", backend, observation.needs_images)))
 
@@ -58,6 +72,7 @@ CHAINS = {
     "goal choosing (GoalChoosingEnv)": (_goal_choosing, 4, 8),
     "goal choosing, start context": (lambda image: _goal_choosing(image, "start"), 4, 8),
     "goal choosing, goal context": (lambda image: _goal_choosing(image, "goal"), 4, 8),
+    "IFIG meta-controller, start-anchored latent goals": (_meta, 4, 8),
 }
 
 
