@@ -1,5 +1,6 @@
 """Training throughput (issue 14): for each method's main SAC phase, a fixed number of env steps
-of our training loop ("ours": FastSAC, FastHerReplayBuffer where the method relabels, and the
+of our training loop ("ours": FastSAC, FastHerReplayBuffer where the method relabels (IFIG: its
+Skew-Fit relabelling, SkewFitReplayBuffer), and the
 phase's own per-step logging hook) and of stock SB3 (``SAC.learn()``, HerReplayBuffer where the
 method relabels, no callback), on the same env, networks, batch size and update-to-data ratio
 (the ``quick`` preset's), SB3's defaults otherwise. Both start from the same seed and a replay
@@ -54,16 +55,20 @@ class _NoBar:
 
 
 def _sac(impl: str, policy: str, env, *, utd: float, her: bool, config, gamma: float, net, buffer_size: int,
-         policy_kwargs=None):
+         policy_kwargs=None, learning_rate=None, batch_size=None, our_buffer=None):
+    """``our_buffer``: (class, extra kwargs) of the method's own relabelling buffer for "ours"
+    (IFIG: Skew-Fit's); stock SB3 gets HerReplayBuffer's "future" relabelling, its only kind."""
     cls = FastSAC if impl == "ours" else SAC
     train_freq, gradient_steps = utd_schedule(utd)
     extra = {}
     if her:
-        extra = {"replay_buffer_class": FastHerReplayBuffer if impl == "ours" else HerReplayBuffer,
-                 "replay_buffer_kwargs": {"n_sampled_goal": config.her_goals_per_transition,
-                                          "goal_selection_strategy": "future"}}
-    return cls(policy, env, learning_rate=config.learning_rate, buffer_size=buffer_size,
-               learning_starts=LEARNING_STARTS, batch_size=config.batch_size, tau=config.tau, gamma=gamma,
+        her_kwargs = {"n_sampled_goal": config.her_goals_per_transition, "goal_selection_strategy": "future"}
+        buffer, own = our_buffer or (FastHerReplayBuffer, {})
+        extra = {"replay_buffer_class": buffer if impl == "ours" else HerReplayBuffer,
+                 "replay_buffer_kwargs": {**her_kwargs, **own} if impl == "ours" else her_kwargs}
+    return cls(policy, env, learning_rate=learning_rate or config.learning_rate, buffer_size=buffer_size,
+               learning_starts=LEARNING_STARTS, batch_size=batch_size or config.batch_size, tau=config.tau,
+               gamma=gamma,
                train_freq=train_freq, gradient_steps=gradient_steps,
                policy_kwargs=policy_kwargs or {"net_arch": list(net)}, seed=0, device="cpu", verbose=0, **extra)
 
@@ -93,7 +98,7 @@ def _gt_hier_controller(impl, tmp_path):
 
 def _ifig_skewfit(impl, tmp_path):
     from ifig_bench.methods.ifig import IFIGConfig, path_logger
-    from ifig_bench.methods.skewfit import GoalPool, LatentGoalEnv
+    from ifig_bench.methods.skewfit import GoalPool, LatentGoalEnv, SkewFitReplayBuffer
     from ifig_bench.methods.vae import BetaVAE
 
     c = IFIGConfig()
@@ -107,7 +112,10 @@ def _ifig_skewfit(impl, tmp_path):
     env = LatentGoalEnv(base, vae, pool, seed=0, path_length=c.path_length, paths_per_reset=c.goals_per_episode)
     b = QUICK.budget("ifig").controller  # the Skew-Fit phase's buffer holds the whole phase
     model = _sac(impl, "MultiInputPolicy", env, utd=b.utd, her=True, config=c, gamma=c.gamma,
-                 net=c.controller_net, buffer_size=b.steps + 1)
+                 net=c.controller_net, buffer_size=b.steps + 1, learning_rate=c.controller_learning_rate,
+                 batch_size=c.controller_batch_size,
+                 our_buffer=(SkewFitReplayBuffer, {"rollout_fraction": c.relabel_rollout_fraction,
+                                                   "prior_fraction": c.relabel_prior_fraction}))
     return model, env, NonFiniteGuard(path_logger(env, CurveLog(tmp_path / "controller.csv", "env_step"), _NoBar()))
 
 
