@@ -49,7 +49,7 @@ class OneObjectGoals:
         self.task, self.max_step = task, max_step
         self.action_space = spaces.Box(-1.0, 1.0, (2 + len(movable_objects(task)),), np.float32)
 
-    def __call__(self, code, action):
+    def __call__(self, code, action, start=None):
         action = np.clip(np.asarray(action, np.float32), -1.0, 1.0)
         entity = int(np.argmax(action[2:]))
         return normalise(moved_goal(denormalise(code), self.task, entity, self.max_step * action[:2]))
