@@ -13,7 +13,7 @@ from ifig_bench.analysis import cross_engine
 from ifig_bench.analysis.results import collect_runs, collect_transfers
 from ifig_bench.analysis.tables import build_report, read_csv_sections, render, table_1
 from ifig_bench.cli import main
-from ifig_bench.files import atomic_write_json
+from ifig_bench.files import atomic_write_json, read_json
 
 #: (method, backend) -> per seed (error cm, success %); the single task, preset quick.
 KNOWN = {
@@ -378,3 +378,25 @@ def test_the_random_reference_row_comes_from_the_registry(tmp_path, capsys):
     (unfinished / "metrics.json").unlink()
     verdicts = cross_engine.verdicts(cross_engine.summarise(collect_runs(root)))
     assert row(verdicts, method="random")["verdict"] == "n/a" and row(verdicts, method="still")["verdict"] == "holds"
+
+
+def test_table_shows_the_controllers_alone_on_their_fixed_goals(tmp_path):
+    root = tmp_path / "runs"
+    for seed, (hand, puck) in enumerate([(0.5, 8.0), (0.7, 9.0)]):
+        folder = write_run(root, "single", "mujoco", "gt-hier", seed, 11.0, 5.0)
+        metrics = read_json(folder / "metrics.json")
+        metrics["controller_evaluation"] = {
+            "hand": {"goals": 15, "final_distance_cm": hand, "start_distance_cm": 8.9, "others_distance_cm": 0.0},
+            "puck": {"goals": 15, "final_distance_cm": puck, "start_distance_cm": 9.0, "others_distance_cm": 1.0}}
+        atomic_write_json(folder / "metrics.json", metrics)
+    write_run(root, "single", "mujoco", "still", 0, 10.9, 0.0)  # no controller: no row
+    sections = {s.title: s for s in build_report(root, "quick")[0].sections}
+    section = sections["Controllers alone on fixed goals (final distance of the moved object to its goal)"]
+    rows = section.display.set_index("goal moves")
+    assert list(section.display["method"]) == ["gt-hier", "gt-hier"] and len(section.data) == 4
+    assert rows.loc["hand", "mujoco"] == "0.60 +- 0.14 cm from 8.90 (2 seeds, 15 goals)"
+    assert rows.loc["puck", "mujoco"] == "8.50 +- 0.71 cm from 9.00 (2 seeds, 15 goals)"
+    # a report without any hierarchical run has no such section
+    only_still = tmp_path / "still_only"
+    write_run(only_still, "single", "mujoco", "still", 0, 10.9, 0.0)
+    assert not any("Controllers" in s.title for s in build_report(only_still, "quick")[0].sections)

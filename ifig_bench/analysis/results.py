@@ -174,6 +174,31 @@ def collect_phase_timings(runs_dir, preset: str | None = None) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=PHASE_COLUMNS)
 
 
+#: Columns of :func:`collect_controller_evaluations`.
+CONTROLLER_COLUMNS = ["task", "backend", "method", "seed", "kind", "goals", "start_distance_cm", "final_distance_cm"]
+
+
+def collect_controller_evaluations(runs: pd.DataFrame) -> pd.DataFrame:
+    """One row per (finished run, kind of goal) of a hierarchical method's goal-reaching controller
+    measured alone on its fixed goals (``controller_evaluation`` in metrics.json: GT Hier on state
+    goals, IFIG on their pictures): how many goals, the moved object's mean start and final
+    distance to its goal (cm). ``runs`` is :func:`collect_runs`'s frame (methods possibly labelled
+    by configuration); runs without the figures are skipped."""
+    rows = []
+    for run in runs[runs["state"] == "done"].itertuples():
+        metrics = read_json(Path(run.path) / METRICS_FILE, default={}) or {}
+        figures = metrics.get("controller_evaluation") if isinstance(metrics, dict) else None
+        if not isinstance(figures, dict):
+            continue
+        for kind, values in figures.items():
+            if isinstance(values, dict) and "final_distance_cm" in values:
+                rows.append({"task": run.task, "backend": run.backend, "method": run.method, "seed": run.seed,
+                             "kind": kind, "goals": values.get("goals"),
+                             "start_distance_cm": values.get("start_distance_cm"),
+                             "final_distance_cm": values.get("final_distance_cm")})
+    return pd.DataFrame(rows, columns=CONTROLLER_COLUMNS)
+
+
 def collect_transfers(runs_dir, preset: str | None = None, failed: list[str] | None = None) -> pd.DataFrame:
     """One row per finished transfer evaluation (a policy trained on one engine, evaluated on another).
 

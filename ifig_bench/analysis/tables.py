@@ -22,6 +22,7 @@ from rich.table import Table
 
 from ifig_bench.analysis import cross_engine
 from ifig_bench.analysis.results import (
+    collect_controller_evaluations,
     collect_existing_runs,
     collect_image_agreement,
     collect_phase_timings,
@@ -200,6 +201,37 @@ def _family_section(families: pd.DataFrame) -> Section:
                    "placed relative to another object. Every other puck is scored too (its goal: stay).")
 
 
+def _controller_section(controllers: pd.DataFrame) -> Section | None:
+    """The hierarchical methods' controllers alone on fixed goals, engines side by side: the final
+    distance of the moved hand or puck to its goal (mean +- std over seeds), from where it started."""
+    if controllers.empty:
+        return None
+    rows = []
+    engines = sorted(controllers["backend"].unique())
+    for task in _ordered(controllers["task"], TASK_ORDER):
+        for method in _ordered(controllers.loc[controllers["task"] == task, "method"]):
+            chosen = controllers[(controllers["task"] == task) & (controllers["method"] == method)]
+            for kind in sorted(chosen["kind"].unique()):
+                row = {"task": task, "method": method, "goal moves": kind}
+                for engine in engines:
+                    match = chosen[(chosen["kind"] == kind) & (chosen["backend"] == engine)]
+                    if match.empty:
+                        row[engine] = "-"
+                        continue
+                    final = match["final_distance_cm"].astype(float)
+                    spread = f" +- {final.std(ddof=1):.2f}" if len(final) > 1 else ""
+                    start = match["start_distance_cm"].astype(float).mean()
+                    seeds = f"{len(final)} seed" + ("s" if len(final) > 1 else "")
+                    row[engine] = (f"{final.mean():.2f}{spread} cm from {start:.2f}"
+                                   f" ({seeds}, {int(match['goals'].iloc[0])} goals)")
+                rows.append(row)
+    return Section("Controllers alone on fixed goals (final distance of the moved object to its goal)",
+                   pd.DataFrame(rows), controllers,
+                   "GT Hier's controller on state goals (gt_hier.controller_goal_set), IFIG's on the pictures of "
+                   "those goals a valid layout can show (ifig.picture_goal_set: a moved puck's hand 8.5 cm behind "
+                   "it, not 6): the same layouts, not exactly the same goals. One 25-step path per goal.")
+
+
 def _timing_sections(runs: pd.DataFrame, phases: pd.DataFrame) -> list[Section]:
     per_method = cross_engine.timing_per_method(runs)
     engines = sorted(per_method["backend"].unique())
@@ -356,6 +388,9 @@ def build_report(runs_dir, preset: str | None = None) -> list[Report]:
         if not summary.empty:
             report.sections += _table_1_sections(summary)
             report.sections.append(_family_section(cross_engine.summarise_families(runs)))
+            controllers = _controller_section(collect_controller_evaluations(runs))
+            if controllers is not None:
+                report.sections.append(controllers)
             report.sections.append(_verdict_section(summary))
             report.sections.append(_rank_section(summary))
             report.sections += _timing_sections(runs, collect_phase_timings(runs_dir, name))
