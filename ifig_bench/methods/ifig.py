@@ -120,7 +120,7 @@ class IFIGConfig:
     relabel_rollout_fraction: float = 0.2
     relabel_prior_fraction: float = 0.5
     #: The controller's SAC learning rate and batch (the meta-controller keeps ``learning_rate``
-    #: and ``batch_size``): docs/methods.md, "IFIG's controller".
+    #: and ``batch_size``): docs/methods.md, the departures table.
     controller_learning_rate: float = 1e-3
     controller_batch_size: int = 256
     #: Exploration: frames from one layout before a fresh seeded one (the paper is silent; one
