@@ -193,13 +193,17 @@ def single_env():
 
 def test_object_reconstruction_errors_partition_the_picture(single_env):
     frames = np.stack([single_env.reset(seed=s)[0]["image"] for s in range(6)])
-    report = object_reconstruction_errors(BetaVAE(), frames)
+    vae = BetaVAE()
+    report = object_reconstruction_errors(vae, frames)
     assert "green" not in report and {"arm", "blue", "landmark", "table", "whole"} <= set(report)
     parts = [report[k] for k in report if k != "whole"]
     assert np.isclose(sum(p["pixels_per_image"] for p in parts), 48 * 48)
     weighted = sum(p["pixel_error"] * p["pixels_per_image"] for p in parts) / (48 * 48)
     assert np.isclose(weighted, report["whole"]["pixel_error"], rtol=1e-5)
     assert 30 < report["blue"]["pixels_per_image"] < 120  # a puck, seen from above
+    # only the arm and the named objects are reported; the table is still what no mask covers
+    named = object_reconstruction_errors(vae, frames, objects=("blue",))
+    assert set(named) == {"arm", "blue", "table", "whole"} and named["table"] == report["table"]
 
 
 def test_goal_pictures_show_the_goal_and_are_fixed(single_env):

@@ -299,7 +299,7 @@ class IFIGTrainer:
 
     def _report_vae(self, ctx, key: str, vae, images) -> None:
         report = read_json(ctx.run_dir.root / self.vae_report_file, default=None) or {}
-        report[key] = object_reconstruction_errors(vae, images)
+        report[key] = object_reconstruction_errors(vae, images, spec.get_task(ctx.task).objects)
         atomic_write_json(ctx.run_dir.root / self.vae_report_file, report)
 
     def __init__(self, config: IFIGConfig = IFIGConfig()):

@@ -171,23 +171,27 @@ def latent_bounds(latents: np.ndarray, quantile: float = 0.01) -> tuple[np.ndarr
 
 
 @torch.no_grad()
-def object_reconstruction_errors(vae: BetaVAE, images: np.ndarray) -> dict:
+def object_reconstruction_errors(vae: BetaVAE, images: np.ndarray, objects=None) -> dict:
     """How well the deterministic reconstruction shows each object (tasks/colours.py masks of the
     true images): per object, the mean squared error per pixel of that object (summed over the 3
     channels, images in [0, 1]) and how many of its pixels an image holds on average; the same
     for the whole picture and for what no mask covers (the table). A VAE that draws the table and
     the arm but not the pucks has a small whole-picture error and a large puck error: the total
-    alone hides it. Objects no image shows (green on the single task) are left out."""
+    alone hides it. Objects no image shows (green on the single task) are left out; with ``objects``
+    (the task's objects) only the arm and those are reported (the multi task has no landmark, and
+    the arm's darkest shading would otherwise be reported as one), and "table" is still what no
+    colour mask covers."""
     x = vae.to_tensor(images)
     recon = vae.decode_tensor(vae.encode_tensor(x)[0])
     squared = (recon - x).pow(2).sum(1).numpy()  # (N, H, W)
     masks = colour_masks(images)
     covered = np.zeros(squared.shape, bool)
     out = {}
+    reported = MASKED_OBJECTS if objects is None else ("arm", *objects)
     for name in MASKED_OBJECTS:
         mask = masks[name]
         covered |= mask
-        if mask.any():
+        if mask.any() and name in reported:
             out[name] = {"pixel_error": float(squared[mask].mean()), "pixels_per_image": float(mask.sum() / len(mask))}
     out["table"] = {"pixel_error": float(squared[~covered].mean()),
                     "pixels_per_image": float((~covered).sum() / len(covered))}
