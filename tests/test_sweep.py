@@ -205,4 +205,5 @@ def test_dry_run_lists_the_grid_and_runs_nothing(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "3 to run" in out and "[to run] single/mujoco/still/seed0: new" in out
     assert "[to run] single/mujoco/gt-flat/seed0: running, resumes at phase 'train'" in out
+    assert out.count(" in all") == 3 and "estimated: ~" in out and "measured_rates.json" in out  # estimates
     assert not (runs_dir / "single" / "mujoco" / "still").exists() and not (runs_dir / "sweeps").exists()

@@ -71,7 +71,8 @@ def _run(args) -> int:
     from ifig_bench.analysis.tables import table_1
     from ifig_bench.experiment.presets import get_preset
     from ifig_bench.experiment.run_dir import check_writable
-    from ifig_bench.experiment.runner import RunConfig, check_startable, estimate_seconds, measure_env_rates, run_one
+    from ifig_bench.experiment.estimates import format_duration, load_rates
+    from ifig_bench.experiment.runner import RunConfig, check_startable, estimate_run_config, measure_env_rates, run_one
 
     console = Console(soft_wrap=True)
     preset = get_preset(args.preset)
@@ -87,17 +88,19 @@ def _run(args) -> int:
     pending = [c for c in configs if not c.run_dir.is_done()]
 
     rates = measure_env_rates(args.task[0], args.backend) if pending else {}
-    estimates = {c: estimate_seconds(c, rates) for c in pending}
+    measured = load_rates(runs_dir)
+    estimates = {c: estimate_run_config(c, rates, measured) for c in pending}
     console.print(f"[bold]ifig_bench run[/bold]: backend {args.backend}, preset {preset.name}, "
                   f"{len(configs)} runs ({len(configs) - len(pending)} already finished) in {runs_dir}")
     if rates:
         console.print(f"  measured here: {rates['image']:.0f} env steps/s with the image, {rates['state']:.0f} without")
     for c in configs:
-        note = f"~{_duration(estimates[c])}" if c in estimates else "finished, skipped"
+        note = f"~{format_duration(estimates[c].seconds)}{estimates[c].note()}" if c in estimates else "finished, skipped"
         console.print(f"  {c.label():40s} {note}")
     if pending:
-        console.print(f"  estimated total: ~{_duration(sum(estimates.values()))} "
-                      f"(rough: +-50 %, more on a busy machine)")
+        console.print(f"  estimated total: ~{format_duration(sum(e.seconds for e in estimates.values()))} "
+                      f"(from {'; '.join(measured.sources) or 'the speed suite'}; runs of one configuration "
+                      f"spread by 15-45 % on this shared 2-core machine)")
 
     for config in configs:
         run_one(config, resume=args.resume, progress=not args.no_progress,
@@ -108,12 +111,3 @@ def _run(args) -> int:
         console.print(table)
     console.print(f"run directories: {runs_dir / '<task>' / args.backend / '<method>' / 'seed<k>'}")
     return 0
-
-
-def _duration(seconds: float) -> str:
-    seconds = int(round(seconds))
-    if seconds < 90:
-        return f"{seconds} s"
-    if seconds < 5400:
-        return f"{seconds / 60:.0f} min"
-    return f"{seconds / 3600:.1f} h"

@@ -25,6 +25,7 @@ from tqdm.auto import tqdm
 import ifig_bench
 from ifig_bench.env import ENV_ID
 from ifig_bench.evaluation import EpisodeRecord, EvaluationResult, run_episode
+from ifig_bench.experiment.estimates import Estimate, estimate_run, load_rates
 from ifig_bench.experiment.fingerprint import budget_entry, configuration_fingerprint
 from ifig_bench.experiment.presets import Preset, upgrade_preset_dict
 from ifig_bench.experiment.run_dir import EVALUATE, EVALUATION_FILE, EVALUATION_TIMING_FILE, RunDir
@@ -32,12 +33,6 @@ from ifig_bench.files import atomic_write_csv, atomic_write_json, read_csv, read
 from ifig_bench.methods import get_method
 from tasks import spec
 from tasks.evaluation_set import evaluation_set
-
-#: Gradient updates per second on 2 CPU cores (docs/results/speed.md and smoke runs), for estimates only;
-#: ``sac_cnn`` is Pixel Flat's CNN SAC with separate actor and critic CNNs.
-UPDATE_RATES = {"sac_400_300": 120.0, "sac_128_128": 350.0, "sac_cnn": 9.0, "vae": 60.0}
-#: Fraction of the rendered-env rate left once IFIG encodes every frame and runs its policies.
-IFIG_OVERHEAD = 0.6
 
 
 @dataclass(frozen=True)
@@ -380,14 +375,14 @@ def measure_env_rates(task: str, backend: str, steps: int = 30) -> dict:
     return rates
 
 
-def estimate_seconds(config: RunConfig, rates: dict) -> float:
-    method = get_method(config.method)
-    trainer = method.trainer()
-    seconds = 0.0
-    for phase in trainer.plan(config.preset.budget(config.method)):
-        rate = rates["image"] * (IFIG_OVERHEAD if phase["phase"] != "explore" else 1.0)
-        seconds += phase["env_steps"] / rate
-        seconds += sum(n / UPDATE_RATES.get(kind, 100.0) for kind, n in phase["updates"].items())
-    eval_steps = config.preset.eval_episodes * spec.MAX_EPISODE_STEPS * method.eval_step_fraction
-    seconds += eval_steps / (rates["image"] * IFIG_OVERHEAD if trainer.needs_images else rates["state"])
-    return seconds
+def estimate_seconds(config: RunConfig, env_rates: dict | None = None, rates=None) -> float:
+    """Seconds ``config`` should take (ifig_bench/experiment/estimates.py): the committed rates and
+    the finished runs in ``config.runs_dir``; ``env_rates`` (:func:`measure_env_rates`) price the env
+    steps of an engine no finished run has measured."""
+    return estimate_run_config(config, env_rates, rates).seconds
+
+
+def estimate_run_config(config: RunConfig, env_rates: dict | None = None, rates=None) -> Estimate:
+    """:func:`estimate_seconds` with the note of what no finished run measured (an ``Estimate``)."""
+    rates = load_rates(config.runs_dir) if rates is None else rates
+    return estimate_run(config.method, config.backend, config.preset, rates, env_rates)

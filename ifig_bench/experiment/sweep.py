@@ -289,12 +289,7 @@ def run_sweep(grid: Grid, *, executor: str = "local", workers: int | None = None
     echo(f"sweep: {len(todo)} to run, {len(report.by_state('skipped'))} finished earlier, "
          f"{len(report.by_state('failed'))} refused; executor {executor}, {workers} at a time")
     if dry_run:
-        for cell in todo:
-            status = cell.run_dir.status()
-            where = "new" if status.get("state") == "new" else (
-                f"{status.get('state')}, resumes at phase {status.get('phase')!r} "
-                f"(done: {', '.join(status.get('completed_phases', [])) or 'none'})")
-            echo(f"[to run] {cell.label()}: {where}")
+        _echo_plan(todo, Path(grid.runs_dir), workers, echo)
         return report
 
     bar = tqdm(total=len(todo), desc="sweep", unit="run", disable=not progress, dynamic_ncols=True, file=sys.stderr)
@@ -321,6 +316,32 @@ def run_sweep(grid: Grid, *, executor: str = "local", workers: int | None = None
         report.wall_s = time.perf_counter() - started
         _write_record(grid, report, executor, workers)
     return report
+
+
+def _echo_plan(todo: list[Cell], runs_dir: Path, workers: int, echo: Callable[[str], None]) -> None:
+    """``--dry-run``: each unfinished cell, where it stands and how long it should take in all
+    (ifig_bench/experiment/estimates.py; a resumed run needs less), then the sweep's total."""
+    from ifig_bench.experiment.estimates import format_duration, load_rates
+    from ifig_bench.experiment.runner import estimate_run_config, measure_env_rates
+
+    rates, total, env_rates = load_rates(runs_dir), 0.0, {}
+    for cell in todo:
+        status = cell.run_dir.status()
+        where = "new" if status.get("state") == "new" else (
+            f"{status.get('state')}, resumes at phase {status.get('phase')!r} "
+            f"(done: {', '.join(status.get('completed_phases', [])) or 'none'})")
+        try:
+            estimate = estimate_run_config(cell.run_config(), rates=rates)
+        except ValueError:  # an engine no finished run has measured (with this observation): measure it now
+            if cell.backend not in env_rates:
+                env_rates[cell.backend] = measure_env_rates(cell.task, cell.backend)
+            estimate = estimate_run_config(cell.run_config(), env_rates[cell.backend], rates)
+        total += estimate.seconds
+        echo(f"[to run] {cell.label()}: {where}, ~{format_duration(estimate.seconds)} in all{estimate.note()}")
+    if todo:
+        echo(f"estimated: ~{format_duration(total)} of run time, ~{format_duration(total / max(1, min(workers, len(todo))))} "
+             f"of wall-clock with {workers} at a time; from {'; '.join(rates.sources) or 'the speed suite'}"
+             + (f" and env rates measured now on {', '.join(env_rates)}" if env_rates else ""))
 
 
 @contextlib.contextmanager

@@ -12,3 +12,5 @@ OUT="docs/results/quick"
 "$PY" -m ifig_bench table --runs-dir "$OUT/runs" --preset quick --output "$OUT/tables.md"
 "$PY" -m ifig_bench table --runs-dir "$OUT/runs" --preset quick --format csv --output "$OUT/tables.csv"
 "$PY" -m ifig_bench plot --runs-dir "$OUT/runs" --preset quick --output "$OUT/figures"
+# the runner's wall-clock estimates (ifig_bench/experiment/estimates.py) from the same copies
+"$PY" -m ifig_bench.experiment.estimates "$OUT/runs"
