@@ -11,7 +11,7 @@ import importlib
 import sys
 
 #: Command modules, in the order ``--help`` lists them.
-COMMANDS = ("evaluate", "render", "speed", "run", "sweep", "transfer", "table", "plot", "export")
+COMMANDS = ("evaluate", "render", "occlusion", "speed", "run", "sweep", "transfer", "table", "plot", "export")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -69,9 +69,9 @@ def _run(args) -> int:
     from dataclasses import replace
 
     from ifig_bench.analysis.tables import table_1
+    from ifig_bench.experiment.estimates import format_duration, load_rates
     from ifig_bench.experiment.presets import get_preset
     from ifig_bench.experiment.run_dir import check_writable
-    from ifig_bench.experiment.estimates import format_duration, load_rates
     from ifig_bench.experiment.runner import RunConfig, check_startable, estimate_run_config, measure_env_rates, run_one
 
     console = Console(soft_wrap=True)
@@ -95,7 +95,8 @@ def _run(args) -> int:
     if rates:
         console.print(f"  measured here: {rates['image']:.0f} env steps/s with the image, {rates['state']:.0f} without")
     for c in configs:
-        note = f"~{format_duration(estimates[c].seconds)}{estimates[c].note()}" if c in estimates else "finished, skipped"
+        estimate = estimates.get(c)
+        note = "finished, skipped" if estimate is None else f"~{format_duration(estimate.seconds)}{estimate.note()}"
         console.print(f"  {c.label():40s} {note}")
     if pending:
         console.print(f"  estimated total: ~{format_duration(sum(e.seconds for e in estimates.values()))} "

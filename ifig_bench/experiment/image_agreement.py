@@ -28,27 +28,31 @@ def _projected_top(name: str, layout: Layout) -> np.ndarray:
     return spec.project_to_pixels([[*layout.position(name), top]])[0]
 
 
-def object_centroids(image: np.ndarray, layout: Layout) -> dict[str, np.ndarray]:
-    """Centroid (column, row) of each object's colour region in the image.
+def object_region(masks: dict[str, np.ndarray], name: str, layout: Layout) -> np.ndarray | None:
+    """The pixels of ``name``'s colour (``masks``: tasks.colours.colour_masks of one picture) in the
+    connected region nearest the object's projected position, as a boolean mask; None where the
+    picture holds none of its colour. The arm's darkest shading is as black as the landmark, so
+    a plain mask would mix the two."""
+    regions, count = ndimage.label(masks[name])
+    if count == 0:
+        return None
+    projected = _projected_top(name, layout)
+    labels = range(1, count + 1)
+    candidates = [np.array(c)[::-1] + 0.5 for c in ndimage.center_of_mass(masks[name], regions, labels)]
+    best = min(range(count), key=lambda k: np.linalg.norm(candidates[k] - projected))
+    return regions == best + 1
 
-    Of the pixels of an object's colour, the connected region nearest the object's projected
-    position counts: the arm's darkest shading is as black as the landmark, so a plain mask
-    would mix the two. An object whose nearest region is smaller than MIN_REGION_PIXELS (hidden
-    by the arm, say) is left out.
-    """
+
+def object_centroids(image: np.ndarray, layout: Layout) -> dict[str, np.ndarray]:
+    """Centroid (column, row) of each object's colour region in the image (:func:`object_region`).
+    An object whose region is smaller than MIN_REGION_PIXELS (hidden by the arm, say) is left out."""
     masks = colour_masks(image)
     centroids = {}
     for name in spec.get_task(layout.task).objects:
-        regions, count = ndimage.label(masks[name])
-        if count == 0:
-            continue
-        projected = _projected_top(name, layout)
-        labels = range(1, count + 1)
-        candidates = [np.array(c)[::-1] + 0.5 for c in ndimage.center_of_mass(masks[name], regions, labels)]
-        sizes = ndimage.sum(masks[name], regions, labels)
-        best = min(range(count), key=lambda k: np.linalg.norm(candidates[k] - projected))
-        if sizes[best] >= MIN_REGION_PIXELS:
-            centroids[name] = candidates[best]
+        region = object_region(masks, name, layout)
+        if region is not None and region.sum() >= MIN_REGION_PIXELS:
+            rows, cols = np.nonzero(region)
+            centroids[name] = np.array([cols.mean(), rows.mean()]) + 0.5
     return centroids
 
 

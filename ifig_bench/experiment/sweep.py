@@ -339,9 +339,11 @@ def _echo_plan(todo: list[Cell], runs_dir: Path, workers: int, echo: Callable[[s
         total += estimate.seconds
         echo(f"[to run] {cell.label()}: {where}, ~{format_duration(estimate.seconds)} in all{estimate.note()}")
     if todo:
-        echo(f"estimated: ~{format_duration(total)} of run time, ~{format_duration(total / max(1, min(workers, len(todo))))} "
-             f"of wall-clock with {workers} at a time; from {'; '.join(rates.sources) or 'the speed suite'}"
-             + (f" and env rates measured now on {', '.join(env_rates)}" if env_rates else ""))
+        wall = total / max(1, min(workers, len(todo)))
+        sources = "; ".join(rates.sources) or "the speed suite"
+        measured_now = f" and env rates measured now on {', '.join(env_rates)}" if env_rates else ""
+        echo(f"estimated: ~{format_duration(total)} of run time, ~{format_duration(wall)} of wall-clock "
+             f"with {workers} at a time; from {sources}{measured_now}")
 
 
 @contextlib.contextmanager
