@@ -36,6 +36,20 @@ def pytest_benchmark_update_machine_info(config, machine_info):
     }
 
 
+@pytest.fixture(autouse=True)
+def runner_threads():
+    """Every benchmark runs at the runner's torch thread count (1 unless IFIG_TORCH_THREADS says
+    otherwise), as a run does."""
+    import torch
+
+    from ifig_bench.experiment.runner import TORCH_THREADS
+
+    previous = torch.get_num_threads()
+    torch.set_num_threads(TORCH_THREADS)
+    yield
+    torch.set_num_threads(previous)
+
+
 @pytest.fixture(params=available_backends())
 def backend_name(request):
     return request.param

@@ -17,7 +17,6 @@ from gymnasium.wrappers import FilterObservation
 from stable_baselines3 import SAC, HerReplayBuffer
 from stable_baselines3.common.logger import configure
 
-from ifig_bench.experiment.runner import TORCH_THREADS
 from ifig_bench.vector import make_env
 
 TASK = "multi"
@@ -29,15 +28,6 @@ def _learner_info(network: str, parameters: int) -> dict:
     return {"subject": "learner", "operation": "sac_update", "network": network, "parameters": parameters,
             "batch_size": BATCH, "torch_threads": torch.get_num_threads(), "engine": None,
             "sim_seconds_per_call": 0.0, "env_steps_per_call": 0, "frames_per_call": 0}
-
-
-@pytest.fixture(autouse=True)
-def runner_threads():
-    """The runner's torch thread count (1 unless IFIG_TORCH_THREADS says otherwise), as in a run."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(TORCH_THREADS)
-    yield
-    torch.set_num_threads(previous)
 
 
 def _fill_with_samples(model: SAC, count: int) -> None:

@@ -24,7 +24,7 @@ from stable_baselines3 import SAC, HerReplayBuffer
 
 from ifig_bench.experiment.presets import PRESETS
 from ifig_bench.experiment.run_dir import CurveLog
-from ifig_bench.experiment.runner import TORCH_THREADS, make_env
+from ifig_bench.experiment.runner import make_env
 from ifig_bench.methods.fast_sac import FastHerReplayBuffer, FastSAC
 from ifig_bench.methods.sac import NonFiniteGuard, step_logger, utd_schedule
 
@@ -35,15 +35,6 @@ ROUNDS = int(os.environ.get("IFIG_BENCH_TRAINING_ROUNDS", "1"))
 #: path, so HER can sample), then updates.
 WARM_UP, LEARNING_STARTS = 40, 30
 QUICK = PRESETS["quick"]
-
-
-@pytest.fixture(autouse=True)
-def runner_threads():
-    """The runner's torch thread count (1 unless IFIG_TORCH_THREADS says otherwise), as in a run."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(TORCH_THREADS)
-    yield
-    torch.set_num_threads(previous)
 
 
 class _NoBar:

@@ -226,14 +226,12 @@ def picture_goal_set(env) -> tuple[list[ControllerGoal], np.ndarray]:
 
 
 def evaluate_picture_controller(controller, vae: BetaVAE, env, path_length: int = CONTROLLER_PATH_LENGTH) -> dict:
-    """IFIG's controller alone on :func:`picture_goal_set`: its encoder's latent of each picture and
-    of each goal picture, the true distances in cm (gt_hier.evaluate_controller's figures), plus the
-    number of goals and the final latent distance."""
+    """IFIG's controller alone on :func:`picture_goal_set`: it sees its encoder's latent of each
+    picture and is given the latent of each goal picture; the figures are gt_hier.evaluate_controller's
+    (true distances in cm, and the number of goals per kind)."""
     goals, pictures = picture_goal_set(env)
-    goal_codes = vae.encode(pictures)
-    figures = evaluate_controller(controller, env, goals, path_length, code=lambda obs: vae.encode(obs["image"]),
-                                  goal_codes=list(goal_codes))
-    return figures
+    return evaluate_controller(controller, env, goals, path_length, code=lambda obs: vae.encode(obs["image"]),
+                               goal_codes=list(vae.encode(pictures)))
 
 
 def controller_probe(model: SAC, vae: BetaVAE, env, goal_images: np.ndarray, seed: int,

@@ -29,7 +29,9 @@ from stable_baselines3.common.buffers import DictReplayBuffer
 from ifig_bench.evaluation import family_scores
 from ifig_bench.experiment.runner import make_env
 from ifig_bench.methods.goal_choosing import GoalReachingController
-from ifig_bench.methods.ifig import PICTURE_HAND_BEHIND_PUCK
+from ifig_bench.methods.gt_hier import ControllerGoal
+from ifig_bench.methods.ifig import goal_picture_layout
+from ifig_bench.methods.state_coordinates import movable_objects
 from ifig_bench.methods.vae import BetaVAE
 from tasks import spec
 from tasks.layout import Layout
@@ -38,21 +40,13 @@ VALIDATION_SEED = 500_000
 
 
 def goal_layout(env) -> Layout | None:
-    """The layout an instruction asks for, as a picture can show it; None if no valid layout shows it."""
+    """The layout an instruction asks for, as a picture can show it (ifig.goal_picture_layout: the
+    instructed object at its goal, the other movable ones where they started); None if no valid
+    layout shows it."""
     base = env.unwrapped
-    positions = base.layout.to_dict()
-    entity = base.instruction.moved_object
-    goal = np.asarray(base.goals[entity], np.float64)
-    positions[entity] = goal.tolist()
-    if entity != "hand":
-        push = goal - np.asarray(base.layout.position(entity))
-        if np.linalg.norm(push) > 1e-9:
-            positions["hand"] = spec.HAND_WORKSPACE.clip(goal - PICTURE_HAND_BEHIND_PUCK * push
-                                                         / np.linalg.norm(push)).tolist()
-    try:
-        return Layout.from_positions(base.task, positions)
-    except ValueError:
-        return None
+    goal = np.concatenate([base.goals[n] if n == base.instruction.moved_object else base.layout.position(n)
+                           for n in movable_objects(base.task)])
+    return goal_picture_layout(ControllerGoal(base.layout, base.instruction.moved_object, goal), base.task)
 
 
 def main() -> None:
