@@ -249,15 +249,37 @@ class FastHerReplayBuffer(HerReplayBuffer):
             self._valid = np.flatnonzero(self.ep_length > 0)
         return self._valid
 
-    def sample(self, batch_size: int, env=None) -> DictReplayBufferSamples:
+    def draw_transitions(self, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
+        """(batch indices, env indices) of ``batch_size`` stored transitions, SB3's draw (the first
+        draw from numpy's global generator of a sample)."""
         valid_indices = self.valid_indices()
         if valid_indices.size == 0:
             raise RuntimeError(
                 "Unable to sample before the end of the first episode. We recommend choosing a value "
                 "for learning_starts that is greater than the maximum number of timesteps in the environment.")
-        # SB3's draws, in SB3's order: the transitions, then (in _sample_goals) the future goals
         sampled_indices = np.random.choice(valid_indices, size=batch_size, replace=True)
-        batch_indices, env_indices = np.unravel_index(sampled_indices, self.ep_length.shape)
+        return np.unravel_index(sampled_indices, self.ep_length.shape)
+
+    def samples(self, obs: dict, next_obs: dict, rewards: np.ndarray, batch_indices, env_indices,
+                env=None) -> DictReplayBufferSamples:
+        """A batch from numpy arrays gathered at (batch_indices, env_indices), goals and rewards
+        already relabelled: normalised as SB3 does and wrapped once per field."""
+        obs = self._normalize_obs(obs, env)
+        next_obs = self._normalize_obs(next_obs, env)
+        # every array here is a fresh one (fancy indexing, products): wrap it instead of copying it again
+        tensor = th.from_numpy if self.device.type == "cpu" else self.to_torch
+        return DictReplayBufferSamples(
+            observations={key: tensor(np.ascontiguousarray(o)) for key, o in obs.items()},
+            actions=tensor(self.actions[batch_indices, env_indices]),
+            next_observations={key: tensor(np.ascontiguousarray(o)) for key, o in next_obs.items()},
+            dones=tensor(self.dones[batch_indices, env_indices]
+                         * (1 - self.timeouts[batch_indices, env_indices])).reshape(-1, 1),
+            rewards=tensor(np.ascontiguousarray(self._normalize_reward(rewards, env))),
+        )
+
+    def sample(self, batch_size: int, env=None) -> DictReplayBufferSamples:
+        # SB3's draws, in SB3's order: the transitions, then (in _sample_goals) the future goals
+        batch_indices, env_indices = self.draw_transitions(batch_size)
         nb_virtual = int(self.her_ratio * batch_size)
         # SB3 returns [real; virtual]: the first nb_virtual draws are relabelled, the rest real
         order = np.concatenate([np.arange(nb_virtual, batch_size), np.arange(nb_virtual)])
@@ -280,15 +302,4 @@ class FastHerReplayBuffer(HerReplayBuffer):
                                                   infos, indices=[0])[0].astype(np.float32)
             rewards = rewards.copy()
             rewards[n_real:] = virtual_rewards.reshape(-1, 1)
-        obs = self._normalize_obs(obs, env)
-        next_obs = self._normalize_obs(next_obs, env)
-        # every array here is a fresh one (fancy indexing, products): wrap it instead of copying it again
-        tensor = th.from_numpy if self.device.type == "cpu" else self.to_torch
-        return DictReplayBufferSamples(
-            observations={key: tensor(o) for key, o in obs.items()},
-            actions=tensor(self.actions[batch_indices, env_indices]),
-            next_observations={key: tensor(o) for key, o in next_obs.items()},
-            dones=tensor(self.dones[batch_indices, env_indices]
-                         * (1 - self.timeouts[batch_indices, env_indices])).reshape(-1, 1),
-            rewards=tensor(np.ascontiguousarray(self._normalize_reward(rewards, env))),
-        )
+        return self.samples(obs, next_obs, rewards, batch_indices, env_indices, env)

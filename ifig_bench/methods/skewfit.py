@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
-import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 
@@ -278,12 +277,7 @@ class SkewFitReplayBuffer(FastHerReplayBuffer):
         return n_rollout, n_prior, batch_size - n_rollout - n_prior
 
     def sample(self, batch_size: int, env=None) -> DictReplayBufferSamples:
-        valid_indices = self.valid_indices()
-        if valid_indices.size == 0:
-            raise RuntimeError("Unable to sample before the end of the first episode; raise learning_starts "
-                               "above the path length")
-        sampled = np.random.choice(valid_indices, size=batch_size, replace=True)
-        batch_indices, env_indices = np.unravel_index(sampled, self.ep_length.shape)
+        batch_indices, env_indices = self.draw_transitions(batch_size)
         n_rollout, n_prior, n_future = self.split(batch_size)
         obs = {key: o[batch_indices, env_indices, :] for key, o in self.observations.items()}
         next_obs = {key: o[batch_indices, env_indices, :] for key, o in self.next_observations.items()}
@@ -304,14 +298,4 @@ class SkewFitReplayBuffer(FastHerReplayBuffer):
             new = self.env.env_method("compute_reward", next_obs["achieved_goal"][relabelled],
                                       next_obs["desired_goal"][relabelled], infos, indices=[0])[0]
             rewards[relabelled] = np.asarray(new, np.float32).reshape(-1, 1)
-        obs = self._normalize_obs(obs, env)
-        next_obs = self._normalize_obs(next_obs, env)
-        tensor = th.from_numpy if self.device.type == "cpu" else self.to_torch
-        return DictReplayBufferSamples(
-            observations={key: tensor(np.ascontiguousarray(o)) for key, o in obs.items()},
-            actions=tensor(self.actions[batch_indices, env_indices]),
-            next_observations={key: tensor(np.ascontiguousarray(o)) for key, o in next_obs.items()},
-            dones=tensor(self.dones[batch_indices, env_indices]
-                         * (1 - self.timeouts[batch_indices, env_indices])).reshape(-1, 1),
-            rewards=tensor(np.ascontiguousarray(self._normalize_reward(rewards, env))),
-        )
+        return self.samples(obs, next_obs, rewards, batch_indices, env_indices, env)
