@@ -63,8 +63,8 @@ def scripted_goal(task, state, instruction, achieved):
     return normalise(state)[achieved]
 
 
-def validate(task, act, n=VALIDATION_EPISODES):
-    env, episodes = make_env(task, "mujoco", False), []
+def validate(task, act, n=VALIDATION_EPISODES, include_image=False):
+    env, episodes = make_env(task, "mujoco", include_image), []
     for k in range(n):
         obs, info = env.reset(seed=VALIDATION_SEED + k)
         act(obs, info, reset=True)

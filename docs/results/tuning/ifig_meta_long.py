@@ -1,0 +1,78 @@
+"""IFIG's meta-controller trained past `quick`'s 1,000 decisions on a finished run's frozen VAE and
+controller: does it learn with more decisions, and at what budget? MuJoCo, validation episodes
+(reset seeds 500000+, never the fixed evaluation set; gt_hier_high_level.validate), the frozen
+configuration (IFIGConfig, quick's learning starts and update-to-data ratio for the meta phase).
+
+    python docs/results/tuning/ifig_meta_long.py IFIG_RUN DECISIONS SEED [CHUNK]
+
+Writes docs/results/tuning/ifig_meta_<task>_<decisions>_s<seed>.json after every CHUNK decisions
+(default 1,000), so a killed run keeps what it had finished.
+"""
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from gt_hier_high_level import VALIDATION_EPISODES, VALIDATION_SEED, validate  # this folder: the same episodes
+from stable_baselines3 import SAC
+from stable_baselines3.common.buffers import DictReplayBuffer
+
+from ifig_bench.experiment.presets import get_preset
+from ifig_bench.experiment.runner import make_env
+from ifig_bench.methods.fast_sac import FastSAC
+from ifig_bench.methods.goal_choosing import GoalReachingController, HierarchicalPolicy
+from ifig_bench.methods.ifig import IFIGConfig, latent_encoder, meta_controller_env
+from ifig_bench.methods.sac import utd_schedule
+from ifig_bench.methods.vae import BetaVAE
+
+
+def main():
+    run, decisions, seed = Path(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
+    chunk = int(sys.argv[4]) if len(sys.argv) > 4 else 1_000
+    torch.set_num_threads(1)
+    config = json.loads((run / "config.json").read_text())
+    task = config["task"]
+    pointer = json.loads((run / "checkpoints" / "skewfit.json").read_text())
+    folder = run / "checkpoints" / pointer["folder"]
+    vae, extra = BetaVAE.load(folder / "vae.pt")
+    low, high = np.asarray(extra["low"], np.float32), np.asarray(extra["high"], np.float32)
+    controller = GoalReachingController(SAC.load(folder / "controller.zip", device="cpu", custom_objects={
+        "replay_buffer_class": DictReplayBuffer, "replay_buffer_kwargs": {}, "buffer_size": 1}))
+    c, quick = IFIGConfig(), get_preset("quick").budget("ifig").meta
+    goal_map = c.goal_map(low, high)
+    torch.manual_seed(seed)
+    env = meta_controller_env(make_env(task, "mujoco", True), vae, controller, low, high, goal_steps=c.path_length,
+                              goals_per_episode=c.goals_per_episode, goal_map=goal_map)
+    env.reset(seed=int(np.random.default_rng([seed, 6]).integers(2**31)))
+    train_freq, gradient_steps = utd_schedule(quick.utd)
+    meta = FastSAC("MlpPolicy", env, learning_rate=c.learning_rate, buffer_size=decisions + 1,
+                   learning_starts=quick.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
+                   train_freq=train_freq, gradient_steps=gradient_steps, policy_kwargs={"net_arch": list(c.meta_net)},
+                   seed=seed, device="cpu", verbose=0)
+    path = Path(__file__).parent / f"ifig_meta_{task}_{decisions}_s{seed}.json"
+    out = {"run": str(run), "task": task, "decisions": decisions, "seed": seed, "config": c.to_dict(),
+           "learning_starts": quick.learning_starts, "utd": quick.utd,
+           "validation": f"reset seeds {VALIDATION_SEED}+, {VALIDATION_EPISODES} episodes", "checkpoints": []}
+    start = time.time()
+    while meta.num_timesteps < decisions:
+        meta.learn(min(chunk, decisions - meta.num_timesteps), reset_num_timesteps=False)
+        policy = HierarchicalPolicy(latent_encoder(vae), controller, meta, goal_map, c.path_length)
+
+        def act(obs, info, reset=False):
+            if reset:
+                policy.reset(obs, info)
+                return None
+            return policy.act(obs, info)
+
+        row = {"decisions": meta.num_timesteps, "wall_s": round(time.time() - start),
+               **validate(task, act, include_image=True)}
+        out["checkpoints"].append(row)
+        path.write_text(json.dumps(out, indent=1))
+        print(json.dumps(row), flush=True)
+
+
+if __name__ == "__main__":
+    main()
