@@ -137,9 +137,25 @@ def test_verdicts_computed_by_hand(summary):
     assert row(verdicts, method="still")["verdict"] == "holds"
 
     ifig = row(verdicts, method="ifig")
-    assert ifig["verdict"] == "n/a" and "pybullet 1" in ifig["reason"] and math.isnan(ifig["error_cm_threshold"])
+    assert ifig["verdict"] == "n/a" and "pybullet (1 seed)" in ifig["reason"] and math.isnan(ifig["error_cm_threshold"])
     pixel = row(verdicts, method="pixel-flat")
     assert pixel["verdict"] == "n/a" and "mujoco only" in pixel["reason"]
+
+
+def test_an_engine_with_one_seed_is_left_out_of_the_verdict_and_named(tmp_path):
+    root = tmp_path / "runs"
+    for backend, errors in (("mujoco", (10.0, 10.4, 10.2)), ("pybullet", (10.3, 10.5)), ("robosuite", (14.0,))):
+        for seed, error in enumerate(errors):
+            write_run(root, "single", backend, "gt-flat", seed, error, 10.0)
+    verdict = row(cross_engine.verdicts(cross_engine.summarise(collect_runs(root))), method="gt-flat")
+    # robosuite's 14 cm would make it differ; over MuJoCo and PyBullet it holds
+    assert verdict["verdict"] == "holds" and verdict["error_cm_engine_spread"] == pytest.approx(0.2)
+    assert "over mujoco, pybullet; left out: robosuite (1 seed)" in verdict["reason"]
+    assert verdict["engines"] == "mujoco (3), pybullet (2), robosuite (1)"
+    write_run(root, "single", "pybullet", "gt-flat", 1, None, state="running")  # PyBullet down to 1 seed
+    (root / "single" / "pybullet" / "gt-flat" / "seed1" / "metrics.json").unlink()
+    verdict = row(cross_engine.verdicts(cross_engine.summarise(collect_runs(root))), method="gt-flat")
+    assert verdict["verdict"] == "n/a" and "too few on pybullet (1 seed), robosuite (1 seed)" in verdict["reason"]
 
 
 def test_criterion_sentence_comes_from_the_constants(monkeypatch):

@@ -47,8 +47,9 @@ BOOTSTRAP_MIN_SEEDS = 3
 #: whose seed spread is (near) zero, e.g. oracle and still, which need no training.
 VERDICT_SEED_FACTOR = 2.0
 VERDICT_FLOORS = {"error_cm": 0.5, "success_rate": 5.0}
-#: Seeds a method needs on every engine to estimate its seed spread (seed-free methods,
-#: ``METHODS[name].seed_free``, need 1: their seed spread is 0 by construction).
+#: Seeds a method needs on an engine to estimate its seed spread (seed-free methods,
+#: ``METHODS[name].seed_free``, need 1: their seed spread is 0 by construction). An engine with
+#: fewer is left out of the verdict (and named), which is then made over the others if enough remain.
 VERDICT_MIN_SEEDS_TRAINED = 2
 #: Engines with results a verdict needs.
 VERDICT_MIN_ENGINES = 2
@@ -63,9 +64,9 @@ def criterion_sentence() -> str:
         f"max({VERDICT_SEED_FACTOR:g} x the seed spread, floor); the seed spread is the pooled within-engine "
         f"standard deviation over seeds (ddof=1), the floors are {VERDICT_FLOORS['error_cm']:g} cm of error and "
         f"{VERDICT_FLOORS['success_rate']:g} percentage points of success. Otherwise it differs. "
-        f"n/a: results on fewer than {VERDICT_MIN_ENGINES} engines, a method with fewer than "
-        f"{VERDICT_MIN_SEEDS_TRAINED} seeds on an engine ({seed_free}: no training, no randomness, 1 seed is enough), "
-        f"or engines evaluated on different numbers of episodes."
+        f"An engine where a method has fewer than {VERDICT_MIN_SEEDS_TRAINED} seeds ({seed_free}: no training, "
+        f"no randomness, 1 seed is enough) is left out, and the reason names it. "
+        f"n/a: fewer than {VERDICT_MIN_ENGINES} engines left, or engines evaluated on different numbers of episodes."
     )
 
 
@@ -165,15 +166,23 @@ def pooled_seed_std(group: pd.DataFrame, metric: str) -> float:
     return float(np.sqrt((dof * group[f"{metric}_std"] ** 2).sum() / dof.sum()))
 
 
-def _not_applicable(group: pd.DataFrame, method: str) -> str | None:
+def _enough_seeds(group: pd.DataFrame, method: str) -> tuple[pd.DataFrame, str]:
+    """The engines where ``method`` has enough seeds for a seed spread, and the others as text
+    ("robosuite (1 seed)"; empty when none is left out)."""
+    if METHODS.get(method) and METHODS[method].seed_free:
+        return group, ""
+    few = group["n"] < VERDICT_MIN_SEEDS_TRAINED
+    listed = ", ".join(f"{r.backend} ({r.n} seed{'s' if r.n != 1 else ''})" for r in group[few].itertuples())
+    return group[~few], listed
+
+
+def _not_applicable(group: pd.DataFrame, method: str, left_out: str = "") -> str | None:
     if len(group) < VERDICT_MIN_ENGINES:
+        if left_out:
+            return (f"a method whose result depends on the seed needs >= {VERDICT_MIN_SEEDS_TRAINED} seeds on an "
+                    f"engine: too few on {left_out}")
         engines = ", ".join(group["backend"]) or "no engine"
         return f"results on {engines} only"
-    if not METHODS.get(method) or not METHODS[method].seed_free:
-        few = group[group["n"] < VERDICT_MIN_SEEDS_TRAINED]
-        if not few.empty:
-            listed = ", ".join(f"{r.backend} {r.n}" for r in few.itertuples())
-            return f"seeds on {listed}; a method whose result depends on the seed needs >= {VERDICT_MIN_SEEDS_TRAINED}"
     if len({tuple(e) for e in group["episodes"]}) > 1:
         return "engines evaluated on different numbers of episodes"
     return None
@@ -191,7 +200,8 @@ def verdicts(summary: pd.DataFrame) -> pd.DataFrame:
     for (task, method), group in summary.groupby(["task", "method"], sort=True):
         row = {"task": task, "method": method,
                "engines": ", ".join(f"{r.backend} ({r.n})" for r in group.itertuples())}
-        reason = _not_applicable(group, method)
+        group, left_out = _enough_seeds(group, method)
+        reason = _not_applicable(group, method, left_out)
         if reason is not None:
             rows.append({**row, "verdict": "n/a", "reason": reason})
             continue
@@ -204,8 +214,9 @@ def verdicts(summary: pd.DataFrame) -> pd.DataFrame:
                         f"{metric}_threshold": threshold})
             if engine_spread > threshold:
                 exceeded.append(metric)
-        rows.append({**row, "verdict": "differs" if exceeded else "holds",
-                     "reason": ("spread > threshold: " + ", ".join(exceeded)) if exceeded else ""})
+        reasons = (["spread > threshold: " + ", ".join(exceeded)] if exceeded else []) + (
+            [f"over {', '.join(group['backend'])}; left out: {left_out}"] if left_out else [])
+        rows.append({**row, "verdict": "differs" if exceeded else "holds", "reason": "; ".join(reasons)})
     return pd.DataFrame(rows, columns=VERDICT_COLUMNS)
 
 
