@@ -10,7 +10,11 @@ meaning; ARM/puck SELF: move that object 0.10 m in the direction once, everythin
 JSON_EXTRA (all optional): {"train_goals": k} trains on k-decision episodes (evaluation keeps 10);
 {"utd": u}; {"ls": n} (learning starts); {"batch": b}; {"gamma": g}; {"reward_scale": k} (SAC's
 rewards times k; the validation scores are the task's); {"obs": "start"} / {"obs": "goal"}: the high level
-also sees the episode's start state / GT Flat + goal's goal offsets (GTHierConfig.high_context).
+also sees the episode's start state / GT Flat + goal's goal offsets (GTHierConfig.high_context);
+{"anchor": "start"}: relative goals measured from the episode's start state
+(goal_choosing.RelativeGoals, as IFIG's), not the current one;
+{"reward": "progress"}: a decision's reward is 10 x how much it reduced the summed distance to the
+goals (metres; :class:`ProgressReward`) instead of the sum of its 25 step rewards.
 Writes the validation scores after each quarter of DECISIONS to
 docs/results/tuning/gt_hier_<task>_<form>_<decisions>_s<seed>[_extra].json.
 """
@@ -30,7 +34,7 @@ from stable_baselines3.common.buffers import DictReplayBuffer
 from ifig_bench.evaluation import family_scores
 from ifig_bench.experiment.runner import make_env
 from ifig_bench.methods.fast_sac import FastSAC
-from ifig_bench.methods.goal_choosing import GoalReachingController, HierarchicalPolicy
+from ifig_bench.methods.goal_choosing import GoalReachingController, HierarchicalPolicy, RelativeGoals
 from ifig_bench.methods.gt_hier import HIGH_CONTEXTS, GTHierConfig, GTHierTrainer, ground_truth, moved_goal
 from ifig_bench.methods.sac import utd_schedule
 from ifig_bench.methods.state_coordinates import denormalise, movable_objects, normalise
@@ -53,6 +57,27 @@ class OneObjectGoals:
         action = np.clip(np.asarray(action, np.float32), -1.0, 1.0)
         entity = int(np.argmax(action[2:]))
         return normalise(moved_goal(denormalise(code), self.task, entity, self.max_step * action[:2]))
+
+
+class ProgressReward(gym.Wrapper):
+    """A goal-choosing env whose reward is ``scale`` x (summed distance of the scored objects to
+    their goals before the decision - after it), from the task env's ``info["distances"]``: the
+    zero-effect decision earns 0, and an episode's rewards add up to how much it closed the gap."""
+
+    def __init__(self, env, scale=10.0):
+        super().__init__(env)
+        self.scale, self._before = scale, None
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._before = sum(info["distances"].values())
+        return obs, info
+
+    def step(self, action):
+        obs, _, terminated, truncated, info = self.env.step(action)
+        after = sum(info["distances"].values())
+        reward, self._before = self.scale * (self._before - after), after
+        return obs, reward, terminated, truncated, info
 
 
 def scripted_goal(task, state, instruction, achieved):
@@ -106,10 +131,14 @@ def main():
         out["checkpoints"].append(validate(task, act))
     else:
         goal_map = trainer.goal_map(task) if form == "relative" else OneObjectGoals(task, cfg.high_goal_step)
+        if extra.get("anchor") == "start":  # the goal a step from the episode's start state, not the current one
+            goal_map = RelativeGoals(goal_map.entries, goal_map.max_step, goal_map.low, goal_map.high, anchor="start")
         trainer.goal_map = lambda _task: goal_map
         torch.manual_seed(seed)
         env = trainer.goal_choosing_env(make_env(task, "mujoco", False), controller)
         env.goals_per_episode = extra.get("train_goals", env.goals_per_episode)
+        if extra.get("reward") == "progress":
+            env = ProgressReward(env)
         if "reward_scale" in extra:  # SAC sees scaled rewards; the validation scores are the task's
             env = gym.wrappers.TransformReward(env, lambda r, k=float(extra["reward_scale"]): k * r)
         env.reset(seed=seed)
