@@ -89,6 +89,7 @@ def test_every_ground_truth_method_has_one_fingerprint_per_preset(method):
     trainer = get_method(method).trainer()
     hyper = trainer.hyperparameters()
     smoke, quick = (configuration_fingerprint(method, hyper,
-                                              get_preset(p).to_dict()["budgets"][get_method(method).budget_key])
+                                              get_preset(p).to_dict()["budgets"][
+                                                  get_method(method).budget_key_in(get_preset(p).budgets)])
                     for p in ("smoke", "quick"))
     assert smoke != quick and len(smoke) == 12

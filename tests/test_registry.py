@@ -5,7 +5,7 @@ config.json of the older flat format still loads (the shim)."""
 from __future__ import annotations
 
 import json
-from dataclasses import fields
+from dataclasses import fields, replace
 from pathlib import Path
 
 import gymnasium as gym
@@ -120,7 +120,11 @@ def test_a_preset_survives_its_config_json_round_trip():
 def test_an_old_flat_config_json_loads_as_todays_preset(tmp_path):
     stored = json.loads(OLD_CONFIG.read_text())
     assert "gt_flat_steps" in stored["preset"] and "budgets" not in stored["preset"]
-    assert preset_from_dict(stored["preset"]) == get_preset("smoke")
+    today, loaded = get_preset("smoke"), preset_from_dict(stored["preset"])
+    # the old format has no budget of its own for GT Hier + goal, which then spends GT Hier's: in
+    # smoke the same numbers as today's own
+    assert loaded == replace(today, budgets={k: v for k, v in today.budgets.items() if k != "gt-hier-goal"})
+    assert loaded.budget("gt-hier-goal") == today.budget("gt-hier-goal")
     upgraded = upgrade_preset_dict(stored["preset"])
     assert upgraded["budgets"]["gt-hier"]["high"] == {"steps": 20, "learning_starts": 10, "utd": 2, "buffer_size": None,
                                                       "checkpoint_every": 10}

@@ -32,9 +32,10 @@ def configuration_fingerprint(method: str, hyperparameters: dict, budget: dict |
 
 
 def budget_entry(method: str, preset: dict) -> dict | None:
-    """The stored preset's budget for ``method`` (its record's ``budget_key``), as JSON stores it."""
-    key = METHODS[method].budget_key if method in METHODS else method
-    return upgrade_preset_dict(preset).get("budgets", {}).get(key)
+    """The stored preset's budget for ``method`` (``Method.budget_key_in``), as JSON stores it."""
+    budgets = upgrade_preset_dict(preset).get("budgets", {})
+    key = METHODS[method].budget_key_in(budgets) if method in METHODS else method
+    return budgets.get(key)
 
 
 def fingerprint_of_config(config: dict) -> str | None:

@@ -37,7 +37,7 @@ class Preset:
     eval_episodes: int
     #: Evaluation episodes pictured (initial image, decoded latent goals, final image).
     figure_episodes: int
-    #: Method name -> its budget (a method's record says which name it spends, ``budget_key``).
+    #: Method name -> its budget (a variant without one spends its base method's: ``Method.budget_of``).
     budgets: dict = field(default_factory=dict, hash=False)
 
     def to_dict(self) -> dict:
@@ -49,9 +49,9 @@ class Preset:
         if not record.trains:
             return None
         try:
-            return self.budgets[record.budget_key]
+            return self.budgets[record.budget_key_in(self.budgets)]
         except KeyError:
-            raise ValueError(f"preset {self.name!r} has no budget for {record.budget_key!r}") from None
+            raise ValueError(f"preset {self.name!r} has no budget for {record.budget_key_in(self.budgets)!r}") from None
 
 
 PRESETS: dict[str, Preset] = {
@@ -62,6 +62,9 @@ PRESETS: dict[str, Preset] = {
         "pixel-flat": SACBudget(steps=500, learning_starts=100, utd=0.25, buffer_size=500, checkpoint_every=250),
         "gt-flat": SACBudget(steps=1_000, learning_starts=100, utd=1, buffer_size=1_000, checkpoint_every=500),
         "gt-hier": GTHierBudget(
+            controller=SACBudget(steps=1_500, learning_starts=100, utd=1, buffer_size=1_500, checkpoint_every=500),
+            high=SACBudget(steps=20, learning_starts=10, utd=2, checkpoint_every=10)),
+        "gt-hier-goal": GTHierBudget(
             controller=SACBudget(steps=1_500, learning_starts=100, utd=1, buffer_size=1_500, checkpoint_every=500),
             high=SACBudget(steps=20, learning_starts=10, utd=2, checkpoint_every=10)),
         "ifig": IFIGBudget(
@@ -81,9 +84,16 @@ PRESETS: dict[str, Preset] = {
                                 checkpoint_every=10_000),
         # GT Flat (and its + goal variant): 5k random steps first (docs/methods.md), then one update per step.
         "gt-flat": SACBudget(steps=50_000, learning_starts=5_000, utd=1, buffer_size=50_000, checkpoint_every=10_000),
-        # GT Hier: a 30k-step controller, then 2,000 high-level decisions (200 episodes, 50k env steps
-        # of the frozen controller) where the paper-sized 1,000 gave 100 episodes for 15-22 instructions.
+        # GT Hier: a 60k-step controller (it pushes a puck from 9.0 to 2.9 cm of its goal at 60k
+        # steps, and only to 8.4 at 30k: docs/methods.md), then 2,000 high-level decisions (200
+        # episodes, 50k env steps of the frozen controller) where the paper-sized 1,000 gave 100
+        # episodes for 15-22 instructions.
         "gt-hier": GTHierBudget(
+            controller=SACBudget(steps=60_000, learning_starts=2_000, utd=1, buffer_size=60_000,
+                                 checkpoint_every=10_000),
+            high=SACBudget(steps=2_000, learning_starts=200, utd=4, checkpoint_every=500)),
+        # GT Hier + goal: frozen with the 30k-step controller its 3-seed results were made with.
+        "gt-hier-goal": GTHierBudget(
             controller=SACBudget(steps=30_000, learning_starts=2_000, utd=1, buffer_size=30_000,
                                  checkpoint_every=10_000),
             high=SACBudget(steps=2_000, learning_starts=200, utd=4, checkpoint_every=500)),
@@ -103,6 +113,10 @@ PRESETS: dict[str, Preset] = {
         "gt-flat": SACBudget(steps=960_000, learning_starts=10_000, utd=1, buffer_size=1_000_000,
                              checkpoint_every=50_000),
         "gt-hier": GTHierBudget(
+            controller=SACBudget(steps=460_000, learning_starts=10_000, utd=1, buffer_size=460_000,
+                                 checkpoint_every=50_000),
+            high=SACBudget(steps=20_000, learning_starts=1_000, utd=1, checkpoint_every=1_000)),
+        "gt-hier-goal": GTHierBudget(
             controller=SACBudget(steps=460_000, learning_starts=10_000, utd=1, buffer_size=460_000,
                                  checkpoint_every=50_000),
             high=SACBudget(steps=20_000, learning_starts=1_000, utd=1, checkpoint_every=1_000)),

@@ -172,8 +172,9 @@ def check_compatible(stored: dict, config: RunConfig, trainer) -> None:
     # A field or budget the stored run does not have was added after it started: the run cannot
     # have used it, so it is no conflict.
     diffs = [k for k in SHARED_PRESET_FIELDS if k in have and have[k] != wanted[k]]
-    key = get_method(config.method).budget_key
-    stored_budget = have.get("budgets", {}).get(key)
+    record = get_method(config.method)
+    key = record.budget_key_in(wanted["budgets"])
+    stored_budget = have.get("budgets", {}).get(record.budget_key_in(have.get("budgets", {})))
     if stored_budget is not None and _as_json(stored_budget) != _as_json(wanted["budgets"].get(key)):
         have[f"budget of {key}"], wanted[f"budget of {key}"] = stored_budget, wanted["budgets"].get(key)
         diffs.append(f"budget of {key}")

@@ -68,7 +68,8 @@ class Method:
     make_policy: Callable[[str, int], object] | None = None
     #: A trained method: the type of its budget in the presets (ifig_bench/methods/budgets.py).
     budget_type: type | None = None
-    #: The method whose budget it spends in each preset (a variant's base method); itself if None.
+    #: The method whose budget it spends in a preset that gives it none of its own (a variant's
+    #: base method); None: it needs its own.
     budget_of: str | None = None
     #: A trained method: where its top-level learning curve is (Figure 5).
     curve: CurveSource | None = None
@@ -94,10 +95,10 @@ class Method:
     def trains(self) -> bool:
         return self.make_trainer is not None
 
-    @property
-    def budget_key(self) -> str:
-        """The key of its budget in ``Preset.budgets``."""
-        return self.budget_of or self.name
+    def budget_key_in(self, budgets) -> str:
+        """The key of its budget in ``budgets`` (a preset's): its own name where the preset gives
+        it a budget, else ``budget_of``'s."""
+        return self.name if self.name in budgets or not self.budget_of else self.budget_of
 
     def trainer(self):
         """Its trainer; a reference row's has no phases and makes its policy."""
@@ -153,7 +154,7 @@ def _gt_flat_goal(name: str = "gt-flat-goal", **overrides):
 def _gt_hier(**overrides):
     from ifig_bench.methods.gt_hier import GTHierConfig, GTHierTrainer
 
-    return GTHierTrainer(GTHierConfig(**overrides))
+    return GTHierTrainer(GTHierConfig(**{"high_goal_anchor": "start", **overrides}))
 
 
 def _gt_hier_goal(**overrides):

@@ -39,6 +39,7 @@ from ifig_bench.methods.budgets import GTHierBudget
 from ifig_bench.methods.fast_sac import FastHerReplayBuffer, FastSAC
 from ifig_bench.methods.goal_choosing import (
     CONTROLLER_PATH_LENGTH,
+    GOAL_ANCHORS,
     GOALS_PER_EPISODE,
     GoalChoosingEnv,
     GoalReachingController,
@@ -293,15 +294,28 @@ class GTHierConfig:
     goals_per_episode: int = GOALS_PER_EPISODE
     #: What the high level sees besides [state; L(l)] (:data:`HIGH_CONTEXTS`): "none" is the paper's.
     high_context: str = "none"
+    #: Where the high level's step is measured from (goal_choosing.GOAL_ANCHORS): the current state
+    #: ("current": zero means stay) or the episode's start state ("start": zero means leave the scene
+    #: as it began, and a SELF instruction asks for the same action at every decision, which the
+    #: paper's observation, without the start, can learn; docs/methods.md). GT Hier uses "start",
+    #: GT Hier + goal, whose goal offsets are measured from the current state, "current".
+    high_goal_anchor: str = "current"
 
     def __post_init__(self):
         if self.high_context not in HIGH_CONTEXTS:
             raise ValueError(f"high_context {self.high_context!r} is not one of {', '.join(map(repr, HIGH_CONTEXTS))}")
+        if self.high_goal_anchor not in GOAL_ANCHORS:
+            raise ValueError(f"high_goal_anchor {self.high_goal_anchor!r} is not one of "
+                             f"{', '.join(map(repr, GOAL_ANCHORS))}")
 
     def to_dict(self) -> dict:
         out = asdict(self)
-        if out["high_context"] == "none":  # the paper's: left out, so GT Hier's fingerprint is the one of
-            del out["high_context"]        # the runs made before the field existed (same configuration)
+        # fields at the value they had before they existed are left out, so the fingerprint of a
+        # configuration is the one of the runs made before the field (the same configuration)
+        if out["high_context"] == "none":
+            del out["high_context"]
+        if out["high_goal_anchor"] == "current":
+            del out["high_goal_anchor"]
         return out
 
 
@@ -317,10 +331,12 @@ class GTHierTrainer:
         self.config, self.name = config, name
 
     def goal_map(self, task: str) -> RelativeGoals:
-        """The high level's action -> goal: the movable objects' normalised positions plus at most
-        ``high_goal_step`` metres per coordinate, clipped to their goal boxes."""
+        """The high level's action -> goal: the movable objects' normalised positions (now, or at the
+        episode's start: ``high_goal_anchor``) plus at most ``high_goal_step`` metres per coordinate,
+        clipped to their goal boxes."""
         low, high = movable_box(task)
-        return RelativeGoals(movable_indices(task), self.config.high_goal_step / SCALE, normalise(low), normalise(high))
+        return RelativeGoals(movable_indices(task), self.config.high_goal_step / SCALE, normalise(low), normalise(high),
+                             anchor=self.config.high_goal_anchor)
 
     def parameter_counts(self, task: str) -> dict:
         goal = spaces.Box(-np.inf, np.inf, (len(movable_indices(task)),), np.float32)
