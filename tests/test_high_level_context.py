@@ -99,3 +99,32 @@ def test_the_paper_gt_hier_keeps_its_configuration_and_a_variant_records_its_con
     counts = paper.parameter_counts("single")["high_level"]["trained_total"]
     start = GTHierTrainer(GTHierConfig(high_context="start")).parameter_counts("single")["high_level"]["trained_total"]
     assert start - counts == 6 * 128 * 3  # six more inputs to the actor and both critics' first layers
+
+
+def test_gt_hier_steps_from_the_start_and_gt_hier_goal_from_the_current_state():
+    assert get_method("gt-hier").trainer().goal_map("single").anchor == "start"
+    assert get_method("gt-hier-goal").trainer().goal_map("single").anchor == "current"
+    # the field is recorded only where it is not the value it had before it existed (fingerprints)
+    assert get_method("gt-hier").trainer().config.to_dict()["high_goal_anchor"] == "start"
+    assert "high_goal_anchor" not in get_method("gt-hier-goal").trainer().config.to_dict()
+    with pytest.raises(ValueError, match=r"high_goal_anchor 'begin' is not one of 'current', 'start'"):
+        GTHierConfig(high_goal_anchor="begin")
+
+
+def test_a_start_anchored_self_instruction_asks_for_the_same_goal_at_every_decision():
+    """ARM NORTH SELF: the same action at every decision sends the hand to the same goal, its
+    start plus the step (from the current state it would push the goal on at every decision)."""
+    trainer = GTHierTrainer(GTHierConfig(high_goal_anchor="start"))
+    env = trainer.goal_choosing_env(make_env("single", "mujoco", False), _toward)
+    first, _ = env.reset(seed=3, options={"instruction": "ARM NORTH SELF"})
+    north = np.array([0.0, 0.5, 0.0, 0.0], np.float32)
+    goals = []
+    for _ in range(3):
+        obs, *_, info = env.step(north)
+        goals.append(info["goal"])
+    np.testing.assert_allclose(goals[0], goals[1])
+    np.testing.assert_allclose(goals[1], goals[2])
+    np.testing.assert_allclose(goals[0][:2], first[:2] + [0.0, 0.5 * trainer.config.high_goal_step / SCALE],
+                               atol=1e-6)
+    np.testing.assert_allclose(obs[:2], goals[0][:2], atol=0.05)  # the hand got there and stayed
+    env.close()
