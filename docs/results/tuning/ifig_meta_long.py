@@ -3,9 +3,11 @@ controller: does it learn with more decisions, and at what budget? MuJoCo, valid
 (reset seeds 500000+, never the fixed evaluation set; gt_hier_high_level.validate), the frozen
 configuration (IFIGConfig, quick's learning starts and update-to-data ratio for the meta phase).
 
-    python docs/results/tuning/ifig_meta_long.py IFIG_RUN DECISIONS SEED [CHUNK]
+    python docs/results/tuning/ifig_meta_long.py IFIG_RUN DECISIONS SEED [CHUNK] [JSON_EXTRA]
 
-Writes docs/results/tuning/ifig_meta_<task>_<decisions>_s<seed>.json after every CHUNK decisions
+JSON_EXTRA (optional): {"lr": x} the meta-controller's SAC learning rate (IFIGConfig: the paper's
+5e-3); {"gamma": g} its discount. Writes
+docs/results/tuning/ifig_meta_<task>_<decisions>_s<seed>[_extra].json after every CHUNK decisions
 (default 1,000), so a killed run keeps what it had finished.
 """
 
@@ -32,6 +34,7 @@ from ifig_bench.methods.vae import BetaVAE
 def main():
     run, decisions, seed = Path(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
     chunk = int(sys.argv[4]) if len(sys.argv) > 4 else 1_000
+    extra = json.loads(sys.argv[5]) if len(sys.argv) > 5 else {}
     torch.set_num_threads(1)
     config = json.loads((run / "config.json").read_text())
     task = config["task"]
@@ -48,12 +51,14 @@ def main():
                               goals_per_episode=c.goals_per_episode, goal_map=goal_map)
     env.reset(seed=int(np.random.default_rng([seed, 6]).integers(2**31)))
     train_freq, gradient_steps = utd_schedule(quick.utd)
-    meta = FastSAC("MlpPolicy", env, learning_rate=c.learning_rate, buffer_size=decisions + 1,
-                   learning_starts=quick.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
+    meta = FastSAC("MlpPolicy", env, learning_rate=extra.get("lr", c.learning_rate), buffer_size=decisions + 1,
+                   learning_starts=quick.learning_starts, batch_size=c.batch_size, tau=c.tau,
+                   gamma=extra.get("gamma", c.gamma),
                    train_freq=train_freq, gradient_steps=gradient_steps, policy_kwargs={"net_arch": list(c.meta_net)},
                    seed=seed, device="cpu", verbose=0)
-    path = Path(__file__).parent / f"ifig_meta_{task}_{decisions}_s{seed}.json"
-    out = {"run": str(run), "task": task, "decisions": decisions, "seed": seed, "config": c.to_dict(),
+    suffix = "".join(f"_{k}{v}" for k, v in extra.items())
+    path = Path(__file__).parent / f"ifig_meta_{task}_{decisions}_s{seed}{suffix}.json"
+    out = {"run": str(run), "task": task, "decisions": decisions, "seed": seed, "extra": extra, "config": c.to_dict(),
            "learning_starts": quick.learning_starts, "utd": quick.utd,
            "validation": f"reset seeds {VALIDATION_SEED}+, {VALIDATION_EPISODES} episodes", "checkpoints": []}
     start = time.time()
@@ -70,7 +75,7 @@ def main():
         row = {"decisions": meta.num_timesteps, "wall_s": round(time.time() - start),
                **validate(task, act, include_image=True)}
         out["checkpoints"].append(row)
-        path.write_text(json.dumps(out, indent=1))
+        path.write_text(json.dumps(out, indent=1, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)))
         print(json.dumps(row), flush=True)
 
 
