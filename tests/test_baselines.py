@@ -275,18 +275,23 @@ def test_the_landmark_is_in_no_goal_and_controller_goals_move_one_object_a_reach
             assert moved[0] <= 0.15 + 1e-9
 
 
-def test_relative_goals_zero_action_means_stay_and_steps_are_bounded():
-    trainer = get_method("gt-hier").trainer()
+@pytest.mark.parametrize("method", ["gt-hier", "gt-hier-goal"])
+def test_relative_goals_zero_action_means_stay_and_steps_are_bounded(method):
+    """GT Hier measures its steps from the episode's start, GT Hier + goal from the current state."""
+    trainer = get_method(method).trainer()
     goal_map = trainer.goal_map("single")
-    state = sample_layout("single", np.random.default_rng(3)).state_vector()
-    code = normalise(state)
+    code = normalise(sample_layout("single", np.random.default_rng(3)).state_vector())
+    start = normalise(sample_layout("single", np.random.default_rng(4)).state_vector())
+    base = start if method == "gt-hier" else code
+    assert goal_map.anchor == ("start" if method == "gt-hier" else "current")
     assert goal_map.action_space.shape == (4,)  # hand and blue; the landmark is left out
-    np.testing.assert_allclose(goal_map(code, np.zeros(4)), code[:4], atol=1e-6)
-    step = goal_map(code, np.array([1.0, 0.0, 0.0, -1.0])) - code[:4]
+    np.testing.assert_allclose(goal_map(code, np.zeros(4), start=start), base[:4], atol=1e-6)
+    step = goal_map(code, np.array([1.0, 0.0, 0.0, -1.0]), start=start) - base[:4]
     cap = trainer.config.high_goal_step / SCALE
     low, high = normalise(movable_box("single")[0]), normalise(movable_box("single")[1])
-    np.testing.assert_allclose(step, np.clip(code[:4] + [cap, 0, 0, -cap], low, high) - code[:4], atol=1e-5)
-    assert np.all(goal_map(code, 50 * np.ones(4)) <= high + 1e-6)  # actions are clipped to [-1, 1], goals to the box
+    np.testing.assert_allclose(step, np.clip(base[:4] + [cap, 0, 0, -cap], low, high) - base[:4], atol=1e-5)
+    # actions are clipped to [-1, 1], goals to the box
+    assert np.all(goal_map(code, 50 * np.ones(4), start=start) <= high + 1e-6)
 
 
 def test_controller_goal_set_is_fixed_and_reproducible():
