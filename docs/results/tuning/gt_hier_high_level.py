@@ -6,7 +6,11 @@ reset seeds 500000+ (never the fixed evaluation set), one frozen controller.
 FORM: "relative" (the frozen configuration's RelativeGoals), "one-object" (the tried alternative,
 :class:`OneObjectGoals` below: the controller's own goal form), or "scripted" (no learning: an
 upper bound of the controller under a hand-written high level that knows each instruction's
-meaning; ARM/puck SELF: move that object 0.10 m in the direction once, everything else: stay).
+meaning; ARM/puck SELF: move that object 0.10 m in the direction once, everything else: stay), or
+"oracle" (no learning: every path_length steps, a goal that moves the instructed object toward its
+true goal from info["goals"] by at most high_goal_step, as moved_goal builds the controller's
+training goals; the other objects stay: what a perfect high level could get from this controller,
+relative instructions included).
 JSON_EXTRA (all optional): {"train_goals": k} trains on k-decision episodes (evaluation keeps 10);
 {"utd": u}; {"ls": n} (learning starts); {"batch": b}; {"gamma": g}; {"reward_scale": k} (SAC's
 rewards times k; the validation scores are the task's); {"obs": "start"} / {"obs": "goal"}: the high level
@@ -37,7 +41,7 @@ from ifig_bench.methods.fast_sac import FastSAC
 from ifig_bench.methods.goal_choosing import GoalReachingController, HierarchicalPolicy, RelativeGoals
 from ifig_bench.methods.gt_hier import HIGH_CONTEXTS, GTHierConfig, GTHierTrainer, ground_truth, moved_goal
 from ifig_bench.methods.sac import utd_schedule
-from ifig_bench.methods.state_coordinates import denormalise, movable_objects, normalise
+from ifig_bench.methods.state_coordinates import denormalise, movable_indices, movable_objects, normalise
 from tasks import spec
 
 VALIDATION_SEED = 500_000
@@ -88,6 +92,18 @@ def scripted_goal(task, state, instruction, achieved):
     return normalise(state)[achieved]
 
 
+def oracle_goal(task, state, info, max_step):
+    """The controller-shaped goal toward the instructed object's true goal (at most max_step away)."""
+    instructed, target = next(iter(info["goals"].items()))  # the instructed object comes first
+    entity = movable_objects(task).index(instructed)
+    position = np.asarray(state, np.float64)[movable_indices(task)][2 * entity:2 * entity + 2]
+    move = np.asarray(target, np.float64) - position
+    norm = float(np.linalg.norm(move))
+    if norm > max_step:
+        move *= max_step / norm
+    return normalise(moved_goal(state, task, entity, move))
+
+
 def validate(task, act, n=VALIDATION_EPISODES, include_image=False):
     env, episodes = make_env(task, "mujoco", include_image), []
     for k in range(n):
@@ -127,6 +143,19 @@ def main():
                 goal["g"] = scripted_goal(task, np.asarray(obs["state"], np.float64), info["instruction"], index)
                 return None
             return controller(ground_truth(obs), goal["g"])
+
+        out["checkpoints"].append(validate(task, act))
+    elif form == "oracle":
+        step = {"k": 0}
+
+        def act(obs, info, reset=False):
+            if reset:
+                step["k"] = 0
+                return None
+            if step["k"] % cfg.path_length == 0:
+                step["g"] = oracle_goal(task, np.asarray(obs["state"], np.float64), info, cfg.high_goal_step)
+            step["k"] += 1
+            return controller(ground_truth(obs), step["g"])
 
         out["checkpoints"].append(validate(task, act))
     else:
