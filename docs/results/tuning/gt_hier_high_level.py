@@ -10,7 +10,9 @@ meaning; ARM/puck SELF: move that object 0.10 m in the direction once, everythin
 "oracle" (no learning: every path_length steps, a goal that moves the instructed object toward its
 true goal from info["goals"] by at most high_goal_step, as moved_goal builds the controller's
 training goals; the other objects stay: what a perfect high level could get from this controller,
-relative instructions included).
+relative instructions included), or "target" (:class:`TargetGoals`: the learnt high level
+picks one object's target, {"reach": r} metres from its start ({"anchor": "current"}: from where
+it is), and the controller gets the oracle's kind of goal toward it).
 JSON_EXTRA (all optional): {"train_goals": k} trains on k-decision episodes (evaluation keeps 10);
 {"utd": u}; {"ls": n} (learning starts); {"batch": b}; {"gamma": g}; {"reward_scale": k} (SAC's
 rewards times k; the validation scores are the task's); {"obs": "start"} / {"obs": "goal"}: the high level
@@ -61,6 +63,32 @@ class OneObjectGoals:
         action = np.clip(np.asarray(action, np.float32), -1.0, 1.0)
         entity = int(np.argmax(action[2:]))
         return normalise(moved_goal(denormalise(code), self.task, entity, self.max_step * action[:2]))
+
+
+class TargetGoals:
+    """Action [dx, dy, score per movable object]: the argmax object's *target* is its position at the
+    anchor (the episode's start, or now) + reach * (dx, dy); the goal handed to the controller moves
+    it from where it is now toward that target by at most max_step, in moved_goal's shape (the
+    controller's training goals: the hand behind a pushed puck, the other objects where they are).
+    With the start anchor a SELF instruction asks for one constant action, and a target further
+    than max_step is reached over several decisions, as the oracle high level does."""
+
+    def __init__(self, task, reach, max_step, anchor="start"):
+        self.task, self.reach, self.max_step, self.anchor = task, reach, max_step, anchor
+        self.uses_start = anchor == "start"
+        self.action_space = spaces.Box(-1.0, 1.0, (2 + len(movable_objects(task)),), np.float32)
+
+    def __call__(self, code, action, start=None):
+        action = np.clip(np.asarray(action, np.float32), -1.0, 1.0)
+        entity = int(np.argmax(action[2:]))
+        now = denormalise(code)
+        base = denormalise(start) if self.uses_start else now
+        coords = movable_indices(self.task)[2 * entity:2 * entity + 2]
+        move = base[coords] + self.reach * action[:2] - now[coords]
+        norm = float(np.linalg.norm(move))
+        if norm > self.max_step:
+            move *= self.max_step / norm
+        return normalise(moved_goal(now, self.task, entity, move))
 
 
 class ProgressReward(gym.Wrapper):
@@ -159,8 +187,12 @@ def main():
 
         out["checkpoints"].append(validate(task, act))
     else:
-        goal_map = trainer.goal_map(task) if form == "relative" else OneObjectGoals(task, cfg.high_goal_step)
-        if extra.get("anchor") == "start":  # the goal a step from the episode's start state, not the current one
+        if form == "target":
+            goal_map = TargetGoals(task, extra.get("reach", 0.3), cfg.high_goal_step, extra.get("anchor", "start"))
+        else:
+            goal_map = trainer.goal_map(task) if form == "relative" else OneObjectGoals(task, cfg.high_goal_step)
+        # relative goals a step from the episode's start state, not the current one
+        if extra.get("anchor") == "start" and form != "target":
             goal_map = RelativeGoals(goal_map.entries, goal_map.max_step, goal_map.low, goal_map.high, anchor="start")
         trainer.goal_map = lambda _task: goal_map
         torch.manual_seed(seed)
