@@ -66,6 +66,7 @@ MODELS = {
     "gt-flat": [("train", "gt_flat.zip", "gt_flat")],
     "gt-hier": [("controller", "controller.zip", "controller"), ("high", "high_level.zip", "high_level")],
 }
+MODELS["gt-hier-goal"] = MODELS["gt-hier"]  # its target-form high level (gt_hier.TargetGoals) on GT Hier's phases
 
 
 def _rows(path: Path) -> list[dict]:
@@ -129,7 +130,7 @@ def check_baseline_run(root: Path, method: str, preset, metrics: dict) -> None:
     assert not list(root.rglob(".*")), "temporary files left behind"
 
 
-@pytest.mark.parametrize("method", BASELINES)
+@pytest.mark.parametrize("method", [*BASELINES, "gt-hier-goal"])
 def test_baseline_smoke_run_on_mujoco_learns_and_writes_a_complete_run(method, tmp_path):
     config = RunConfig("single", "mujoco", method, 0, TEST_PRESET, tmp_path)
     metrics = run_one(config, progress=False, echo=lambda *a: None)
@@ -275,9 +276,10 @@ def test_the_landmark_is_in_no_goal_and_controller_goals_move_one_object_a_reach
             assert moved[0] <= 0.15 + 1e-9
 
 
-@pytest.mark.parametrize("method", ["gt-hier", "gt-hier-goal"])
+@pytest.mark.parametrize("method", ["gt-hier"])
 def test_relative_goals_zero_action_means_stay_and_steps_are_bounded(method):
-    """GT Hier measures its steps from the episode's start, GT Hier + goal from the current state."""
+    """GT Hier measures its steps from the episode's start (GT Hier + goal picks targets instead:
+    tests/test_target_goals.py)."""
     trainer = get_method(method).trainer()
     goal_map = trainer.goal_map("single")
     code = normalise(sample_layout("single", np.random.default_rng(3)).state_vector())

@@ -20,7 +20,7 @@ from ifig_bench.experiment.runner import RunConfig, estimate_seconds
 
 QUICK_RUNS = Path(__file__).parent.parent / "docs" / "results" / "quick" / "runs"
 GT_FLAT = QUICK_RUNS / "single" / "mujoco" / "gt-flat" / "seed0"
-GT_HIER = QUICK_RUNS / "single" / "mujoco" / "gt-hier-goal" / "seed0"
+GT_HIER = QUICK_RUNS / "single" / "mujoco" / "gt-hier" / "seed0"
 
 
 def _copy(run: Path, runs_dir: Path, seed: int | None = None) -> Path:
@@ -42,9 +42,9 @@ def test_rates_of_a_run_reproduce_its_wall_clock(tmp_path):
     learner = train["wall_s"] - train["physics_s"] - train["render_s"]
     assert rates.phase_s["gt-flat"]["train"]["unit"] == "update"
     assert rates.phase_s["gt-flat"]["train"]["seconds"] == pytest.approx(learner / 45_000)  # quick: 50k - 5k starts
-    assert set(rates.phase_s["gt-hier-goal"]) == {"controller", "high", "evaluate"}
+    assert set(rates.phase_s["gt-hier"]) == {"controller", "high", "evaluate"}
     assert set(rates.env_step_s) == {"mujoco"} and set(rates.env_step_s["mujoco"]) == {"state"}
-    for run, method in ((GT_FLAT, "gt-flat"), (GT_HIER, "gt-hier-goal")):
+    for run, method in ((GT_FLAT, "gt-flat"), (GT_HIER, "gt-hier")):
         other = tmp_path / (GT_HIER if method == "gt-flat" else GT_FLAT).relative_to(QUICK_RUNS)
         one = measure_rates(tmp_path, exclude=[other])
         assert set(one.phase_s) == {method}
@@ -67,7 +67,7 @@ def test_unfinished_runs_are_not_measured_and_later_runs_override(tmp_path):
     merged = load_rates(tmp_path)
     measured = measure_rates(tmp_path).phase_s["gt-flat"]["train"]["seconds"]
     assert merged.phase_s["gt-flat"]["train"]["seconds"] == measured != committed.phase_s["gt-flat"]["train"]["seconds"]
-    assert merged.phase_s["gt-hier-goal"] == committed.phase_s["gt-hier-goal"]  # what the folder did not measure: kept
+    assert merged.phase_s["gt-hier"] == committed.phase_s["gt-hier"]  # what the folder did not measure: kept
     assert any(str(tmp_path) in s for s in merged.sources) and any("measured_rates.json" in s for s in merged.sources)
 
 

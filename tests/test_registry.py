@@ -121,8 +121,7 @@ def test_an_old_flat_config_json_loads_as_todays_preset(tmp_path):
     stored = json.loads(OLD_CONFIG.read_text())
     assert "gt_flat_steps" in stored["preset"] and "budgets" not in stored["preset"]
     today, loaded = get_preset("smoke"), preset_from_dict(stored["preset"])
-    # the old format has no budget of its own for GT Hier + goal, which then spends GT Hier's: in
-    # smoke the same numbers as today's own
+    # GT Hier + goal has no budget of its own (in the old format or today's): it spends GT Hier's
     assert loaded == replace(today, budgets={k: v for k, v in today.budgets.items() if k != "gt-hier-goal"})
     assert loaded.budget("gt-hier-goal") == today.budget("gt-hier-goal")
     upgraded = upgrade_preset_dict(stored["preset"])

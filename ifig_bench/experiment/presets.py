@@ -64,9 +64,6 @@ PRESETS: dict[str, Preset] = {
         "gt-hier": GTHierBudget(
             controller=SACBudget(steps=1_500, learning_starts=100, utd=1, buffer_size=1_500, checkpoint_every=500),
             high=SACBudget(steps=20, learning_starts=10, utd=2, checkpoint_every=10)),
-        "gt-hier-goal": GTHierBudget(
-            controller=SACBudget(steps=1_500, learning_starts=100, utd=1, buffer_size=1_500, checkpoint_every=500),
-            high=SACBudget(steps=20, learning_starts=10, utd=2, checkpoint_every=10)),
         "ifig": IFIGBudget(
             explore_steps=500, vae_updates=150,
             controller=SACBudget(steps=500, learning_starts=100, utd=1),
@@ -92,11 +89,6 @@ PRESETS: dict[str, Preset] = {
             controller=SACBudget(steps=60_000, learning_starts=2_000, utd=1, buffer_size=60_000,
                                  checkpoint_every=10_000),
             high=SACBudget(steps=2_000, learning_starts=200, utd=4, checkpoint_every=500)),
-        # GT Hier + goal: frozen with the 30k-step controller its 3-seed results were made with.
-        "gt-hier-goal": GTHierBudget(
-            controller=SACBudget(steps=30_000, learning_starts=2_000, utd=1, buffer_size=30_000,
-                                 checkpoint_every=10_000),
-            high=SACBudget(steps=2_000, learning_starts=200, utd=4, checkpoint_every=500)),
         "ifig": IFIGBudget(
             explore_steps=5_000, vae_updates=3_000,
             controller=SACBudget(steps=20_000, learning_starts=1_000, utd=1),
@@ -113,10 +105,6 @@ PRESETS: dict[str, Preset] = {
         "gt-flat": SACBudget(steps=960_000, learning_starts=10_000, utd=1, buffer_size=1_000_000,
                              checkpoint_every=50_000),
         "gt-hier": GTHierBudget(
-            controller=SACBudget(steps=460_000, learning_starts=10_000, utd=1, buffer_size=460_000,
-                                 checkpoint_every=50_000),
-            high=SACBudget(steps=20_000, learning_starts=1_000, utd=1, checkpoint_every=1_000)),
-        "gt-hier-goal": GTHierBudget(
             controller=SACBudget(steps=460_000, learning_starts=10_000, utd=1, buffer_size=460_000,
                                  checkpoint_every=50_000),
             high=SACBudget(steps=20_000, learning_starts=1_000, utd=1, checkpoint_every=1_000)),

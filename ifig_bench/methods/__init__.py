@@ -160,7 +160,10 @@ def _gt_hier(**overrides):
 def _gt_hier_goal(**overrides):
     from ifig_bench.methods.gt_hier import GTHierConfig, GTHierTrainer
 
-    return GTHierTrainer(GTHierConfig(high_context="goal", **overrides), name="gt-hier-goal")
+    # its high level picks one object's next target (gt_hier.TargetGoals), a step of at most 15 cm
+    # from where it is now, which its goal offsets say directly (docs/methods.md, session 9)
+    return GTHierTrainer(GTHierConfig(**{"high_context": "goal", "high_goal_form": "target",
+                                         "high_target_reach": 0.15, **overrides}), name="gt-hier-goal")
 
 
 def _ifig(**overrides):
@@ -192,8 +195,8 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            "shows what the paper's observation withholds)", "tab:cyan", make_trainer=_gt_flat_goal,
            budget_type=SACBudget, budget_of="gt-flat", curve=_flat_curve("gt-flat-goal")),
     Method("gt-hier-goal", "GT Hier + goal",
-           "GT Hier whose high level also sees GT Flat + goal's goal offsets (not the paper's; the "
-           "hierarchical twin of GT Flat + goal)", "tab:pink", make_trainer=_gt_hier_goal,
+           "GT Hier whose high level also sees GT Flat + goal's goal offsets and picks one object's "
+           "next target (not the paper's; the hierarchical twin of GT Flat + goal)", "tab:pink", make_trainer=_gt_hier_goal,
            budget_type=GTHierBudget, budget_of="gt-hier", curve=CurveSource("high_level", "decision")),
     Method("oracle", "Oracle", "scripted pusher on ground truth (upper bound)", "tab:gray",
            make_policy=lambda task, seed: OraclePolicy(task), seed_free=True, eval_step_fraction=0.5),

@@ -98,6 +98,49 @@ def moved_goal(state, task: str, entity: int, displacement) -> np.ndarray:
     return goal
 
 
+class TargetGoals:
+    """The high level picks one movable object and its *target*; the controller is handed a goal of
+    its own training kind toward that target.
+
+    Action ``[dx, dy, one score per movable object]`` in [-1, 1]: the object with the highest score
+    is moved; its target is its position at the anchor (``"start"``: the episode's first code, so
+    a SELF instruction asks for one constant action; ``"current"``: now) plus ``reach`` metres times
+    (dx, dy). The goal (normalised, movable objects) moves that object from where it is now toward
+    the target by at most ``max_step`` metres, in :func:`moved_goal`'s shape: the hand behind a
+    pushed puck, the other objects where they are, which is what :func:`reachable_goal` trains the
+    controller on. A target further than ``max_step`` is reached over several decisions.
+
+    Why: with :class:`~ifig_bench.methods.goal_choosing.RelativeGoals` every coordinate of the goal
+    is the high level's, and a goal that moves a puck with the hand anywhere else is not one the
+    controller was trained on; under an oracle that knows each instruction's target this form
+    reaches 2.8 cm on validation episodes where Still stays at 11.8 (docs/methods.md)."""
+
+    def __init__(self, task: str, reach: float, max_step: float, anchor: str = "start"):
+        if anchor not in GOAL_ANCHORS:
+            raise ValueError(f"unknown goal anchor {anchor!r}; allowed: {', '.join(GOAL_ANCHORS)}")
+        self.task, self.reach, self.max_step, self.anchor = task, float(reach), float(max_step), anchor
+        self.uses_start = anchor == "start"
+        self.action_space = spaces.Box(-1.0, 1.0, (2 + len(movable_objects(task)),), np.float32)
+
+    def __call__(self, code, action, start=None) -> np.ndarray:
+        if self.uses_start and start is None:
+            raise ValueError("a start-anchored target needs the episode's first code (start=...)")
+        action = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
+        entity = int(np.argmax(action[2:]))
+        now = denormalise(code)
+        base = denormalise(start) if self.uses_start else now
+        coords = movable_indices(self.task)[2 * entity:2 * entity + 2]
+        move = base[coords] + self.reach * action[:2] - now[coords]
+        norm = float(np.linalg.norm(move))
+        if norm > self.max_step:
+            move *= self.max_step / norm
+        return normalise(moved_goal(now, self.task, entity, move))
+
+
+#: The high level's goal forms (GTHierConfig.high_goal_form).
+HIGH_GOAL_FORMS = ("step", "target")
+
+
 def reachable_goal(state, task: str, rng: np.random.Generator, max_distance: float) -> np.ndarray:
     """A controller training goal a 25-step path can reach: one movable object, drawn uniformly,
     moved by a vector uniform in the disc of radius ``max_distance`` (:func:`moved_goal`)."""
@@ -300,6 +343,13 @@ class GTHierConfig:
     #: paper's observation, without the start, can learn; docs/methods.md). GT Hier uses "start",
     #: GT Hier + goal, whose goal offsets are measured from the current state, "current".
     high_goal_anchor: str = "current"
+    #: What the high level's action is (:data:`HIGH_GOAL_FORMS`): "step", a bounded step of every
+    #: movable object's position (goal_choosing.RelativeGoals), or "target", one object's target at
+    #: most ``high_target_reach`` metres from its anchored position, pursued with controller-shaped
+    #: goals of at most ``high_goal_step`` (:class:`TargetGoals`; docs/methods.md).
+    high_goal_form: str = "step"
+    #: How far from its anchored position a "target" may lie (m): the puck region's span.
+    high_target_reach: float = 0.3
 
     def __post_init__(self):
         if self.high_context not in HIGH_CONTEXTS:
@@ -307,6 +357,9 @@ class GTHierConfig:
         if self.high_goal_anchor not in GOAL_ANCHORS:
             raise ValueError(f"high_goal_anchor {self.high_goal_anchor!r} is not one of "
                              f"{', '.join(map(repr, GOAL_ANCHORS))}")
+        if self.high_goal_form not in HIGH_GOAL_FORMS:
+            raise ValueError(f"high_goal_form {self.high_goal_form!r} is not one of "
+                             f"{', '.join(map(repr, HIGH_GOAL_FORMS))}")
 
     def to_dict(self) -> dict:
         out = asdict(self)
@@ -316,6 +369,8 @@ class GTHierConfig:
             del out["high_context"]
         if out["high_goal_anchor"] == "current":
             del out["high_goal_anchor"]
+        if out["high_goal_form"] == "step":  # the reach means nothing then
+            del out["high_goal_form"], out["high_target_reach"]
         return out
 
 
@@ -330,10 +385,13 @@ class GTHierTrainer:
     def __init__(self, config: GTHierConfig = GTHierConfig(), name: str = "gt-hier"):
         self.config, self.name = config, name
 
-    def goal_map(self, task: str) -> RelativeGoals:
-        """The high level's action -> goal: the movable objects' normalised positions (now, or at the
-        episode's start: ``high_goal_anchor``) plus at most ``high_goal_step`` metres per coordinate,
-        clipped to their goal boxes."""
+    def goal_map(self, task: str) -> RelativeGoals | TargetGoals:
+        """The high level's action -> goal. Form "step": the movable objects' normalised positions
+        (now, or at the episode's start: ``high_goal_anchor``) plus at most ``high_goal_step`` metres
+        per coordinate, clipped to their goal boxes. Form "target": :class:`TargetGoals`."""
+        c = self.config
+        if c.high_goal_form == "target":
+            return TargetGoals(task, c.high_target_reach, c.high_goal_step, anchor=c.high_goal_anchor)
         low, high = movable_box(task)
         return RelativeGoals(movable_indices(task), self.config.high_goal_step / SCALE, normalise(low), normalise(high),
                              anchor=self.config.high_goal_anchor)
