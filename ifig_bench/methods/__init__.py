@@ -196,7 +196,8 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            budget_type=SACBudget, budget_of="gt-flat", curve=_flat_curve("gt-flat-goal")),
     Method("gt-hier-goal", "GT Hier + goal",
            "GT Hier whose high level also sees GT Flat + goal's goal offsets and picks one object's "
-           "next target (not the paper's; the hierarchical twin of GT Flat + goal)", "tab:pink", make_trainer=_gt_hier_goal,
+           "next target (not the paper's; the hierarchical twin of GT Flat + goal)", "tab:pink",
+           make_trainer=_gt_hier_goal,
            budget_type=GTHierBudget, budget_of="gt-hier", curve=CurveSource("high_level", "decision")),
     Method("oracle", "Oracle", "scripted pusher on ground truth (upper bound)", "tab:gray",
            make_policy=lambda task, seed: OraclePolicy(task), seed_free=True, eval_step_fraction=0.5),
