@@ -10,7 +10,7 @@ meaning; ARM/puck SELF: move that object 0.10 m in the direction once, everythin
 "oracle" (no learning: every path_length steps, a goal that moves the instructed object toward its
 true goal from info["goals"] by at most high_goal_step, as moved_goal builds the controller's
 training goals; the other objects stay: what a perfect high level could get from this controller,
-relative instructions included), or "target" (:class:`TargetGoals`: the learnt high level
+relative instructions included), or "target" (gt_hier.TargetGoals: the learnt high level
 picks one object's target, {"reach": r} metres from its start ({"anchor": "current"}: from where
 it is), and the controller gets the oracle's kind of goal toward it).
 JSON_EXTRA (all optional): {"train_goals": k} trains on k-decision episodes (evaluation keeps 10);
@@ -41,7 +41,14 @@ from ifig_bench.evaluation import family_scores
 from ifig_bench.experiment.runner import make_env
 from ifig_bench.methods.fast_sac import FastSAC
 from ifig_bench.methods.goal_choosing import GoalReachingController, HierarchicalPolicy, RelativeGoals
-from ifig_bench.methods.gt_hier import HIGH_CONTEXTS, GTHierConfig, GTHierTrainer, ground_truth, moved_goal
+from ifig_bench.methods.gt_hier import (
+    HIGH_CONTEXTS,
+    GTHierConfig,
+    GTHierTrainer,
+    TargetGoals,
+    ground_truth,
+    moved_goal,
+)
 from ifig_bench.methods.sac import utd_schedule
 from ifig_bench.methods.state_coordinates import denormalise, movable_indices, movable_objects, normalise
 from tasks import spec
@@ -63,32 +70,6 @@ class OneObjectGoals:
         action = np.clip(np.asarray(action, np.float32), -1.0, 1.0)
         entity = int(np.argmax(action[2:]))
         return normalise(moved_goal(denormalise(code), self.task, entity, self.max_step * action[:2]))
-
-
-class TargetGoals:
-    """Action [dx, dy, score per movable object]: the argmax object's *target* is its position at the
-    anchor (the episode's start, or now) + reach * (dx, dy); the goal handed to the controller moves
-    it from where it is now toward that target by at most max_step, in moved_goal's shape (the
-    controller's training goals: the hand behind a pushed puck, the other objects where they are).
-    With the start anchor a SELF instruction asks for one constant action, and a target further
-    than max_step is reached over several decisions, as the oracle high level does."""
-
-    def __init__(self, task, reach, max_step, anchor="start"):
-        self.task, self.reach, self.max_step, self.anchor = task, reach, max_step, anchor
-        self.uses_start = anchor == "start"
-        self.action_space = spaces.Box(-1.0, 1.0, (2 + len(movable_objects(task)),), np.float32)
-
-    def __call__(self, code, action, start=None):
-        action = np.clip(np.asarray(action, np.float32), -1.0, 1.0)
-        entity = int(np.argmax(action[2:]))
-        now = denormalise(code)
-        base = denormalise(start) if self.uses_start else now
-        coords = movable_indices(self.task)[2 * entity:2 * entity + 2]
-        move = base[coords] + self.reach * action[:2] - now[coords]
-        norm = float(np.linalg.norm(move))
-        if norm > self.max_step:
-            move *= self.max_step / norm
-        return normalise(moved_goal(now, self.task, entity, move))
 
 
 class ProgressReward(gym.Wrapper):
