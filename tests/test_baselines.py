@@ -130,11 +130,48 @@ def check_baseline_run(root: Path, method: str, preset, metrics: dict) -> None:
     assert not list(root.rglob(".*")), "temporary files left behind"
 
 
-@pytest.mark.parametrize("method", [*BASELINES, "gt-hier-goal"])
+@pytest.mark.parametrize("method", BASELINES)
 def test_baseline_smoke_run_on_mujoco_learns_and_writes_a_complete_run(method, tmp_path):
     config = RunConfig("single", "mujoco", method, 0, TEST_PRESET, tmp_path)
     metrics = run_one(config, progress=False, echo=lambda *a: None)
     check_baseline_run(config.run_dir.root, method, TEST_PRESET, metrics)
+
+
+def _controller_parameters(root: Path) -> dict:
+    policy = _final_model(root, "controller", "controller.zip").policy
+    return {k: v.detach().clone() for k, v in policy.state_dict().items()}
+
+
+def test_gt_hier_goal_trains_alone_or_reuses_gt_hiers_controller_and_gets_the_same_one(tmp_path):
+    """GT Hier + goal's smoke run trained alone, and in a runs directory where GT Hier's run of
+    its seed has finished: there it copies that controller (experiment/shared_phases.py) and
+    trains only its high level. The copy is the controller it trains alone, parameter for
+    parameter: the phase key names everything the phase computes from."""
+    alone = RunConfig("single", "mujoco", "gt-hier-goal", 0, TEST_PRESET, tmp_path / "alone", share_phases=False)
+    check_baseline_run(alone.run_dir.root, "gt-hier-goal", TEST_PRESET,
+                       run_one(alone, progress=False, echo=lambda *a: None))
+
+    shared = tmp_path / "shared"
+    run_one(RunConfig("single", "mujoco", "gt-hier", 0, TEST_PRESET, shared), progress=False, echo=lambda *a: None)
+    said = []
+    reusing = RunConfig("single", "mujoco", "gt-hier-goal", 0, TEST_PRESET, shared)
+    metrics = run_one(reusing, progress=False, echo=said.append)
+    root, source = reusing.run_dir.root, (shared / "single" / "mujoco" / "gt-hier" / "seed0").resolve()
+    check_baseline_run(root, "gt-hier-goal", TEST_PRESET, metrics)
+    assert any(line.startswith("[reuse]") and "'controller'" in line for line in said), said
+    assert metrics["reused_phases"] == {"controller": str(source)}
+    timings = json.loads((root / "timings.json").read_text())
+    assert timings["controller"]["reused_from"] == str(source) and "reused_from" not in timings["high"]
+    assert metrics["train_wall_s"] >= timings["controller"]["wall_s"]  # the method's whole cost
+    assert (json.loads((root / "controller_evaluation.json").read_text())
+            == json.loads((source / "controller_evaluation.json").read_text()))
+
+    copied, trained = _controller_parameters(root), _controller_parameters(alone.run_dir.root)
+    assert copied.keys() == trained.keys()
+    for name in copied:
+        assert np.array_equal(copied[name].numpy(), trained[name].numpy()), name
+    # the high levels differ (another observation and action form): only the controller is shared
+    assert "high" not in metrics["reused_phases"]
 
 
 @pytest.mark.slow

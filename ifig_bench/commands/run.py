@@ -45,6 +45,9 @@ def register(subparsers) -> None:
                         help="continue unfinished runs from their last checkpoint (finished runs are always skipped)")
     parser.add_argument("--eval-episodes", type=episode_count, default=None,
                         help="evaluate on the first N of the 100 fixed episodes (default: the preset's); for tests")
+    parser.add_argument("--no-shared-phases", action="store_true",
+                        help="train every phase, even one a finished sibling run computed identically (by "
+                             "default GT Hier and GT Hier + goal of one seed train their controller once)")
     parser.add_argument("--no-progress", action="store_true", help="hide progress bars")
     parser.set_defaults(func=run)
 
@@ -81,7 +84,7 @@ def _run(args) -> int:
     runs_dir = check_writable(args.runs_dir)
     methods = args.method or available_methods()
     seeds = args.seeds if args.seeds is not None else list(range(preset.seeds))
-    configs = [RunConfig(task, args.backend, method, seed, preset, runs_dir)
+    configs = [RunConfig(task, args.backend, method, seed, preset, runs_dir, share_phases=not args.no_shared_phases)
                for method in methods for task in args.task for seed in seeds]
     for config in configs:  # refusals first, before the speed measurement and the first run
         check_startable(config, args.resume)

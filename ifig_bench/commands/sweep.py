@@ -60,6 +60,10 @@ def register(subparsers) -> None:
     parser.add_argument("--dry-run", action="store_true",
                         help="list the grid's runs and where each stands (finished, unfinished at which phase, new); "
                              "run nothing")
+    parser.add_argument("--no-shared-phases", action="store_true",
+                        help="train every phase, even one a finished sibling run computed identically (by default "
+                             "a GT Hier + goal run copies the controller of a finished GT Hier run of its seed, and "
+                             "the other way round; runs that start together each train their own)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.set_defaults(func=sweep)
 
@@ -76,7 +80,7 @@ def sweep(args) -> int:
     seeds = args.seeds if args.seeds is not None else list(range(get_preset(args.preset).seeds))
     grid = Grid(backends=args.backends, tasks=args.tasks, methods=args.methods or available_methods(),
                 seeds=seeds, preset=args.preset, runs_dir=check_writable(args.runs_dir),
-                eval_episodes=args.eval_episodes)
+                eval_episodes=args.eval_episodes, share_phases=not args.no_shared_phases)
     console.print(f"[bold]ifig_bench sweep[/bold]: {len(grid.backends)} engines x {len(grid.tasks)} tasks x "
                   f"{len(grid.methods)} methods x {len(seeds)} seeds = {len(grid.cells())} runs, preset {args.preset}, "
                   f"in {grid.runs_dir}")

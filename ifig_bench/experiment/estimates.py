@@ -34,6 +34,7 @@ from pathlib import Path
 
 from ifig_bench.experiment.presets import preset_from_dict
 from ifig_bench.experiment.run_dir import CONFIG_FILE, EVALUATE, STATUS_FILE, TIMINGS_FILE, iter_run_dirs
+from ifig_bench.experiment.shared_phases import REUSED_FROM
 from ifig_bench.files import UnreadableFile, read_json
 from ifig_bench.methods import get_method
 from tasks import spec
@@ -121,8 +122,8 @@ def measure_rates(runs_dir, exclude=()) -> Rates:
             continue
         used = False
         for name, timing in timings.items():
-            if name not in planned or not timing.get("wall_s"):
-                continue
+            if name not in planned or not timing.get("wall_s") or REUSED_FROM in timing:
+                continue  # a reused phase is its source run's measurement (shared_phases.py)
             steps = float(timing.get("env_steps") or 0)
             engine_s = float(timing.get("physics_s") or 0) + float(timing.get("render_s") or 0)
             if steps > 0:
@@ -169,19 +170,24 @@ class Estimate:
     seconds: float
     #: Phases priced by the speed suite's isolated rates or the start-up env rate (no finished run).
     unmeasured: list = field(default_factory=list)
+    #: Phases left out: the run copies them from a finished sibling run (shared_phases.py).
+    reused: list = field(default_factory=list)
 
     def note(self) -> str:
-        return "" if not self.unmeasured else f" (no finished run measured {', '.join(self.unmeasured)})"
+        notes = [f"no finished run measured {', '.join(self.unmeasured)}"] if self.unmeasured else []
+        notes += [f"{', '.join(self.reused)} copied from a finished sibling run"] if self.reused else []
+        return f" ({'; '.join(notes)})" if notes else ""
 
 
 def estimate_run(method: str, backend: str, preset, rates: Rates, env_rates: dict | None = None,
-                 eval_episodes: int | None = None) -> Estimate:
+                 eval_episodes: int | None = None, reused=()) -> Estimate:
     """Seconds one run of ``method`` on ``backend`` under ``preset`` should take (module docstring).
     ``env_rates`` ({"image": steps/s, "state": steps/s}, ifig_bench.experiment.runner.measure_env_rates)
-    prices env steps on an engine no finished run has measured."""
+    prices env steps on an engine no finished run has measured. ``reused``: phases the run will copy
+    from a sibling run (shared_phases.py), which cost it nothing."""
     needs_images = get_method(method).trainer().needs_images
     kind = "image" if needs_images else "state"
-    out = Estimate(0.0)
+    out = Estimate(0.0, reused=list(reused))
     env_step_s = rates.env_step_s.get(backend, {}).get(kind)
     if env_step_s is None:
         if not env_rates or not env_rates.get(kind):
@@ -191,6 +197,8 @@ def estimate_run(method: str, backend: str, preset, rates: Rates, env_rates: dic
         out.unmeasured.append(f"{backend}'s env steps" + (" with the image" if needs_images else ""))
     episodes = preset.eval_episodes if eval_episodes is None else eval_episodes
     for phase in run_phases(method, preset, eval_episodes):
+        if phase["phase"] in reused:
+            continue
         measured = rates.phase_s.get(method, {}).get(phase["phase"])
         if measured is not None and "env_steps_per_episode" in measured:
             phase = {**phase, "env_steps": episodes * measured["env_steps_per_episode"]}

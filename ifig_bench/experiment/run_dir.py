@@ -112,6 +112,13 @@ class RunDir:
     def __init__(self, runs_dir, task: str, backend: str, method: str, seed: int):
         self.root = Path(runs_dir) / task / backend / method / f"seed{seed}"
 
+    @classmethod
+    def at(cls, root) -> RunDir:
+        """The run whose directory is ``root`` (``<runs_dir>/<task>/<backend>/<method>/seed<k>``)."""
+        root = Path(root)
+        return cls(root.parents[3], root.parents[2].name, root.parents[1].name, root.parent.name,
+                   int(root.name.removeprefix("seed")))
+
     # -- paths ---------------------------------------------------------------------------------
     @property
     def config_path(self) -> Path:

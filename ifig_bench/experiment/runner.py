@@ -29,6 +29,7 @@ from ifig_bench.experiment.estimates import Estimate, estimate_run, load_rates
 from ifig_bench.experiment.fingerprint import budget_entry, configuration_fingerprint
 from ifig_bench.experiment.presets import Preset, upgrade_preset_dict
 from ifig_bench.experiment.run_dir import EVALUATE, EVALUATION_FILE, EVALUATION_TIMING_FILE, RunDir
+from ifig_bench.experiment.shared_phases import REUSED_FROM, adopt_phase, find_source, phase_key, record_phase_key
 from ifig_bench.files import atomic_write_csv, atomic_write_json, read_csv, read_json
 from ifig_bench.methods import get_method
 from tasks import spec
@@ -43,6 +44,9 @@ class RunConfig:
     seed: int
     preset: Preset
     runs_dir: Path
+    #: Copy a phase a sibling run already computed identically instead of training it again
+    #: (shared_phases.py: GT Hier and GT Hier + goal's controller).
+    share_phases: bool = True
 
     @property
     def run_dir(self) -> RunDir:
@@ -273,10 +277,17 @@ def _run_one_locked(config: RunConfig, *, resume: bool, progress: bool, echo) ->
             if phase in completed:
                 continue
             rd.begin_phase(phase)
-            ctx = PhaseContext(config, phase, progress)
-            trainer.run_phase(phase, ctx)
-            timings[phase] = ctx.timing()
+            key = phase_key(trainer, config, phase)
+            source = find_source(config, phase, key) if config.share_phases else None
+            if source is not None:
+                timings[phase] = adopt_phase(source, rd, phase, trainer.shared_phase_files(phase))
+                echo(f"[reuse] {config.label()}: phase {phase!r} copied from {source} (the same computation)")
+            else:
+                ctx = PhaseContext(config, phase, progress)
+                trainer.run_phase(phase, ctx)
+                timings[phase] = ctx.timing()
             atomic_write_json(rd.timings_path, timings)
+            record_phase_key(rd, phase, key)
             rd.phase_done(phase)
         rd.begin_phase(EVALUATE)
         result, eval_timing = evaluate_run_policy(config, trainer, backend=config.backend, out_dir=rd.root,
@@ -304,6 +315,9 @@ def _run_one_locked(config: RunConfig, *, resume: bool, progress: bool, echo) ->
                "eval_set_size": spec.EVAL_SET_SIZE,
                "train_wall_s": sum(t["wall_s"] for k, t in timings.items() if k != EVALUATE),
                "total_wall_s": sum(t["wall_s"] for t in timings.values())}
+    reused = {k: t[REUSED_FROM] for k, t in timings.items() if REUSED_FROM in t}
+    if reused:  # the training time above still counts them: the method's whole cost
+        metrics["reused_phases"] = reused
     if hasattr(trainer, "run_metrics"):  # a method's own figures (GT Hier: its controller's goal reaching)
         metrics.update(trainer.run_metrics(rd.root))
     atomic_write_json(rd.metrics_path, metrics)
@@ -384,6 +398,11 @@ def estimate_seconds(config: RunConfig, env_rates: dict | None = None, rates=Non
 
 
 def estimate_run_config(config: RunConfig, env_rates: dict | None = None, rates=None) -> Estimate:
-    """:func:`estimate_seconds` with the note of what no finished run measured (an ``Estimate``)."""
+    """:func:`estimate_seconds` with the note of what no finished run measured (an ``Estimate``); the
+    phases a finished sibling run already computed (shared_phases.py) are not counted."""
     rates = load_rates(config.runs_dir) if rates is None else rates
-    return estimate_run(config.method, config.backend, config.preset, rates, env_rates)
+    trainer = get_method(config.method).trainer()
+    done = config.run_dir.completed_phases() if config.run_dir.status_path.exists() else []
+    reused = [phase for phase in trainer.phases if phase not in done and config.share_phases
+              and find_source(config, phase, phase_key(trainer, config, phase)) is not None]
+    return estimate_run(config.method, config.backend, config.preset, rates, env_rates, reused=reused)

@@ -58,6 +58,8 @@ class Cell:
     preset: str
     runs_dir: str
     eval_episodes: int | None = None
+    #: RunConfig.share_phases: copy a phase a sibling run already computed identically.
+    share_phases: bool = True
 
     def label(self) -> str:
         return f"{self.task}/{self.backend}/{self.method}/seed{self.seed}"
@@ -68,7 +70,8 @@ class Cell:
         preset = get_preset(self.preset)
         if self.eval_episodes is not None:
             preset = replace(preset, eval_episodes=self.eval_episodes)
-        return RunConfig(self.task, self.backend, self.method, self.seed, preset, Path(self.runs_dir))
+        return RunConfig(self.task, self.backend, self.method, self.seed, preset, Path(self.runs_dir),
+                         share_phases=self.share_phases)
 
     @property
     def run_dir(self) -> RunDir:
@@ -98,6 +101,7 @@ class Grid:
     preset: str
     runs_dir: Path
     eval_episodes: int | None = None
+    share_phases: bool = True
 
     def cells(self) -> list[Cell]:
         """Seed-major, then method-major in the order given: every seed-0 run starts before any
@@ -105,7 +109,7 @@ class Grid:
         a sweep stopped midway leaves whole cross-engine comparisons (list the cheap methods
         first to have the most of them soonest)."""
         runs_dir = str(Path(self.runs_dir).resolve())
-        return [Cell(task, backend, method, seed, self.preset, runs_dir, self.eval_episodes)
+        return [Cell(task, backend, method, seed, self.preset, runs_dir, self.eval_episodes, self.share_phases)
                 for seed in self.seeds for method in self.methods if seed in self.seeds_of(method)
                 for task in self.tasks for backend in self.backends]
 

@@ -424,6 +424,20 @@ class GTHierTrainer:
     def run_phase(self, phase: str, ctx) -> None:
         getattr(self, f"_phase_{phase}")(ctx)
 
+    def shared_phase_key(self, phase: str, budget: GTHierBudget) -> dict | None:
+        """What the controller phase computes from besides task, engine and seed (experiment/
+        shared_phases.py): every setting but the high level's (``high_*``) and its budget. So GT Hier
+        and GT Hier + goal, whose high levels differ, train it once. The high phase is not shared."""
+        if phase != "controller":
+            return None
+        settings = {k: v for k, v in asdict(self.config).items() if not k.startswith("high_")}
+        return {"trainer": "gt-hier", "settings": settings, "budget": asdict(budget.controller)}
+
+    def shared_phase_files(self, phase: str) -> list[str]:
+        """The files the controller phase writes besides its checkpoint."""
+        return [f"curves/{phase}.csv", f"curves/{phase}_losses.csv", f"probes/{phase}.npz",
+                self.controller_evaluation_file]
+
     def _phase_controller(self, ctx) -> None:
         c, p = self.config, ctx.budget.controller
         torch.manual_seed(ctx.seed)
