@@ -159,9 +159,11 @@ def test_gt_hier_goal_trains_alone_or_reuses_gt_hiers_controller_and_gets_the_sa
     root, source = reusing.run_dir.root, (shared / "single" / "mujoco" / "gt-hier" / "seed0").resolve()
     check_baseline_run(root, "gt-hier-goal", TEST_PRESET, metrics)
     assert any(line.startswith("[reuse]") and "'controller'" in line for line in said), said
-    assert metrics["reused_phases"] == {"controller": str(source)}
+    # the source named within the runs directory, so the record stays true wherever it is read
+    assert metrics["reused_phases"] == {"controller": "single/mujoco/gt-hier/seed0"}
     timings = json.loads((root / "timings.json").read_text())
-    assert timings["controller"]["reused_from"] == str(source) and "reused_from" not in timings["high"]
+    assert timings["controller"]["reused_from"] == "single/mujoco/gt-hier/seed0"
+    assert "reused_from" not in timings["high"]
     assert metrics["train_wall_s"] >= timings["controller"]["wall_s"]  # the method's whole cost
     assert (json.loads((root / "controller_evaluation.json").read_text())
             == json.loads((source / "controller_evaluation.json").read_text()))

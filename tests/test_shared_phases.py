@@ -113,6 +113,59 @@ def test_the_runners_estimate_leaves_out_a_phase_it_will_copy(tmp_path):
     alone = estimate_run_config(wanted)
     _finished_phase(_config(tmp_path, "gt-hier"), "controller")
     reusing = estimate_run_config(wanted)
-    assert reusing.reused == ["controller"] and "controller copied from a finished sibling run" in reusing.note()
+    assert reusing.reused == ["controller"] and "controller copied from a sibling run" in reusing.note()
     assert 0 < reusing.seconds < alone.seconds and not alone.reused
     assert estimate_run_config(replace(wanted, share_phases=False)).seconds == alone.seconds
+
+
+# -- a sweep starts a run that can copy a phase once its source has it (experiment/sweep.py) ----
+def _cells(runs: Path, methods, seeds=(0,), tasks=("single",), backends=("mujoco",), share_phases=True):
+    from ifig_bench.experiment.sweep import Grid
+
+    return Grid(list(backends), list(tasks), list(methods), list(seeds), "quick", runs,
+                share_phases=share_phases).cells()
+
+
+def test_a_sweep_run_waits_for_the_earlier_run_of_its_seed_that_computes_its_controller(tmp_path):
+    from ifig_bench.experiment.sweep import shared_phase_waits
+
+    cells = _cells(tmp_path, ["gt-hier", "gt-flat", "gt-hier-goal"], seeds=(0, 1), tasks=("single", "multi"),
+                   backends=("mujoco", "pybullet"))
+    waits = shared_phase_waits(cells)
+    by_label = {c.label(): c for c in cells}
+    # exactly GT Hier + goal's runs wait, each for GT Hier's run of its own task, engine and seed
+    assert sorted(c.label() for c in waits) == sorted(c.label() for c in cells if c.method == "gt-hier-goal")
+    for cell, sources in waits.items():
+        source = by_label[f"{cell.task}/{cell.backend}/gt-hier/seed{cell.seed}"]
+        assert sources == [(source, "controller")]
+    # the other order: GT Hier waits for GT Hier + goal, the earlier of the two in the grid
+    reversed_waits = shared_phase_waits(_cells(tmp_path, ["gt-hier-goal", "gt-hier"]))
+    assert [(c.method, [(s.method, p) for s, p in v]) for c, v in reversed_waits.items()] == \
+        [("gt-hier", [("gt-hier-goal", "controller")])]
+
+
+def test_a_sweep_run_waits_for_nothing_it_cannot_or_need_not_copy(tmp_path):
+    from ifig_bench.experiment.sweep import shared_phase_waits
+
+    assert shared_phase_waits(_cells(tmp_path, ["gt-hier", "gt-hier-goal"], share_phases=False)) == {}
+    assert shared_phase_waits(_cells(tmp_path, ["gt-flat", "gt-flat-goal", "ifig"], seeds=(0, 1))) == {}
+    # a resumed GT Hier + goal run that already finished its controller waits for nothing
+    cells = _cells(tmp_path, ["gt-hier", "gt-hier-goal"])
+    cells[1].run_dir.write_status(state="stopped", phase="high", completed_phases=["controller"])
+    assert shared_phase_waits(cells) == {}
+
+
+def test_a_waiting_run_starts_once_its_source_has_the_phase_or_has_ended(tmp_path):
+    from ifig_bench.experiment.sweep import may_start, shared_phase_waits
+
+    cells = _cells(tmp_path, ["gt-hier", "gt-hier-goal"])
+    source, waiting = cells
+    waits = shared_phase_waits(cells)
+    assert may_start(source, waits, set(cells))
+    assert not may_start(waiting, waits, set(cells))  # the source has not started
+    source.run_dir.write_status(state="running", phase="controller", completed_phases=[])
+    assert not may_start(waiting, waits, set(cells))  # it is training the controller
+    source.run_dir.write_status(state="running", phase="high", completed_phases=["controller"])
+    assert may_start(waiting, waits, set(cells))  # it has it: the waiting run will copy it
+    source.run_dir.write_status(state="failed", phase="controller", completed_phases=[])
+    assert may_start(waiting, waits, {waiting})  # it ended without it: the run trains its own

@@ -207,3 +207,19 @@ def test_dry_run_lists_the_grid_and_runs_nothing(tmp_path, capsys):
     assert "[to run] single/mujoco/gt-flat/seed0: running, resumes at phase 'train'" in out
     assert out.count(" in all") == 3 and "estimated: ~" in out and "measured_rates.json" in out  # estimates
     assert not (runs_dir / "single" / "mujoco" / "still").exists() and not (runs_dir / "sweeps").exists()
+
+
+def test_local_sweep_trains_a_shared_controller_once(tmp_path, capsys):
+    """GT Hier and GT Hier + goal of one seed in one sweep, two workers: GT Hier + goal starts only
+    once GT Hier has its controller, and copies it (experiment/shared_phases.py) instead of
+    training a second one beside it."""
+    runs_dir = tmp_path / "runs"
+    code = main(_sweep_args(runs_dir, "--methods", "gt-hier,gt-hier-goal", "--seeds", "0", "--workers", "2"))
+    out = capsys.readouterr().out
+    assert code == 0, out
+    source, copy = (RunDir(runs_dir, "single", "mujoco", method, 0) for method in ("gt-hier", "gt-hier-goal"))
+    assert source.is_done() and copy.is_done()
+    assert "reused_from" not in read_json(source.timings_path)["controller"]
+    assert read_json(copy.timings_path)["controller"]["reused_from"] == "single/mujoco/gt-hier/seed0"
+    assert read_json(copy.metrics_path)["reused_phases"] == {"controller": "single/mujoco/gt-hier/seed0"}
+    assert "[reuse]" in copy.path("sweep.log").read_text()

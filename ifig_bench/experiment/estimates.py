@@ -170,12 +170,13 @@ class Estimate:
     seconds: float
     #: Phases priced by the speed suite's isolated rates or the start-up env rate (no finished run).
     unmeasured: list = field(default_factory=list)
-    #: Phases left out: the run copies them from a finished sibling run (shared_phases.py).
+    #: Phases left out: the run copies them from a sibling run, finished or earlier in the same
+    #: sweep (shared_phases.py).
     reused: list = field(default_factory=list)
 
     def note(self) -> str:
         notes = [f"no finished run measured {', '.join(self.unmeasured)}"] if self.unmeasured else []
-        notes += [f"{', '.join(self.reused)} copied from a finished sibling run"] if self.reused else []
+        notes += [f"{', '.join(self.reused)} copied from a sibling run (shared_phases.py)"] if self.reused else []
         return f" ({'; '.join(notes)})" if notes else ""
 
 

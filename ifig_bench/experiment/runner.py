@@ -397,12 +397,14 @@ def estimate_seconds(config: RunConfig, env_rates: dict | None = None, rates=Non
     return estimate_run_config(config, env_rates, rates).seconds
 
 
-def estimate_run_config(config: RunConfig, env_rates: dict | None = None, rates=None) -> Estimate:
+def estimate_run_config(config: RunConfig, env_rates: dict | None = None, rates=None,
+                        will_copy: tuple[str, ...] = ()) -> Estimate:
     """:func:`estimate_seconds` with the note of what no finished run measured (an ``Estimate``); the
-    phases a finished sibling run already computed (shared_phases.py) are not counted."""
+    phases a finished sibling run already computed (shared_phases.py), and ``will_copy`` (phases a
+    sweep's earlier run will have computed when this one starts), are not counted."""
     rates = load_rates(config.runs_dir) if rates is None else rates
     trainer = get_method(config.method).trainer()
     done = config.run_dir.completed_phases() if config.run_dir.status_path.exists() else []
     reused = [phase for phase in trainer.phases if phase not in done and config.share_phases
-              and find_source(config, phase, phase_key(trainer, config, phase)) is not None]
+              and (phase in will_copy or find_source(config, phase, phase_key(trainer, config, phase)) is not None)]
     return estimate_run(config.method, config.backend, config.preset, rates, env_rates, reused=reused)

@@ -15,7 +15,8 @@ module adds the task, engine, seed, ifig_bench's version and the task spec's ver
 the key of every finished phase in the run's ``phase_keys.json``; a run made before this file
 existed is never a source (nothing says what its phase was computed from).
 
-A reused phase keeps the source's timing, marked ``reused_from`` in ``timings.json``: the run's
+A reused phase keeps the source's timing, marked ``reused_from`` in ``timings.json`` (the source's
+``<task>/<backend>/<method>/seed<k>`` in the same runs directory): the run's
 training time stays the method's whole cost (the tables compare methods as if each ran alone),
 and the rate estimates (estimates.py) do not count the same measurement twice.
 """
@@ -106,4 +107,7 @@ def adopt_phase(source: Path, run_dir: RunDir, phase: str, files) -> dict:
     atomic_write_json(run_dir.checkpoints / f"{phase}.json",
                       {"phase": phase, "step": int(step), "folder": folder.name, "extra": extra})
     timing = read_json(Path(source) / "timings.json")[phase]
-    return {**timing, REUSED_FROM: str(Path(source).resolve())}
+    # the source as <task>/<backend>/<method>/seed<k> of the same runs directory: it stays true
+    # when the runs directory is moved, exported or read on another machine
+    label = Path(source).resolve().relative_to(run_dir.root.resolve().parents[3]).as_posix()
+    return {**timing, REUSED_FROM: label}

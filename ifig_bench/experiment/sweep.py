@@ -16,6 +16,10 @@ Executors:
 * ``ray``: one Ray task per run with its CPU/GPU request (``max_calls=1``: a fresh worker
   process per run, for the same reasons), on an existing cluster (``address``) or a local one.
   The runs directory must be a path every node sees (a shared filesystem).
+
+Both executors start a run that can copy a phase from an earlier run of the grid (GT Hier and
+GT Hier + goal of one seed share their controller: shared_phases.py) only once that run has
+finished the phase, so the grid trains it once; :func:`shared_phase_waits` says which.
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ import threading
 import time
 import traceback
 import uuid
-from concurrent.futures import ThreadPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable
@@ -40,7 +44,7 @@ from tqdm.auto import tqdm
 
 from ifig_bench.experiment.presets import get_preset
 from ifig_bench.experiment.run_dir import RunDir
-from ifig_bench.files import atomic_write_json
+from ifig_bench.files import UnreadableFile, atomic_write_json
 
 EXECUTORS = ("local", "ray")
 #: Name of each run's log inside its run directory.
@@ -151,6 +155,54 @@ def _finished_earlier(cell: Cell) -> Outcome | None:
     return Outcome(cell, "skipped", metrics=rd.read_json(rd.metrics_path))
 
 
+# -- runs that copy a phase from another run of the grid -----------------------------------------
+#: Seconds between two looks at whether a waiting run's source phase is done.
+SOURCE_POLL_S = 10.0
+
+
+def shared_phase_waits(cells: list[Cell]) -> dict[Cell, list[tuple[Cell, str]]]:
+    """For each cell, the earlier cells of ``cells`` that compute one of its phases identically
+    (shared_phases.py: GT Hier and GT Hier + goal's controller, at one task, engine and seed),
+    with the phase. Started beside its source, a run would train that phase a second time (both
+    find no finished copy); started once the source has finished it, it copies it. Sources are
+    always earlier in the list, so waiting never deadlocks; a phase the cell already finished (a
+    resumed run) needs no wait, and a cell with ``share_phases`` off waits for nothing."""
+    from ifig_bench.experiment.shared_phases import phase_key
+    from ifig_bench.methods import get_method
+
+    computed: dict[str, Cell] = {}  # the first cell of the list to compute each (phase, key)
+    waits: dict[Cell, list[tuple[Cell, str]]] = {}
+    for cell in cells:
+        if not cell.share_phases:
+            continue
+        config, trainer = cell.run_config(), get_method(cell.method).trainer()
+        done = _completed_phases(cell)
+        for phase in trainer.phases:
+            key = phase_key(trainer, config, phase)
+            if key is None:
+                continue
+            name = json.dumps([cell.runs_dir, phase, key], sort_keys=True)
+            if name not in computed:
+                computed[name] = cell
+            elif phase not in done:
+                waits.setdefault(cell, []).append((computed[name], phase))
+    return waits
+
+
+def _completed_phases(cell: Cell) -> list[str]:
+    try:
+        return cell.run_dir.completed_phases()
+    except UnreadableFile:  # run_one will say so when the cell starts
+        return []
+
+
+def may_start(cell: Cell, waits: dict[Cell, list[tuple[Cell, str]]], unfinished: set[Cell]) -> bool:
+    """Whether ``cell`` can start: each run it waits for has finished the phase, or has ended
+    (done, failed or stopped: then the cell trains the phase itself)."""
+    return all(source not in unfinished or phase in _completed_phases(source)
+               for source, phase in waits.get(cell, ()))
+
+
 # -- executors ----------------------------------------------------------------------------------
 def _worker_env(threads: int) -> dict:
     """The environment of a run's process: torch gets the cores the run asked for."""
@@ -203,22 +255,33 @@ def _stop_active_runs() -> None:
             process.kill()
 
 
-def _local(cells: list[Cell], workers: int, cpus_per_run: int, on_outcome: Callable[[Outcome], None]) -> None:
+def _local(cells: list[Cell], workers: int, cpus_per_run: int, on_outcome: Callable[[Outcome], None],
+           waits: dict[Cell, list[tuple[Cell, str]]] | None = None) -> None:
+    """At most ``workers`` runs at a time, in the grid's order, each started once the phases it
+    can copy (``waits``, :func:`shared_phase_waits`) are done: a waiting run takes no worker."""
     _STOPPING.clear()
+    waits, pending, unfinished = waits or {}, list(cells), set(cells)
+    running: dict = {}
     with ThreadPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(_run_in_subprocess, cell, cpus_per_run) for cell in cells]
         try:
-            for future in as_completed(futures):
-                on_outcome(future.result())
+            while pending or running:
+                for cell in [c for c in pending if may_start(c, waits, unfinished)][:workers - len(running)]:
+                    pending.remove(cell)
+                    running[pool.submit(_run_in_subprocess, cell, cpus_per_run)] = cell
+                done, _ = wait(running, timeout=SOURCE_POLL_S, return_when=FIRST_COMPLETED)
+                for future in done:
+                    unfinished.discard(running.pop(future))
+                    on_outcome(future.result())
         except BaseException:  # Ctrl-C or SIGTERM: stop the runs in flight before the pool waits on them
-            for future in futures:
+            for future in running:
                 future.cancel()
             _stop_active_runs()
             raise
 
 
 def _ray(cells: list[Cell], address: str | None, cpus_per_run: float, gpus_per_run: float, workers: int,
-         on_outcome: Callable[[Outcome], None]) -> None:
+         on_outcome: Callable[[Outcome], None], waits: dict[Cell, list[tuple[Cell, str]]] | None = None) -> None:
+    """One Ray task per run, each submitted once the phases it can copy (``waits``) are done."""
     try:
         import ray
     except ImportError:
@@ -232,16 +295,21 @@ def _ray(cells: list[Cell], address: str | None, cpus_per_run: float, gpus_per_r
         num_cpus=cpus_per_run, num_gpus=gpus_per_run,
         runtime_env={"env_vars": {k: v for k, v in _worker_env(threads).items()
                                   if k.startswith(("IFIG_", "MUJOCO_GL"))}})
-    pending = {remote.remote(cell): cell for cell in cells}
+    waits, waiting, unfinished, pending = waits or {}, list(cells), set(cells), {}
     try:
-        while pending:
-            ready, _ = ray.wait(list(pending), num_returns=1)
-            cell = pending.pop(ready[0])
-            try:
-                outcome = ray.get(ready[0])
-            except Exception as exc:  # the worker died (Ray wraps it): the others go on
-                outcome = Outcome(cell, "failed", 0.0, f"{type(exc).__name__}: {str(exc).strip().splitlines()[0]}")
-            on_outcome(outcome)
+        while waiting or pending:
+            for cell in [c for c in waiting if may_start(c, waits, unfinished)]:
+                waiting.remove(cell)
+                pending[remote.remote(cell)] = cell
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=SOURCE_POLL_S if waiting else None)
+            for ref in ready:
+                cell = pending.pop(ref)
+                unfinished.discard(cell)
+                try:
+                    outcome = ray.get(ref)
+                except Exception as exc:  # the worker died (Ray wraps it): the others go on
+                    outcome = Outcome(cell, "failed", 0.0, f"{type(exc).__name__}: {str(exc).strip().splitlines()[0]}")
+                on_outcome(outcome)
     finally:
         if started_here:
             ray.shutdown()
@@ -311,10 +379,11 @@ def run_sweep(grid: Grid, *, executor: str = "local", workers: int | None = None
 
     try:
         with sigterm_as_exit():
+            waits = shared_phase_waits(todo)
             if todo and executor == "local":
-                _local(todo, workers, int(max(1, cpus_per_run)), on_outcome)
+                _local(todo, workers, int(max(1, cpus_per_run)), on_outcome, waits)
             elif todo:
-                _ray(todo, address, cpus_per_run, gpus_per_run, workers, on_outcome)
+                _ray(todo, address, cpus_per_run, gpus_per_run, workers, on_outcome, waits)
     finally:  # also when stopped: the record keeps every run that finished
         bar.close()
         report.wall_s = time.perf_counter() - started
@@ -328,18 +397,21 @@ def _echo_plan(todo: list[Cell], runs_dir: Path, workers: int, echo: Callable[[s
     from ifig_bench.experiment.estimates import format_duration, load_rates
     from ifig_bench.experiment.runner import estimate_run_config, measure_env_rates
 
-    rates, total, env_rates = load_rates(runs_dir), 0.0, {}
+    rates, total, env_rates, waits = load_rates(runs_dir), 0.0, {}, shared_phase_waits(todo)
     for cell in todo:
         status = cell.run_dir.status()
         where = "new" if status.get("state") == "new" else (
             f"{status.get('state')}, resumes at phase {status.get('phase')!r} "
             f"(done: {', '.join(status.get('completed_phases', [])) or 'none'})")
+        copies = tuple(phase for _, phase in waits.get(cell, ()))
+        where += "".join(f"; copies phase {phase!r} from {source.label()} once that has it"
+                         for source, phase in waits.get(cell, ()))
         try:
-            estimate = estimate_run_config(cell.run_config(), rates=rates)
+            estimate = estimate_run_config(cell.run_config(), rates=rates, will_copy=copies)
         except ValueError:  # an engine no finished run has measured (with this observation): measure it now
             if cell.backend not in env_rates:
                 env_rates[cell.backend] = measure_env_rates(cell.task, cell.backend)
-            estimate = estimate_run_config(cell.run_config(), env_rates[cell.backend], rates)
+            estimate = estimate_run_config(cell.run_config(), env_rates[cell.backend], rates, will_copy=copies)
         total += estimate.seconds
         echo(f"[to run] {cell.label()}: {where}, ~{format_duration(estimate.seconds)} in all{estimate.note()}")
     if todo:
