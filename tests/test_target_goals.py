@@ -88,3 +88,50 @@ def test_gt_hier_goal_picks_targets_a_step_from_where_things_are_and_zero_means_
     code = normalise(STATE)
     np.testing.assert_allclose(goals(code, np.zeros(4)), code[:4], atol=1e-6)  # nothing moves
     assert get_method("gt-hier").trainer().config.high_goal_form == "step"  # the paper's keeps its form
+
+
+def _reference_action(dx, dy, entity, reference, movable=2, scene=3):
+    moves, references = -np.ones(movable), -np.ones(scene)
+    moves[entity], references[reference] = 1.0, 1.0
+    return np.array([dx, dy, *moves, *references], np.float32)
+
+
+def test_a_reference_anchored_target_is_a_start_position_plus_the_offset_wherever_things_are_now():
+    """TASK_SPEC's goals are a start position plus an offset (x0 + D dir, x_R + D dir, x_R): with the
+    reference picked by the action, each instruction asks for one constant action."""
+    goals = TargetGoals("single", reach=0.3, max_step=0.15, anchor="reference")
+    assert goals.action_space.shape == (2 + 2 + 3,) and goals.uses_start  # dx, dy, hand/blue, hand/blue/landmark
+    start = normalise(STATE)
+    # "blue EAST of the landmark": the landmark's start plus 10 cm East, wherever blue is now
+    east_of_landmark = _reference_action(1 / 3, 0.0, entity=1, reference=2)
+    moved = STATE.copy()
+    moved[2:4] = [0.02, 0.63]
+    for now in (STATE, moved):
+        np.testing.assert_allclose(_metres(goals(normalise(now), east_of_landmark, start=start))[1], [0.0, 0.65],
+                                   atol=1e-6)
+    # the moved object as its own reference is the start anchor: "blue NORTH" (SELF)
+    north = _reference_action(0.0, 1 / 3, entity=1, reference=1)
+    np.testing.assert_allclose(goals(normalise(moved), north, start=start),
+                               TargetGoals("single", 0.3, 0.15, anchor="start")(
+                                   normalise(moved), _action(0.0, 1 / 3, 1), start=start), atol=1e-6)
+    with pytest.raises(ValueError, match="reference-anchored target needs the episode's first code"):
+        goals(start, north)
+
+
+def test_a_reference_in_the_multi_task_can_be_the_other_puck():
+    goals = TargetGoals("multi", reach=0.3, max_step=0.15, anchor="reference")
+    assert goals.action_space.shape == (2 + 3 + 3,)
+    state = np.array([0.0, 0.45, -0.1, 0.6, 0.1, 0.6])  # hand, blue, green
+    # "green SOUTH of blue": blue's start plus 10 cm South; green, 20 cm away, gets a 15 cm step toward it
+    goal = denormalise(goals(normalise(state), _reference_action(0.0, -1 / 3, 2, 1, movable=3), start=normalise(state)))
+    step = np.array([-0.2, -0.1]) * 0.15 / np.hypot(0.2, 0.1)
+    np.testing.assert_allclose(goal[4:6], state[4:6] + step, atol=1e-6)
+    np.testing.assert_allclose(goal[2:4], state[2:4], atol=1e-6)  # blue stays
+
+
+def test_the_reference_anchor_is_only_a_target_forms():
+    with pytest.raises(ValueError, match="'reference' is not one of 'current', 'start' \\(high_goal_form 'step'\\)"):
+        GTHierConfig(high_goal_anchor="reference")
+    config = GTHierConfig(high_goal_anchor="reference", high_goal_form="target")
+    assert config.to_dict()["high_goal_anchor"] == "reference"
+    assert GTHierTrainer(config).goal_map("multi").action_space.shape == (8,)

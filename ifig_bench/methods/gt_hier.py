@@ -57,6 +57,7 @@ from ifig_bench.methods.state_coordinates import (
     movable_indices,
     movable_objects,
     normalise,
+    scene_objects,
 )
 from tasks import spec
 from tasks.instructions import encoding_dim
@@ -98,6 +99,12 @@ def moved_goal(state, task: str, entity: int, displacement) -> np.ndarray:
     return goal
 
 
+#: Where a "target" is measured from (TargetGoals, GTHierConfig.high_goal_anchor): the moved
+#: object's start or current position (goal_choosing.GOAL_ANCHORS), or ``"reference"``: the start
+#: position of a scene object the high level picks (the moved one, another puck, the landmark).
+TARGET_ANCHORS = GOAL_ANCHORS + ("reference",)
+
+
 class TargetGoals:
     """The high level picks one movable object and its *target*; the controller is handed a goal of
     its own training kind toward that target.
@@ -105,10 +112,17 @@ class TargetGoals:
     Action ``[dx, dy, one score per movable object]`` in [-1, 1]: the object with the highest score
     is moved; its target is its position at the anchor (``"start"``: the episode's first code, so
     a SELF instruction asks for one constant action; ``"current"``: now) plus ``reach`` metres times
-    (dx, dy). The goal (normalised, movable objects) moves that object from where it is now toward
-    the target by at most ``max_step`` metres, in :func:`moved_goal`'s shape: the hand behind a
-    pushed puck, the other objects where they are, which is what :func:`reachable_goal` trains the
-    controller on. A target further than ``max_step`` is reached over several decisions.
+    (dx, dy). With ``anchor="reference"`` the action has one more score per scene object (hand,
+    pucks, landmark), and the target is the start position of the highest-scoring one plus
+    ``reach`` (dx, dy): every instruction of the task (TASK_SPEC "Goals": its goal is a start
+    position plus an offset, x0 + D dir for SELF, x_R + D dir or x_R for a reference R) then asks
+    for a constant action, which the paper's observation [state; L(l)] can learn, where "start"
+    needs the moved object's start (not observed after it moved) for a relative instruction and
+    "current" needs it for a SELF one. The goal (normalised, movable objects) moves that object
+    from where it is now toward the target by at most ``max_step`` metres, in :func:`moved_goal`'s
+    shape: the hand behind a pushed puck, the other objects where they are, which is what
+    :func:`reachable_goal` trains the controller on. A target further than ``max_step`` is reached
+    over several decisions.
 
     Why: with :class:`~ifig_bench.methods.goal_choosing.RelativeGoals` every coordinate of the goal
     is the high level's, and a goal that moves a puck with the hand anywhere else is not one the
@@ -116,21 +130,27 @@ class TargetGoals:
     reaches 2.8 cm on validation episodes where Still stays at 11.8 (docs/methods.md)."""
 
     def __init__(self, task: str, reach: float, max_step: float, anchor: str = "start"):
-        if anchor not in GOAL_ANCHORS:
-            raise ValueError(f"unknown goal anchor {anchor!r}; allowed: {', '.join(GOAL_ANCHORS)}")
+        if anchor not in TARGET_ANCHORS:
+            raise ValueError(f"unknown goal anchor {anchor!r}; allowed: {', '.join(TARGET_ANCHORS)}")
         self.task, self.reach, self.max_step, self.anchor = task, float(reach), float(max_step), anchor
-        self.uses_start = anchor == "start"
-        self.action_space = spaces.Box(-1.0, 1.0, (2 + len(movable_objects(task)),), np.float32)
+        self.uses_start = anchor in ("start", "reference")
+        self.movable = len(movable_objects(task))
+        references = len(scene_objects(task)) if anchor == "reference" else 0
+        self.action_space = spaces.Box(-1.0, 1.0, (2 + self.movable + references,), np.float32)
 
     def __call__(self, code, action, start=None) -> np.ndarray:
         if self.uses_start and start is None:
-            raise ValueError("a start-anchored target needs the episode's first code (start=...)")
+            raise ValueError(f"a {self.anchor}-anchored target needs the episode's first code (start=...)")
         action = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
-        entity = int(np.argmax(action[2:]))
+        entity = int(np.argmax(action[2:2 + self.movable]))
         now = denormalise(code)
-        base = denormalise(start) if self.uses_start else now
         coords = movable_indices(self.task)[2 * entity:2 * entity + 2]
-        move = base[coords] + self.reach * action[:2] - now[coords]
+        if self.anchor == "reference":
+            reference = int(np.argmax(action[2 + self.movable:]))
+            base = denormalise(start)[2 * reference:2 * reference + 2]
+        else:
+            base = (denormalise(start) if self.anchor == "start" else now)[coords]
+        move = base + self.reach * action[:2] - now[coords]
         norm = float(np.linalg.norm(move))
         if norm > self.max_step:
             move *= self.max_step / norm
@@ -354,9 +374,10 @@ class GTHierConfig:
     def __post_init__(self):
         if self.high_context not in HIGH_CONTEXTS:
             raise ValueError(f"high_context {self.high_context!r} is not one of {', '.join(map(repr, HIGH_CONTEXTS))}")
-        if self.high_goal_anchor not in GOAL_ANCHORS:
+        anchors = TARGET_ANCHORS if self.high_goal_form == "target" else GOAL_ANCHORS
+        if self.high_goal_anchor not in anchors:
             raise ValueError(f"high_goal_anchor {self.high_goal_anchor!r} is not one of "
-                             f"{', '.join(map(repr, GOAL_ANCHORS))}")
+                             f"{', '.join(map(repr, anchors))} (high_goal_form {self.high_goal_form!r})")
         if self.high_goal_form not in HIGH_GOAL_FORMS:
             raise ValueError(f"high_goal_form {self.high_goal_form!r} is not one of "
                              f"{', '.join(map(repr, HIGH_GOAL_FORMS))}")

@@ -12,7 +12,8 @@ true goal from info["goals"] by at most high_goal_step, as moved_goal builds the
 training goals; the other objects stay: what a perfect high level could get from this controller,
 relative instructions included), or "target" (gt_hier.TargetGoals: the learnt high level
 picks one object's target, {"reach": r} metres from its start ({"anchor": "current"}: from where
-it is), and the controller gets the oracle's kind of goal toward it).
+it is; {"anchor": "reference"}: from the start of a scene object it also picks), and the
+controller gets the oracle's kind of goal toward it).
 JSON_EXTRA (all optional): {"train_goals": k} trains on k-decision episodes (evaluation keeps 10);
 {"utd": u}; {"ls": n} (learning starts); {"batch": b}; {"gamma": g}; {"reward_scale": k} (SAC's
 rewards times k; the validation scores are the task's); {"obs": "start"} / {"obs": "goal"}: the high level
