@@ -87,7 +87,9 @@ def test_gt_hier_goal_picks_targets_a_step_from_where_things_are_and_zero_means_
     assert isinstance(goals, TargetGoals) and goals.anchor == "current" and goals.reach == goals.max_step == 0.15
     code = normalise(STATE)
     np.testing.assert_allclose(goals(code, np.zeros(4)), code[:4], atol=1e-6)  # nothing moves
-    assert get_method("gt-hier").trainer().config.high_goal_form == "step"  # the paper's keeps its form
+    # the paper's GT Hier (session 11): one object's target, measured from where it started
+    paper = get_method("gt-hier").trainer().goal_map("single")
+    assert isinstance(paper, TargetGoals) and paper.anchor == "start" and paper.reach == 0.3
 
 
 def _reference_action(dx, dy, entity, reference, movable=2, scene=3):

@@ -82,10 +82,18 @@ PRESETS: dict[str, Preset] = {
         # GT Flat (and its + goal variant): 5k random steps first (docs/methods.md), then one update per step.
         "gt-flat": SACBudget(steps=50_000, learning_starts=5_000, utd=1, buffer_size=50_000, checkpoint_every=10_000),
         # GT Hier: a 60k-step controller (it pushes a puck from 9.0 to 2.9 cm of its goal at 60k
-        # steps, and only to 8.4 at 30k: docs/methods.md), then 2,000 high-level decisions (200
-        # episodes, 50k env steps of the frozen controller) where the paper-sized 1,000 gave 100
-        # episodes for 15-22 instructions.
+        # steps, and only to 8.4 at 30k: docs/methods.md), then 4,000 high-level decisions (400
+        # episodes, 100k env steps of the frozen controller; session 11: with its target form the
+        # validation error fell from 11.47 / 8.23 cm at 2,000 to 9.99 / 6.47 at 4,000, seeds 0 / 1),
+        # where the paper-sized 1,000 gave 100 episodes for 15-22 instructions.
         "gt-hier": GTHierBudget(
+            controller=SACBudget(steps=60_000, learning_starts=2_000, utd=1, buffer_size=60_000,
+                                 checkpoint_every=10_000),
+            high=SACBudget(steps=4_000, learning_starts=200, utd=4, checkpoint_every=500)),
+        # GT Hier + goal: GT Hier's controller (the same phase: shared_phases.py) and the 2,000
+        # decisions its configuration was frozen with in session 9 (before session 11 it spent
+        # GT Hier's budget, which then had 2,000)
+        "gt-hier-goal": GTHierBudget(
             controller=SACBudget(steps=60_000, learning_starts=2_000, utd=1, buffer_size=60_000,
                                  checkpoint_every=10_000),
             high=SACBudget(steps=2_000, learning_starts=200, utd=4, checkpoint_every=500)),

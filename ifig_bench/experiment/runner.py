@@ -63,8 +63,15 @@ class RunFailed(RuntimeError):
 def library_versions() -> dict:
     import importlib.metadata as md
 
+    import torch
+
     out = {"python": platform.python_version(), "platform": platform.platform(), "ifig_bench": ifig_bench.__version__,
-           "task_spec": spec.SPEC_VERSION}
+           "task_spec": spec.SPEC_VERSION,
+           # the vector instructions torch's kernels use here: the same seed, code and libraries on
+           # CPUs of different capability give float sums that differ in the last bits, and an RL
+           # run amplifies them (session 11: GT Hier + goal seed 0 scored 5.34 cm and, rerun on an
+           # AVX512 machine, 8.67), so two runs are only bit-comparable on the same capability
+           "torch_cpu_capability": torch.backends.cpu.get_cpu_capability()}
     for package in ("numpy", "torch", "stable-baselines3", "gymnasium", "scipy", "mujoco", "pybullet", "robosuite"):
         try:
             out[package] = md.version(package)

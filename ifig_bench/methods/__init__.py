@@ -154,7 +154,11 @@ def _gt_flat_goal(name: str = "gt-flat-goal", **overrides):
 def _gt_hier(**overrides):
     from ifig_bench.methods.gt_hier import GTHierConfig, GTHierTrainer
 
-    return GTHierTrainer(GTHierConfig(**{"high_goal_anchor": "start", **overrides}))
+    # its high level picks one object and a target for it, at most 30 cm from where that object
+    # started (gt_hier.TargetGoals); the controller gets goals of its own training kind toward it
+    # (docs/methods.md, session 11: 9.42 cm on validation over seeds 0-2, the step form 11.39)
+    return GTHierTrainer(GTHierConfig(**{"high_goal_anchor": "start", "high_goal_form": "target",
+                                         "high_target_reach": 0.3, **overrides}))
 
 
 def _gt_hier_goal(**overrides):
@@ -184,7 +188,7 @@ METHODS: dict[str, Method] = {m.name: m for m in (
     Method("gt-flat", "GT Flat", "GT Flat: SAC from ground-truth [state; instruction] (MLP 256-256)",
            "tab:green", make_trainer=_gt_flat, budget_type=SACBudget, curve=_flat_curve("gt-flat")),
     Method("gt-hier", "GT Hier.",
-           "GT Hierarchical: state-goal controller (HER) + high level choosing bounded steps of hand and pucks",
+           "GT Hierarchical: state-goal controller (HER) + high level choosing one object's target from its start",
            "tab:purple", make_trainer=_gt_hier, budget_type=GTHierBudget, curve=CurveSource("high_level", "decision")),
     Method("ifig", "IFIG",
            "IFIG: beta-VAE + Skew-Fit goal-reaching controller + meta-controller imagining latent goals",
