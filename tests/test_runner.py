@@ -62,6 +62,8 @@ def test_ifig_smoke_run_learns_and_writes_a_complete_run(backend, tmp_path):
     assert config["preset"]["eval_episodes"] == episodes_asked
     assert config["hyperparameters"]["controller_net"] == [400, 300]
     assert {"torch", "stable-baselines3", "gymnasium", "python"} <= set(config["versions"])
+    # the CPU capability torch dispatches to: runs on different ones are not bit-comparable
+    assert config["versions"]["torch_cpu_capability"] in {"DEFAULT", "VSX", "Z VECTOR", "NO AVX", "AVX2", "AVX512"}
     assert config["backend_describe"]["engine"]
     assert json.loads((root / "status.json").read_text())["state"] == "done"
 
