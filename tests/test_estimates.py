@@ -102,3 +102,17 @@ def test_leave_one_out_predicts_each_run_from_the_others(tmp_path):
         _copy(GT_FLAT, tmp_path, seed)
     rows = leave_one_out(tmp_path)
     assert len(rows) == 2 and all(r["ratio"] == pytest.approx(1.0, rel=0.02) for r in rows)  # identical runs
+
+
+def test_a_copied_phase_is_measured_for_the_method_that_copied_it(tmp_path):
+    """Every committed GT Hier run copied its controller from GT Hier + goal's run of its seed
+    (experiment/shared_phases.py): the copy carries the source's timing, the same computation,
+    so GT Hier's controller rate is the source's, not unknown."""
+    copied = json.loads((GT_HIER / "timings.json").read_text())["controller"]
+    assert "reused_from" in copied
+    _copy(GT_HIER, tmp_path)
+    rates = measure_rates(tmp_path)
+    controller = rates.phase_s["gt-hier"]["controller"]
+    engine_s = copied.get("physics_s", 0) + copied.get("render_s", 0)
+    assert controller["unit"] == "update"
+    assert controller["seconds"] == pytest.approx((copied["wall_s"] - engine_s) / 58_000)  # quick: 60k - 2k starts

@@ -42,7 +42,7 @@ def _finished_phase(config: RunConfig, phase: str, trainer=None, *, completed: b
 
 def test_gt_hier_and_gt_hier_goal_share_the_controller_phase_only():
     hier, goal = get_method("gt-hier").trainer(), get_method("gt-hier-goal").trainer()
-    assert hier.config.high_goal_form != goal.config.high_goal_form  # their high levels differ
+    assert hier.config.high_context != goal.config.high_context  # their high levels differ
     runs = Path("/nonexistent")
     assert phase_key(hier, _config(runs, "gt-hier"), "controller") == \
         phase_key(goal, _config(runs, "gt-hier-goal"), "controller")
@@ -77,8 +77,8 @@ def test_the_source_is_the_finished_sibling_of_the_same_seed_engine_and_budget(t
         assert find_source(other, "controller", phase_key(get_method("gt-hier-goal").trainer(), other,
                                                           "controller")) is None
     # another controller budget: the stored key does not match
-    budget = QUICK.budget("gt-hier")
-    smaller = replace(QUICK, budgets={**QUICK.budgets, "gt-hier": replace(budget, controller=replace(
+    budget = QUICK.budget("gt-hier-goal")
+    smaller = replace(QUICK, budgets={**QUICK.budgets, "gt-hier-goal": replace(budget, controller=replace(
         budget.controller, steps=budget.controller.steps // 2))})
     halved = _config(tmp_path, "gt-hier-goal", preset=smaller)
     assert find_source(halved, "controller", phase_key(get_method("gt-hier-goal").trainer(), halved,

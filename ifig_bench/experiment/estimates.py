@@ -34,7 +34,6 @@ from pathlib import Path
 
 from ifig_bench.experiment.presets import preset_from_dict
 from ifig_bench.experiment.run_dir import CONFIG_FILE, EVALUATE, STATUS_FILE, TIMINGS_FILE, iter_run_dirs
-from ifig_bench.experiment.shared_phases import REUSED_FROM
 from ifig_bench.files import UnreadableFile, read_json
 from ifig_bench.methods import get_method
 from tasks import spec
@@ -122,8 +121,12 @@ def measure_rates(runs_dir, exclude=()) -> Rates:
             continue
         used = False
         for name, timing in timings.items():
-            if name not in planned or not timing.get("wall_s") or REUSED_FROM in timing:
-                continue  # a reused phase is its source run's measurement (shared_phases.py)
+            if name not in planned or not timing.get("wall_s"):
+                continue
+            # A copied phase (shared_phases.py) carries its source's timing: the same computation,
+            # measured once, and counted for each method that has it (GT Hier's controller is
+            # GT Hier + goal's). Within one method it is never counted twice: a method has one run
+            # per task, engine and seed, and only a sibling of another method is a source.
             steps = float(timing.get("env_steps") or 0)
             engine_s = float(timing.get("physics_s") or 0) + float(timing.get("render_s") or 0)
             if steps > 0:

@@ -18,7 +18,8 @@ existed is never a source (nothing says what its phase was computed from).
 A reused phase keeps the source's timing, marked ``reused_from`` in ``timings.json`` (the source's
 ``<task>/<backend>/<method>/seed<k>`` in the same runs directory): the run's
 training time stays the method's whole cost (the tables compare methods as if each ran alone),
-and the rate estimates (estimates.py) do not count the same measurement twice.
+and the rate estimates (estimates.py) count it for the copying method too (the same computation;
+within one method no measurement is counted twice).
 """
 
 from __future__ import annotations
