@@ -24,9 +24,12 @@ from ifig_bench.experiment.runner import RunConfig, run_one
 from ifig_bench.methods import available_methods, get_method
 from ifig_bench.methods.budgets import GTHierBudget, SACBudget
 from ifig_bench.methods.flat_sac import policy_observation_space
+from ifig_bench.methods.goal_choosing import RelativeGoals
 from ifig_bench.methods.gt_hier import (
     CONTROLLER_EVAL_GOALS,
     HAND_BEHIND_PUCK,
+    GTHierConfig,
+    GTHierTrainer,
     StateGoalEnv,
     controller_goal_set,
     reachable_goal,
@@ -227,7 +230,8 @@ def test_parameter_counts_match_the_architecture(task, instruction_dim):
     hier = get_method("gt-hier").trainer().hyperparameters()["parameter_counts"][task]
     goal_dim = 4 if task == "single" else 6  # hand and the pucks; the landmark is in no goal
     low_actor, low_critic = _sac(6 + 2 * goal_dim, 2, [256, 256])  # [s; achieved; desired]
-    high_actor, high_critic = _sac(6 + instruction_dim, goal_dim, [128, 128])  # a step per movable coordinate
+    # the target form: (dx, dy) and one score per movable object (hand and the pucks)
+    high_actor, high_critic = _sac(6 + instruction_dim, 2 + goal_dim // 2, [128, 128])
     assert hier["controller"]["actor"] == low_actor and hier["controller"]["critic"] == low_critic
     assert hier["high_level"]["actor"] == high_actor and hier["high_level"]["critic"] == high_critic
     assert hier["trained_total"] == low_actor + low_critic + high_actor + high_critic
@@ -315,16 +319,16 @@ def test_the_landmark_is_in_no_goal_and_controller_goals_move_one_object_a_reach
             assert moved[0] <= 0.15 + 1e-9
 
 
-@pytest.mark.parametrize("method", ["gt-hier"])
-def test_relative_goals_zero_action_means_stay_and_steps_are_bounded(method):
-    """GT Hier measures its steps from the episode's start (GT Hier + goal picks targets instead:
-    tests/test_target_goals.py)."""
-    trainer = get_method(method).trainer()
+@pytest.mark.parametrize("anchor", ["start", "current"])
+def test_relative_goals_zero_action_means_stay_and_steps_are_bounded(anchor):
+    """GTHierConfig's step form (GT Hier's in sessions 8-10, from the episode's start) measures its
+    steps from the anchor (GT Hier and GT Hier + goal now pick targets: tests/test_target_goals.py)."""
+    trainer = GTHierTrainer(GTHierConfig(high_goal_anchor=anchor))
     goal_map = trainer.goal_map("single")
     code = normalise(sample_layout("single", np.random.default_rng(3)).state_vector())
     start = normalise(sample_layout("single", np.random.default_rng(4)).state_vector())
-    base = start if method == "gt-hier" else code
-    assert goal_map.anchor == ("start" if method == "gt-hier" else "current")
+    base = start if anchor == "start" else code
+    assert isinstance(goal_map, RelativeGoals) and goal_map.anchor == anchor
     assert goal_map.action_space.shape == (4,)  # hand and blue; the landmark is left out
     np.testing.assert_allclose(goal_map(code, np.zeros(4), start=start), base[:4], atol=1e-6)
     step = goal_map(code, np.array([1.0, 0.0, 0.0, -1.0]), start=start) - base[:4]
