@@ -54,6 +54,11 @@ class Preset:
             raise ValueError(f"preset {self.name!r} has no budget for {record.budget_key_in(self.budgets)!r}") from None
 
 
+#: GT Hier's `quick` controller, one object for GT Hier and GT Hier + goal: the same phase budget
+#: is what lets them share the controller (shared_phases.py).
+QUICK_HIER_CONTROLLER = SACBudget(steps=60_000, learning_starts=2_000, utd=1, buffer_size=60_000,
+                                  checkpoint_every=10_000)
+
 PRESETS: dict[str, Preset] = {
     # Every phase runs and writes every file; the numbers are no result. The evaluation uses
     # the first 20 of the 100 fixed episodes (an IFIG episode is 250 rendered steps, about 1.5 s
@@ -87,15 +92,13 @@ PRESETS: dict[str, Preset] = {
         # validation error fell from 11.47 / 8.23 cm at 2,000 to 9.99 / 6.47 at 4,000, seeds 0 / 1),
         # where the paper-sized 1,000 gave 100 episodes for 15-22 instructions.
         "gt-hier": GTHierBudget(
-            controller=SACBudget(steps=60_000, learning_starts=2_000, utd=1, buffer_size=60_000,
-                                 checkpoint_every=10_000),
+            controller=QUICK_HIER_CONTROLLER,
             high=SACBudget(steps=4_000, learning_starts=200, utd=4, checkpoint_every=500)),
         # GT Hier + goal: GT Hier's controller (the same phase: shared_phases.py) and the 2,000
         # decisions its configuration was frozen with in session 9 (before session 11 it spent
         # GT Hier's budget, which then had 2,000)
         "gt-hier-goal": GTHierBudget(
-            controller=SACBudget(steps=60_000, learning_starts=2_000, utd=1, buffer_size=60_000,
-                                 checkpoint_every=10_000),
+            controller=QUICK_HIER_CONTROLLER,
             high=SACBudget(steps=2_000, learning_starts=200, utd=4, checkpoint_every=500)),
         "ifig": IFIGBudget(
             explore_steps=5_000, vae_updates=3_000,
