@@ -34,7 +34,7 @@ from ifig_bench.methods.gt_hier import (
     controller_goal_set,
     reachable_goal,
 )
-from ifig_bench.methods.ifig import ifig_counts
+from ifig_bench.methods.ifig import IFIGConfig, ifig_counts
 from ifig_bench.methods.sac import probe_actions, probe_observations, sac_counts, utd_schedule
 from ifig_bench.methods.state_coordinates import SCALE, movable_box, movable_indices, movable_objects, normalise
 from tasks.layout import sample_layout
@@ -237,8 +237,9 @@ def test_parameter_counts_match_the_architecture(task, instruction_dim):
     assert hier["trained_total"] == low_actor + low_critic + high_actor + high_critic
 
     ifig = ifig_counts(task)
-    c_actor, c_critic = _sac(18, 2, [400, 300])
-    m_actor, m_critic = _sac(6 + instruction_dim, 6, [128, 128])
+    latent = IFIGConfig().vae.latent_dim
+    c_actor, c_critic = _sac(3 * latent, 2, [400, 300])
+    m_actor, m_critic = _sac(latent + instruction_dim, latent, [128, 128])
     assert ifig["controller"]["trained_total"] == c_actor + c_critic
     assert ifig["meta_controller"]["trained_total"] == m_actor + m_critic
     ratio = ifig["trained_total"] / pixel["trained_total"]

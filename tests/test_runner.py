@@ -88,6 +88,10 @@ def test_ifig_smoke_run_learns_and_writes_a_complete_run(backend, tmp_path):
         report = metrics["vae_reconstruction"][stage]
         assert {"arm", "blue", "landmark", "table", "whole"} <= set(report) and "green" not in report
         assert all(np.isfinite(v["pixel_error"]) and v["pixels_per_image"] > 0 for v in report.values())
+        # the code's probe on held-out layouts: one row per entity, R^2 and cm (latent_probe.py)
+        probe = metrics["vae_reconstruction"][f"{stage}_latent_probe"]
+        assert set(probe) == {"hand", "blue", "landmark"}
+        assert all(np.isfinite(v["r2"]) and v["r2"] <= 1 and 0 <= v["error_cm"] < 100 for v in probe.values())
     reaching = metrics["controller_evaluation"]
     assert set(reaching) == {"hand", "puck"} and reaching["hand"]["goals"] + reaching["puck"]["goals"] >= 20
     assert all(np.isfinite(v["final_distance_cm"]) and v["start_distance_cm"] > 5 for v in reaching.values())

@@ -3,10 +3,12 @@
 Phases, each resumable from its last checkpoint (see ifig_bench/experiment/runner.py for the context):
 
 1. ``explore``: frames from uniformly random actions, a fresh seeded training layout every
-   ``explore_layout_steps`` steps (so 5,000 frames show 200 layouts, not the 20 of one layout per
+   ``explore_layout_steps`` steps (so 5,000 frames show 5,000 layouts, not the 20 of one layout per
    250-step episode); the number of distinct layouts goes to ``explore_summary.json``.
-2. ``vae``: the beta-VAE (:mod:`.vae`) on those frames; z = encoder mean. Its reconstruction
-   error per object (arm, each puck, landmark, table) goes to ``vae_report.json``.
+2. ``vae``: the beta-VAE (:mod:`.vae`) on those frames, less the frames of some layouts it is
+   measured on (held out); z = encoder mean. Its reconstruction error per object (arm, each puck,
+   landmark, table) and how well its code locates each entity on the held-out layouts
+   (:mod:`.latent_probe`) go to ``vae_report.json``.
 3. ``skewfit``: the task-agnostic goal-reaching controller: SB3 SAC (MLP 400-300) on
    :class:`~.skewfit.LatentGoalEnv` with Skew-Fit's relabelling
    (:class:`~.skewfit.SkewFitReplayBuffer`: rollout / VAE-prior / future goals); rollout
@@ -49,6 +51,7 @@ from ifig_bench.methods.goal_choosing import (
     RelativeGoals,
 )
 from ifig_bench.methods.gt_hier import ControllerGoal, controller_goal_set, evaluate_controller
+from ifig_bench.methods.latent_probe import held_out_layouts, probe_entities
 from ifig_bench.methods.resume import EpisodeLog
 from ifig_bench.methods.sac import (
     RNG_FILE,
@@ -95,8 +98,11 @@ class IFIGConfig:
     """IFIG's hyperparameters: TASK_SPEC "Agents" (the paper's values) unless noted. Its budget
     (steps and updates per phase) is the preset's :class:`~ifig_bench.methods.budgets.IFIGBudget`."""
 
-    #: The beta-VAE (ifig_bench/methods/vae.py documents each field).
-    vae: VAEConfig = field(default_factory=VAEConfig)
+    #: The beta-VAE (ifig_bench/methods/vae.py documents each field): TASK_SPEC's, with 16 latents
+    #: (the paper: 6) and the pixels that are not table weighted 100 times. With 6 and the plain loss
+    #: the code said nothing about where the puck was on layouts it had not trained on
+    #: (docs/methods.md, "IFIG's latent code").
+    vae: VAEConfig = field(default_factory=lambda: VAEConfig(latent_dim=16, foreground_weight=100.0))
     #: Controller (goal reaching) SAC MLP (TASK_SPEC: 400-300).
     controller_net: tuple[int, ...] = (400, 300)
     #: Meta-controller SAC MLP (TASK_SPEC: 128-128).
@@ -124,8 +130,9 @@ class IFIGConfig:
     controller_learning_rate: float = 1e-3
     controller_batch_size: int = 256
     #: Exploration: frames from one layout before a fresh seeded one (the paper is silent; one
-    #: layout per 250-step episode gave the VAE 20 layouts in 5,000 frames).
-    explore_layout_steps: int = 25
+    #: layout per 250-step episode gave the VAE 20 layouts in 5,000 frames, and one per 25 frames,
+    #: 200 layouts, too few for its code to locate the hand on new ones: docs/methods.md).
+    explore_layout_steps: int = 1
     #: The meta-controller's goals: "relative" (anchored at the episode's first encoding, a step of
     #: at most ``meta_goal_step`` of the latent box's width per dimension) or "absolute" (the paper).
     meta_goals: str = "relative"
@@ -295,9 +302,17 @@ class IFIGTrainer:
                 "vae_reconstruction": read_json(run_root / self.vae_report_file, default=None),
                 "controller_evaluation": read_json(run_root / self.controller_evaluation_file, default=None)}
 
-    def _report_vae(self, ctx, key: str, vae, images) -> None:
+    def _report_vae(self, ctx, key: str, vae, data: dict) -> None:
+        """The VAE on the held-out layouts' frames (:meth:`_exploration`): reconstruction error
+        per object, and how well its code locates each entity (latent_probe.py)."""
+        task = spec.get_task(ctx.task)
+        held_out = data["held_out"]
         report = read_json(ctx.run_dir.root / self.vae_report_file, default=None) or {}
-        report[key] = object_reconstruction_errors(vae, images, spec.get_task(ctx.task).objects)
+        report[key] = object_reconstruction_errors(vae, data["images"][held_out], task.objects)
+        if data["states"] is not None:
+            codes = vae.encode(data["images"])
+            report[f"{key}_latent_probe"] = probe_entities(codes[~held_out], data["states"][~held_out],
+                                                           codes[held_out], data["states"][held_out], task.state_names)
         atomic_write_json(ctx.run_dir.root / self.vae_report_file, report)
 
     def __init__(self, config: IFIGConfig = IFIGConfig()):
@@ -331,17 +346,24 @@ class IFIGTrainer:
         env = ctx.make_env(include_image=True)
         rng = np.random.default_rng([ctx.seed, 1])
         images = np.zeros((n, 48, 48, 3), np.uint8)
+        # the true state and which layout each frame shows: for the VAE's report only (held-out
+        # layouts, latent_probe.py); no network is trained on them
+        states = np.zeros((n, *env.observation_space["state"].shape), np.float32)
+        layout_ids = np.zeros(n, np.int64)
         layouts: set[tuple] = set()
+        resets = 0
 
         def fresh_layout():  # a seeded training layout (the evaluation set is never drawn here)
+            nonlocal resets
             obs, _ = env.reset(seed=int(rng.integers(2**31)))
             layouts.add(tuple(np.round(env.unwrapped.layout.state_vector(), 6)))
+            resets += 1
             return obs
 
         obs, since_reset = fresh_layout(), 0
         bar = ctx.progress(n, "explore (random actions)", unit="step")
         for k in range(n):
-            images[k] = obs["image"]
+            images[k], states[k], layout_ids[k] = obs["image"], obs["state"], resets
             obs, _, terminated, truncated, _ = env.step(rng.uniform(-1, 1, 2).astype(np.float32))
             since_reset += 1
             if terminated or truncated or since_reset >= per_layout:
@@ -351,15 +373,30 @@ class IFIGTrainer:
         env.close()
         summary = {"frames": n, "distinct_layouts": len(layouts), "steps_per_layout": per_layout}
         atomic_write_json(ctx.run_dir.root / self.explore_summary_file, summary)
-        ctx.checkpoint(n, lambda folder: _savez(folder / "images.npz", images=images))
+        ctx.checkpoint(n, lambda folder: _savez(folder / "images.npz", images=images, states=states,
+                                                layout_ids=layout_ids))
+
+    def _exploration(self, ctx) -> dict:
+        """The exploration frames split into the VAE's training frames and held-out frames of
+        other layouts (``held_out``: a mask; the same split on every call for a seed), with their
+        true states (None for an explore checkpoint written before they were saved)."""
+        saved = np.load(ctx.output("explore") / "images.npz")
+        images = saved["images"]
+        if "layout_ids" in saved:
+            layout_ids, states = saved["layout_ids"], saved["states"]
+        else:  # older checkpoints: consecutive runs of explore_layout_steps frames
+            layout_ids, states = np.arange(len(images)) // self.config.explore_layout_steps, None
+        held_out = held_out_layouts(layout_ids, min(256, len(images) // 5), np.random.default_rng([ctx.seed, 2]))
+        return {"images": images, "states": states, "held_out": held_out}
 
     # -- phase 2 ------------------------------------------------------------------------------
     def _phase_vae(self, ctx) -> None:
-        images = np.load(ctx.output("explore") / "images.npz")["images"]
+        data = self._exploration(ctx)
+        images, held_out = data["images"][~data["held_out"]], data["images"][data["held_out"]]
         rng = np.random.default_rng([ctx.seed, 2])
         torch.manual_seed(ctx.seed)
-        held_out = images[rng.choice(len(images), size=min(256, len(images) // 5), replace=False)]
         vae = BetaVAE(self.config.vae)
+        vae.set_background(images)
         curve = ctx.curve("vae", "update")
         curve.truncate(None)  # the phase has one checkpoint, at its end: a restart redoes it all
         updates = ctx.budget.vae_updates
@@ -381,14 +418,15 @@ class IFIGTrainer:
             curve.flush()
         low, high = latent_bounds(vae.encode(images))
         ctx.figure_reconstructions(vae, held_out[:8], "vae_reconstructions_pretrained.png")
-        self._report_vae(ctx, "pretrained", vae, held_out)
+        self._report_vae(ctx, "pretrained", vae, data)
         ctx.checkpoint(updates, lambda folder: vae.save(folder / "vae.pt", {"low": low, "high": high}))
 
     # -- phase 3 ------------------------------------------------------------------------------
     def _phase_skewfit(self, ctx) -> None:
         c, p = self.config, ctx.budget
         torch.manual_seed(ctx.seed)
-        explore = np.load(ctx.output("explore") / "images.npz")["images"]
+        data = self._exploration(ctx)
+        explore = data["images"][~data["held_out"]]  # goals and fine-tuning frames: training layouts only
         steps_per_round = max(c.path_length, (p.controller.steps // p.skewfit_rounds) // c.path_length * c.path_length)
         total = steps_per_round * p.skewfit_rounds
         capacity = len(explore) + total + total // c.path_length + 64
@@ -479,9 +517,7 @@ class IFIGTrainer:
         vae, _ = BetaVAE.load(folder / "vae.pt")
         ctx.figure_reconstructions(vae, pool.images[np.random.default_rng(0).choice(pool.size, 8, replace=False)],
                                    "vae_reconstructions.png")
-        held_out = explore[np.random.default_rng([ctx.seed, 2]).choice(len(explore), min(256, len(explore) // 5),
-                                                                        replace=False)]
-        self._report_vae(ctx, "final", vae, held_out)
+        self._report_vae(ctx, "final", vae, data)
         env.close()
         probe_env.close()
         evaluation_env = ctx.make_env(include_image=True)

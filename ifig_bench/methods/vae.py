@@ -37,6 +37,20 @@ class VAEConfig:
     learning_rate: float = 1e-3
     #: Minibatch size of VAE training (TASK_SPEC: batch 64).
     batch_size: int = 64
+    #: Weight of the squared error of the pixels that show something other than the table (those
+    #: that differ from :attr:`BetaVAE.background`, the per-pixel median of the training frames,
+    #: by more than FOREGROUND_THRESHOLD in some channel); the table's pixels weigh 1. 1 is the
+    #: paper's plain beta-VAE loss. A puck covers about 40 of the 2,304 pixels, and under the
+    #: plain loss the code said nothing about where it was (docs/methods.md, "IFIG's latent code").
+    foreground_weight: float = 1.0
+
+    def __post_init__(self):
+        if not self.foreground_weight >= 1.0:
+            raise ValueError(f"foreground_weight = {self.foreground_weight!r}; expected at least 1 (1: the plain loss)")
+
+
+#: A pixel is foreground where some channel differs from the background by more than this (images in [0, 1]).
+FOREGROUND_THRESHOLD = 0.1
 
 
 class BetaVAE(nn.Module):
@@ -59,6 +73,15 @@ class BetaVAE(nn.Module):
             nn.ConvTranspose2d(32, 16, 3, stride=2), nn.ReLU(),  # 7 -> 15
             nn.ConvTranspose2d(16, 3, 6, stride=3),              # 15 -> 48
         )
+        #: The picture of the empty scene, (1, 3, 48, 48) in [0, 1], that ``foreground_weight``
+        #: measures pixels against (:meth:`set_background`); saved with the weights.
+        self.register_buffer("background", torch.zeros(1, 3, IMAGE_SIZE, IMAGE_SIZE))
+
+    def set_background(self, images) -> None:
+        """The background is the per-pixel median of ``images`` (uint8 frames): the table, where
+        the arm and the objects are somewhere else in most frames."""
+        median = np.median(np.asarray(images), axis=0).astype(np.uint8)
+        self.background.copy_(self.to_tensor(median))
 
     # -- tensors ---------------------------------------------------------------------------
     @staticmethod
@@ -83,11 +106,21 @@ class BetaVAE(nn.Module):
         z = mean + torch.randn_like(mean) * torch.exp(0.5 * logvar)
         return self.decode_tensor(z), mean, logvar
 
+    def reconstruction_loss(self, recon: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        """Per image: the summed squared error over pixels, the foreground's (the pixels of ``x``
+        that differ from the background) weighted by ``foreground_weight``."""
+        squared = F.mse_loss(recon, x, reduction="none")
+        if self.config.foreground_weight != 1.0:
+            foreground = (x - self.background).abs().amax(dim=1, keepdim=True) > FOREGROUND_THRESHOLD
+            squared = squared * (1.0 + (self.config.foreground_weight - 1.0) * foreground.float())
+        return squared.flatten(1).sum(1)
+
     def loss(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
         """beta-VAE loss per image: Gaussian-decoder reconstruction (summed squared error over
-        pixels, as rlkit's mean-times-size) + beta * KL(q(z|x) || N(0, I))."""
+        pixels, as rlkit's mean-times-size; the foreground's pixels weighted by
+        ``foreground_weight``) + beta * KL(q(z|x) || N(0, I))."""
         recon, mean, logvar = self(x)
-        reconstruction = F.mse_loss(recon, x, reduction="none").flatten(1).sum(1).mean()
+        reconstruction = self.reconstruction_loss(recon, x).mean()
         kl = (-0.5 * (1 + logvar - mean.pow(2) - logvar.exp()).sum(1)).mean()
         return {"loss": reconstruction + self.config.beta * kl, "reconstruction": reconstruction, "kl": kl}
 
@@ -118,7 +151,9 @@ class BetaVAE(nn.Module):
     def load(cls, path) -> tuple["BetaVAE", dict]:
         payload = torch.load(path, map_location="cpu", weights_only=False)
         vae = cls(VAEConfig(**payload["config"]))
-        vae.load_state_dict(payload["state_dict"])
+        state = dict(payload["state_dict"])
+        state.setdefault("background", vae.background)  # saved before the background existed
+        vae.load_state_dict(state)
         vae.eval()
         return vae, payload.get("extra", {})
 
@@ -155,10 +190,11 @@ def train_vae(vae: BetaVAE, images: np.ndarray, updates: int, rng: np.random.Gen
 
 @torch.no_grad()
 def reconstruction_error(vae: BetaVAE, images: np.ndarray) -> float:
-    """Mean per-image summed squared error of the deterministic (z = mean) reconstruction."""
+    """Mean per-image reconstruction loss (BetaVAE.reconstruction_loss: the loss the VAE trains
+    on, foreground weighted) of the deterministic (z = mean) reconstruction."""
     x = vae.to_tensor(images)
     recon = vae.decode_tensor(vae.encode_tensor(x)[0])
-    return float(F.mse_loss(recon, x, reduction="none").flatten(1).sum(1).mean())
+    return float(vae.reconstruction_loss(recon, x).mean())
 
 
 def latent_bounds(latents: np.ndarray, quantile: float = 0.01) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,208 @@
+"""Does IFIG's latent code say where the hand and the puck are? (issue 13, session 12)
+
+The controller's reward is the latent distance to its goal picture. It can learn to push a puck to
+a goal only if the latent code moves when the puck moves. This script collects exploration frames
+as IFIG's explore phase does (uniformly random actions, a fresh seeded training layout every 25
+frames; reset seeds from a generator of ``--seed``, so never the fixed evaluation set) together with
+the true state (``--layout-steps`` sets how many frames a layout gets), trains the `quick`
+preset's beta-VAE on them, and measures on held-out frames of other layouts how well the latent
+code z (the encoder mean) predicts each entity's xy:
+
+* a least-squares probe from [1, z, z z^T] (quadratic features) to the xy, fitted on the training
+  frames: R^2 per entity and its error in cm on held-out frames; and a k-nearest-neighbour probe
+  (the mean xy of the 10 nearest training codes), which a code that is not quadratic in the
+  position still passes;
+* the same probe from the pixels' colour-mask centroid of that object, as a ceiling where the
+  picture shows the object (the probe's error when the picture alone is read perfectly);
+* the per-object reconstruction error (ifig_bench.methods.vae.object_reconstruction_errors).
+
+    python docs/results/tuning/ifig_latent_probe.py OUT.json [--task single] [--frames 5000]
+        [--updates 3000,10000] [--betas 1] [--latent-dims 6]
+
+Results go to OUT.json keyed by "beta=..,latent=..,updates=..", written after each VAE (a killed
+run keeps what it finished; a rerun skips the keys already there).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ifig_bench.env import PuckArrangementEnv
+from ifig_bench.methods.vae import BetaVAE, VAEConfig, object_reconstruction_errors, train_vae
+from tasks import spec
+from tasks.colours import colour_masks
+
+LAYOUT_STEPS = 25  # IFIGConfig.explore_layout_steps (session 7's choice)
+
+
+def collect(task: str, backend: str, frames: int, seed: int,
+            layout_steps: int = LAYOUT_STEPS) -> tuple[np.ndarray, np.ndarray]:
+    """``frames`` (image, state) pairs of random exploration, a fresh training layout every
+    ``layout_steps`` frames."""
+    env = PuckArrangementEnv(task=task, backend=backend, include_image=True)
+    rng = np.random.default_rng([seed, 1])
+    images = np.zeros((frames, 48, 48, 3), np.uint8)
+    states = np.zeros((frames, 6), np.float32)
+    obs, _ = env.reset(seed=int(rng.integers(2**31)))
+    since = 0
+    for k in range(frames):
+        images[k], states[k] = obs["image"], obs["state"]
+        obs, _, terminated, truncated, _ = env.step(rng.uniform(-1, 1, 2).astype(np.float32))
+        since += 1
+        if terminated or truncated or since >= layout_steps:
+            obs, _ = env.reset(seed=int(rng.integers(2**31)))
+            since = 0
+    env.close()
+    return images, states
+
+
+def quadratic(z: np.ndarray) -> np.ndarray:
+    z = np.asarray(z, np.float64)
+    i, j = np.triu_indices(z.shape[1])
+    return np.concatenate([np.ones((len(z), 1)), z, z[:, i] * z[:, j]], axis=1)
+
+
+def probe(train_x, train_y, test_x, test_y) -> dict:
+    """Least squares from quadratic features of x to y (xy of one entity): R^2 and error in cm."""
+    coef, *_ = np.linalg.lstsq(quadratic(train_x), train_y, rcond=None)
+    pred = quadratic(test_x) @ coef
+    residual = ((pred - test_y) ** 2).sum()
+    total = ((test_y - test_y.mean(0)) ** 2).sum()
+    return {"r2": float(1 - residual / total),
+            "error_cm": float(100 * np.linalg.norm(pred - test_y, axis=1).mean()),
+            "spread_cm": float(100 * np.linalg.norm(test_y - test_y.mean(0), axis=1).mean())}
+
+
+def knn_probe(train_x, train_y, test_x, test_y, k: int = 10) -> dict:
+    """The mean xy of the k nearest training codes (each latent dimension scaled to unit std):
+    a probe that a code which is not quadratic in the position still passes."""
+    scale = np.maximum(train_x.std(0), 1e-6)
+    a, b = train_x / scale, test_x / scale
+    d = (b**2).sum(1)[:, None] - 2 * b @ a.T + (a**2).sum(1)[None, :]
+    nearest = np.argpartition(d, k, axis=1)[:, :k]
+    pred = train_y[nearest].mean(1)
+    residual = ((pred - test_y) ** 2).sum()
+    total = ((test_y - test_y.mean(0)) ** 2).sum()
+    return {"r2": float(1 - residual / total),
+            "error_cm": float(100 * np.linalg.norm(pred - test_y, axis=1).mean())}
+
+
+def centroids(images: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """Colour-mask centroid (row, col) of object ``name`` per image, and whether it is visible."""
+    masks = colour_masks(images)[name]
+    out = np.zeros((len(images), 2))
+    seen = masks.reshape(len(images), -1).sum(1) >= 5
+    for k in np.flatnonzero(seen):
+        out[k] = np.argwhere(masks[k]).mean(0)
+    return out, seen
+
+
+class ForegroundWeightedVAE(BetaVAE):
+    """The beta-VAE with each pixel's squared error weighted by ``weight`` where the picture
+    differs from the background (the per-pixel median of the training frames: the table) by more
+    than 0.1 in some channel, 1 elsewhere. A puck covers about 40 of 2,304 pixels; weighted, it
+    costs the reconstruction as much as a bigger object would."""
+
+    def __init__(self, config, background: np.ndarray, weight: float, symmetric: bool = False):
+        super().__init__(config)
+        self.background = self.to_tensor(background)
+        self.weight = float(weight)
+        self.symmetric = symmetric
+
+    def loss(self, x):
+        recon, mean, logvar = self(x)
+        foreground = (x - self.background).abs().amax(1, keepdim=True) > 0.1
+        if self.symmetric:  # also where the reconstruction draws something the picture does not show
+            foreground |= (recon.detach() - self.background).abs().amax(1, keepdim=True) > 0.1
+        foreground = foreground.float()
+        weights = 1.0 + (self.weight - 1.0) * foreground
+        reconstruction = ((recon - x).pow(2) * weights).flatten(1).sum(1).mean()
+        kl = (-0.5 * (1 + logvar - mean.pow(2) - logvar.exp()).sum(1)).mean()
+        return {"loss": reconstruction + self.config.beta * kl, "reconstruction": reconstruction, "kl": kl}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("out", type=Path)
+    parser.add_argument("--task", default="single")
+    parser.add_argument("--backend", default="mujoco")
+    parser.add_argument("--frames", type=int, default=5000)
+    parser.add_argument("--held-out", type=int, default=1000)
+    parser.add_argument("--updates", default="3000")
+    parser.add_argument("--betas", default="1")
+    parser.add_argument("--latent-dims", default="6")
+    parser.add_argument("--symmetric", action="store_true",
+                        help="weight also the pixels where the reconstruction, not the picture, is foreground")
+    parser.add_argument("--foreground-weights", default="1",
+                        help="weights of the pixels that differ from the table (1: the plain loss)")
+    parser.add_argument("--layout-steps", type=int, default=LAYOUT_STEPS,
+                        help="training frames per layout (held-out frames keep 25)")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    started = time.time()
+    cache = args.out.with_suffix(".frames.npz")  # the frames, reused by a rerun with more settings
+    if cache.exists():
+        saved = np.load(cache)
+        images, states, test_images, test_states = (saved[k] for k in ("images", "states", "test_images",
+                                                                       "test_states"))
+    else:
+        images, states = collect(args.task, args.backend, args.frames, args.seed, args.layout_steps)
+        test_images, test_states = collect(args.task, args.backend, args.held_out, args.seed + 1000)
+        np.savez_compressed(cache, images=images, states=states, test_images=test_images,
+                            test_states=test_states)
+    print(f"collected {len(images)} + {len(test_images)} frames in {time.time() - started:.0f} s", flush=True)
+    objects = spec.get_task(args.task).objects
+    entities = {"hand": slice(0, 2), objects[0]: slice(2, 4), objects[1]: slice(4, 6)}
+    results = json.loads(args.out.read_text()) if args.out.exists() else {}
+    ceiling = {}
+    for name, cols in entities.items():
+        mask_name = "arm" if name == "hand" else name
+        c_train, seen_train = centroids(images, mask_name)
+        c_test, seen_test = centroids(test_images, mask_name)
+        ceiling[name] = {**probe(c_train[seen_train], states[seen_train, cols], c_test[seen_test],
+                                 test_states[seen_test, cols]),
+                         "visible_fraction": float(seen_test.mean())}
+    results["pixels_ceiling"] = ceiling
+    results["data"] = {"task": args.task, "backend": args.backend, "frames": args.frames,
+                       "held_out": args.held_out, "layout_steps": args.layout_steps, "seed": args.seed}
+    args.out.write_text(json.dumps(results, indent=1))
+    print("ceiling", json.dumps(ceiling), flush=True)
+    for beta in [float(b) for b in args.betas.split(",")]:
+        for latent in [int(d) for d in args.latent_dims.split(",")]:
+            for updates, weight in [(int(u), float(w)) for u in args.updates.split(",")
+                                    for w in args.foreground_weights.split(",")]:
+                key = f"beta={beta},latent={latent},updates={updates}"
+                if weight != 1.0:
+                    key += f",foreground_weight={weight}" + (",symmetric" if args.symmetric else "")
+                if key in results:
+                    continue
+                torch.manual_seed(args.seed)
+                config = replace(VAEConfig(), beta=beta, latent_dim=latent)
+                vae = (BetaVAE(config) if weight == 1.0 else
+                       ForegroundWeightedVAE(config, np.median(images, axis=0).astype(np.uint8), weight,
+                                             args.symmetric))
+                t0 = time.time()
+                train_vae(vae, images, updates, np.random.default_rng([args.seed, 2]))
+                z, z_test = vae.encode(images), vae.encode(test_images)
+                results[key] = {
+                    "seconds": time.time() - t0,
+                    "probe": {name: probe(z, states[:, cols], z_test, test_states[:, cols])
+                              for name, cols in entities.items()},
+                    "knn_probe": {name: knn_probe(z, states[:, cols], z_test, test_states[:, cols])
+                                  for name, cols in entities.items()},
+                    "reconstruction": object_reconstruction_errors(vae, test_images[:256], objects),
+                }
+                args.out.write_text(json.dumps(results, indent=1))
+                print(key, json.dumps(results[key]["probe"]), json.dumps(results[key]["knn_probe"]), flush=True)
+
+
+if __name__ == "__main__":
+    main()
