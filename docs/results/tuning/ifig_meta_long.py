@@ -40,8 +40,8 @@ def main():
     task = config["task"]
     pointer = json.loads((run / "checkpoints" / "skewfit.json").read_text())
     folder = run / "checkpoints" / pointer["folder"]
-    vae, extra = BetaVAE.load(folder / "vae.pt")
-    low, high = np.asarray(extra["low"], np.float32), np.asarray(extra["high"], np.float32)
+    vae, bounds = BetaVAE.load(folder / "vae.pt")  # (before session 12 this overwrote ``extra``)
+    low, high = np.asarray(bounds["low"], np.float32), np.asarray(bounds["high"], np.float32)
     controller = GoalReachingController(SAC.load(folder / "controller.zip", device="cpu", custom_objects={
         "replay_buffer_class": DictReplayBuffer, "replay_buffer_kwargs": {}, "buffer_size": 1}))
     c, quick = IFIGConfig(), get_preset("quick").budget("ifig").meta
