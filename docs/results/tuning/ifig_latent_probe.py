@@ -35,7 +35,8 @@ import numpy as np
 import torch
 
 from ifig_bench.env import PuckArrangementEnv
-from ifig_bench.methods.vae import BetaVAE, VAEConfig, object_reconstruction_errors, train_vae
+from ifig_bench.methods.latent_probe import knn_probe
+from ifig_bench.methods.vae import FOREGROUND_THRESHOLD, BetaVAE, VAEConfig, object_reconstruction_errors, train_vae
 from tasks import spec
 from tasks.colours import colour_masks
 
@@ -80,20 +81,6 @@ def probe(train_x, train_y, test_x, test_y) -> dict:
             "spread_cm": float(100 * np.linalg.norm(test_y - test_y.mean(0), axis=1).mean())}
 
 
-def knn_probe(train_x, train_y, test_x, test_y, k: int = 10) -> dict:
-    """The mean xy of the k nearest training codes (each latent dimension scaled to unit std):
-    a probe that a code which is not quadratic in the position still passes."""
-    scale = np.maximum(train_x.std(0), 1e-6)
-    a, b = train_x / scale, test_x / scale
-    d = (b**2).sum(1)[:, None] - 2 * b @ a.T + (a**2).sum(1)[None, :]
-    nearest = np.argpartition(d, k, axis=1)[:, :k]
-    pred = train_y[nearest].mean(1)
-    residual = ((pred - test_y) ** 2).sum()
-    total = ((test_y - test_y.mean(0)) ** 2).sum()
-    return {"r2": float(1 - residual / total),
-            "error_cm": float(100 * np.linalg.norm(pred - test_y, axis=1).mean())}
-
-
 def centroids(images: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
     """Colour-mask centroid (row, col) of object ``name`` per image, and whether it is visible."""
     masks = colour_masks(images)[name]
@@ -104,28 +91,16 @@ def centroids(images: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
     return out, seen
 
 
-class ForegroundWeightedVAE(BetaVAE):
-    """The beta-VAE with each pixel's squared error weighted by ``weight`` where the picture
-    differs from the background (the per-pixel median of the training frames: the table) by more
-    than 0.1 in some channel, 1 elsewhere. A puck covers about 40 of 2,304 pixels; weighted, it
-    costs the reconstruction as much as a bigger object would."""
+class SymmetricForegroundVAE(BetaVAE):
+    """The foreground-weighted beta-VAE (VAEConfig.foreground_weight) whose weight also covers the
+    pixels where the reconstruction, not the picture, differs from the background: painting puck
+    colour on the table costs as much as leaving a puck out. Tried in session 12, not adopted."""
 
-    def __init__(self, config, background: np.ndarray, weight: float, symmetric: bool = False):
-        super().__init__(config)
-        self.background = self.to_tensor(background)
-        self.weight = float(weight)
-        self.symmetric = symmetric
-
-    def loss(self, x):
-        recon, mean, logvar = self(x)
-        foreground = (x - self.background).abs().amax(1, keepdim=True) > 0.1
-        if self.symmetric:  # also where the reconstruction draws something the picture does not show
-            foreground |= (recon.detach() - self.background).abs().amax(1, keepdim=True) > 0.1
-        foreground = foreground.float()
-        weights = 1.0 + (self.weight - 1.0) * foreground
-        reconstruction = ((recon - x).pow(2) * weights).flatten(1).sum(1).mean()
-        kl = (-0.5 * (1 + logvar - mean.pow(2) - logvar.exp()).sum(1)).mean()
-        return {"loss": reconstruction + self.config.beta * kl, "reconstruction": reconstruction, "kl": kl}
+    def reconstruction_loss(self, recon, x):
+        squared = (recon - x).pow(2)
+        foreground = (x - self.background).abs().amax(1, keepdim=True) > FOREGROUND_THRESHOLD
+        foreground |= (recon.detach() - self.background).abs().amax(1, keepdim=True) > FOREGROUND_THRESHOLD
+        return (squared * (1.0 + (self.config.foreground_weight - 1.0) * foreground.float())).flatten(1).sum(1)
 
 
 def main() -> None:
@@ -185,10 +160,9 @@ def main() -> None:
                 if key in results:
                     continue
                 torch.manual_seed(args.seed)
-                config = replace(VAEConfig(), beta=beta, latent_dim=latent)
-                vae = (BetaVAE(config) if weight == 1.0 else
-                       ForegroundWeightedVAE(config, np.median(images, axis=0).astype(np.uint8), weight,
-                                             args.symmetric))
+                config = replace(VAEConfig(), beta=beta, latent_dim=latent, foreground_weight=weight)
+                vae = (SymmetricForegroundVAE if args.symmetric and weight != 1.0 else BetaVAE)(config)
+                vae.set_background(images)
                 t0 = time.time()
                 train_vae(vae, images, updates, np.random.default_rng([args.seed, 2]))
                 z, z_test = vae.encode(images), vae.encode(test_images)
