@@ -8,9 +8,11 @@ evaluation on the fixed set are not run: the figure read is the controller alone
 goal pictures (``controller_evaluation.json``: hand and puck goals, true final distance in cm),
 which does not touch the evaluation set. The runs directory is a scratch one, never exported.
 
-    python docs/results/tuning/ifig_controller_budget.py RUNS_DIR STEPS SEED [TASK]
+    python docs/results/tuning/ifig_controller_budget.py RUNS_DIR STEPS SEED [TASK] [JSON_EXTRA]
 
-Writes docs/results/tuning/ifig_controller_<task>_<steps>_s<seed>.json (the controller evaluation,
+JSON_EXTRA (optional): IFIGConfig fields to change, e.g. {"relabel_prior_fraction": 0.0}; a
+changed configuration needs its own RUNS_DIR. Writes
+docs/results/tuning/ifig_controller_<task>_<steps>_s<seed>[_extra].json (the controller evaluation,
 the probe curve, the VAE report and the phase timings) when the Skew-Fit phase ends; a killed run
 resumes from its last round when started again.
 """
@@ -24,6 +26,7 @@ from pathlib import Path
 
 import torch
 
+import ifig_bench.methods.ifig as ifig_module
 from ifig_bench.experiment import runner
 from ifig_bench.experiment.presets import get_preset
 from ifig_bench.experiment.runner import RunConfig, run_one
@@ -37,7 +40,11 @@ class _StopBeforeMeta(Exception):
 def main() -> None:
     runs_dir, steps, seed = Path(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
     task = sys.argv[4] if len(sys.argv) > 4 else "single"
+    extra = json.loads(sys.argv[5]) if len(sys.argv) > 5 else {}
     torch.set_num_threads(1)
+    # the registry builds IFIG's trainer with ifig.IFIGConfig(): make that one the changed configuration
+    frozen = ifig_module.IFIGConfig
+    ifig_module.IFIGConfig = lambda **fields: frozen(**{**extra, **fields})
     quick = get_preset("quick")
     budget = quick.budgets["ifig"]
     round_steps = budget.controller.steps // budget.skewfit_rounds
@@ -62,7 +69,9 @@ def main() -> None:
     out = {"task": task, "seed": seed, "controller_steps": rounds * round_steps, "rounds": rounds,
            "controller_evaluation": read("controller_evaluation.json"), "vae_report": read("vae_report.json"),
            "controller_probe_csv": probe, "timings": read("timings.json")}
-    path = Path(__file__).parent / f"ifig_controller_{task}_{rounds * round_steps}_s{seed}.json"
+    suffix = "".join(f"_{k}{v}" for k, v in extra.items())
+    out["extra"] = extra
+    path = Path(__file__).parent / f"ifig_controller_{task}_{rounds * round_steps}_s{seed}{suffix}.json"
     path.write_text(json.dumps(out, indent=1))
     print(json.dumps(out["controller_evaluation"]), flush=True)
 
