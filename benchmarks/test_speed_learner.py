@@ -71,18 +71,20 @@ def state_env():
 
 @pytest.fixture(scope="module")
 def vae_and_frames(image_env):
+    from ifig_bench.methods.ifig import IFIGConfig
     from ifig_bench.methods.vae import BetaVAE
 
     torch.manual_seed(0)
     frames = [image_env.reset(seed=s)[0]["image"] for s in range(8)]
-    return BetaVAE(), np.stack(frames * 32)  # a batch of 256 frames
+    return BetaVAE(IFIGConfig().vae), np.stack(frames * 32)  # IFIG's VAE; a batch of 256 frames
 
 
 @pytest.mark.benchmark(group="learner: VAE encode, 256 frames")
 def test_vae_encode_batch(benchmark, vae_and_frames):
     vae, frames = vae_and_frames
     parameters = sum(p.numel() for p in vae.parameters())
-    benchmark.extra_info.update({**_learner_info("beta-VAE encoder (16/32/64, latent 6)", parameters),
+    benchmark.extra_info.update({**_learner_info(f"beta-VAE encoder (16/32/64, latent {vae.config.latent_dim})",
+                                                 parameters),
                                  "operation": "vae_encode", "frames_per_call": len(frames)})
     z = benchmark.pedantic(lambda: vae.encode(frames), rounds=ROUNDS, warmup_rounds=2)
     assert z.shape == (len(frames), vae.config.latent_dim) and np.isfinite(z).all()

@@ -1,4 +1,4 @@
-"""The beta-VAE state representation of IFIG (TASK_SPEC "Agents": latent 6, encoder convs
+"""The beta-VAE state representation of IFIG (TASK_SPEC "Agents": latent 6, which IFIGConfig raises to 16; encoder convs
 kernels 5/3/3, filters 16/32/64, strides 3/2/2, then two fully connected layers; decoder mirrors it).
 
 Hand-written because stable-baselines3 has no generative models. The layout follows the
