@@ -88,7 +88,7 @@ def _gt_hier_controller(impl, tmp_path):
 
 
 def _ifig_skewfit(impl, tmp_path):
-    from ifig_bench.methods.ifig import IFIGConfig, path_logger
+    from ifig_bench.methods.ifig import IFIGConfig, LayoutGoalPictures, path_logger
     from ifig_bench.methods.skewfit import GoalPool, LatentGoalEnv, SkewFitReplayBuffer
     from ifig_bench.methods.vae import BetaVAE
 
@@ -100,7 +100,11 @@ def _ifig_skewfit(impl, tmp_path):
     pool = GoalPool(capacity=10_000, latent_dim=c.vae.latent_dim, alpha=c.skew_alpha)
     pool.add_many(frames, vae.encode(frames))
     pool.update_weights(np.random.default_rng(0))
-    env = LatentGoalEnv(base, vae, pool, seed=0, path_length=c.path_length, paths_per_reset=c.goals_per_episode)
+    # the phase's own goal source (both impls share the env: what is compared is the learner)
+    pictures = (LayoutGoalPictures(make_env(TASK, "mujoco", True), c.controller_goal_distance)
+                if c.controller_goals == "layout" else None)
+    env = LatentGoalEnv(base, vae, pool, seed=0, path_length=c.path_length, paths_per_reset=c.goals_per_episode,
+                        goal_pictures=pictures)
     b = QUICK.budget("ifig").controller  # the Skew-Fit phase's buffer holds the whole phase
     model = _sac(impl, "MultiInputPolicy", env, utd=b.utd, her=True, config=c, gamma=c.gamma,
                  net=c.controller_net, buffer_size=b.steps + 1, learning_rate=c.controller_learning_rate,

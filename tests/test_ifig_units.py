@@ -228,3 +228,61 @@ def test_checkpoint_pointer_is_the_commit(tmp_path):
     atomic_write_json(rd.root / "x.json", {"v": float("nan")})
     assert read_json(rd.root / "x.json") == {"v": None}
     assert json.loads((rd.root / "x.json").read_text()) == {"v": None}
+
+
+def test_layout_goal_pictures_show_the_current_scene_with_one_object_moved():
+    """Each picture is a valid layout of the scene now (landmark where it is) with hand or puck
+    moved by at most the goal distance; the training env is not touched."""
+    from ifig_bench.methods.ifig import LayoutGoalPictures
+
+    train_env = gym.make(ENV_ID, task="single", backend="mujoco", include_image=True)
+    picture_env = gym.make(ENV_ID, task="single", backend="mujoco", include_image=True)
+    pictures = LayoutGoalPictures(picture_env, max_distance=0.15)
+    obs, _ = train_env.reset(seed=4)
+    state = np.array(obs["state"], np.float64)
+    before = train_env.unwrapped.layout.state_vector()
+    rng = np.random.default_rng(0)
+    moved_kinds = set()
+    for _ in range(12):
+        image = pictures(state, rng)
+        assert image is not None and image.shape == (48, 48, 3) and image.dtype == np.uint8
+        shown = np.array(picture_env.unwrapped.layout.state_vector())
+        np.testing.assert_allclose(shown[4:6], state[4:6], atol=1e-9)  # the landmark stays
+        hand_moved, puck_moved = (np.linalg.norm(shown[k:k + 2] - state[k:k + 2]) for k in (0, 2))
+        assert puck_moved <= 0.15 + 1e-6
+        moved_kinds.add("puck" if puck_moved > 1e-9 else "hand")
+        if puck_moved <= 1e-9:
+            assert 0 < hand_moved <= 0.15 + 1e-6
+    assert moved_kinds == {"hand", "puck"}
+    np.testing.assert_array_equal(train_env.unwrapped.layout.state_vector(), before)
+    with pytest.raises(ValueError, match="true state"):
+        pictures(None, rng)
+    train_env.close()
+    picture_env.close()
+
+
+def test_latent_goal_env_with_goal_pictures_adds_each_goal_to_the_pool(frames):
+    from ifig_bench.methods.ifig import LayoutGoalPictures
+
+    torch.manual_seed(0)
+    vae = BetaVAE()
+    pool = GoalPool(capacity=2000)
+    pool.add_many(frames, vae.encode(frames))
+    base = gym.make(ENV_ID, task="single", backend="mujoco", include_image=True)
+    picture_env = gym.make(ENV_ID, task="single", backend="mujoco", include_image=True)
+    env = LatentGoalEnv(base, vae, pool, seed=0, goal_pictures=LayoutGoalPictures(picture_env, 0.15))
+    assert {"_state", "picture_goals", "fallback_goals"} <= set(env.resume_fields)
+    for _ in range(3):
+        obs, _ = env.reset()
+        goal_index = env._goal
+        assert goal_index >= len(frames)  # a new picture, not an exploration frame
+        np.testing.assert_allclose(obs["desired_goal"], pool.latents[goal_index], atol=1e-6)
+        np.testing.assert_allclose(obs["desired_goal"], vae.encode(pool.images[goal_index]), atol=1e-5)
+        truncated = False
+        while not truncated:
+            obs, _, _, truncated, _ = env.step(env.action_space.sample())
+    assert env.picture_goals + env.fallback_goals == 3 and env.picture_goals >= 2
+    log = env.transition_log()
+    assert np.all(log[:, 2] >= len(frames))  # every transition's goal is one of the pictures
+    env.close()
+    picture_env.close()

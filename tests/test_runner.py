@@ -92,7 +92,10 @@ def test_ifig_smoke_run_learns_and_writes_a_complete_run(backend, tmp_path):
         probe = metrics["vae_reconstruction"][f"{stage}_latent_probe"]
         assert set(probe) == {"hand", "blue", "landmark"}
         assert all(np.isfinite(v["r2"]) and v["r2"] <= 1 and 0 <= v["error_cm"] < 100 for v in probe.values())
-    reaching = metrics["controller_evaluation"]
+    reaching = dict(metrics["controller_evaluation"])
+    source = reaching.pop("goal_source")  # each path's goal: a picture of its own scene, one object moved
+    assert source["controller_goals"] == "layout" and source["pictures"] >= 0.9 * (1000 // 25), source
+    assert source["pictures"] + source["pool"] in (1000 // 25, 1000 // 25 + 1)  # SB3 resets after the last path too
     assert set(reaching) == {"hand", "puck"} and reaching["hand"]["goals"] + reaching["puck"]["goals"] >= 20
     assert all(np.isfinite(v["final_distance_cm"]) and v["start_distance_cm"] > 5 for v in reaching.values())
 

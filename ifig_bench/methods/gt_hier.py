@@ -161,12 +161,17 @@ class TargetGoals:
 HIGH_GOAL_FORMS = ("step", "target")
 
 
+def draw_reachable_goal(state, task: str, rng: np.random.Generator, max_distance: float) -> tuple[int, np.ndarray]:
+    """(entity, goal): :func:`reachable_goal` with the index of the movable object it moves."""
+    entity = int(rng.integers(len(movable_objects(task))))
+    radius, angle = max_distance * np.sqrt(rng.uniform()), rng.uniform(0.0, 2 * np.pi)
+    return entity, moved_goal(state, task, entity, radius * np.array([np.cos(angle), np.sin(angle)]))
+
+
 def reachable_goal(state, task: str, rng: np.random.Generator, max_distance: float) -> np.ndarray:
     """A controller training goal a 25-step path can reach: one movable object, drawn uniformly,
     moved by a vector uniform in the disc of radius ``max_distance`` (:func:`moved_goal`)."""
-    entity = int(rng.integers(len(movable_objects(task))))
-    radius, angle = max_distance * np.sqrt(rng.uniform()), rng.uniform(0.0, 2 * np.pi)
-    return moved_goal(state, task, entity, radius * np.array([np.cos(angle), np.sin(angle)]))
+    return draw_reachable_goal(state, task, rng, max_distance)[1]
 
 
 class StateGoalEnv(ResumableWrapper, gym.Wrapper):

@@ -50,7 +50,7 @@ from ifig_bench.methods.goal_choosing import (
     HierarchicalPolicy,
     RelativeGoals,
 )
-from ifig_bench.methods.gt_hier import ControllerGoal, controller_goal_set, evaluate_controller
+from ifig_bench.methods.gt_hier import ControllerGoal, controller_goal_set, draw_reachable_goal, evaluate_controller
 from ifig_bench.methods.latent_probe import held_out_layouts, probe_entities
 from ifig_bench.methods.resume import EpisodeLog
 from ifig_bench.methods.sac import (
@@ -91,6 +91,9 @@ from tasks.layout import Layout
 
 #: How the meta-controller's action becomes a latent goal (IFIGConfig.meta_goals).
 META_GOALS = ("relative", "absolute")
+#: Where the controller's rollout goals come from in the Skew-Fit phase (IFIGConfig.controller_goals):
+#: "pool", Skew-Fit's (frames seen, drawn by p(z)^alpha), or "layout" (LayoutGoalPictures).
+CONTROLLER_GOALS = ("pool", "layout")
 
 
 @dataclass(frozen=True)
@@ -122,9 +125,12 @@ class IFIGConfig:
     her_goals_per_transition: int = 4
     #: Skew-Fit's relabelling (rlkit's pusher: 0.2 rollout, 0.5 VAE prior, 0.3 future): the
     #: fraction of each batch that keeps its rollout goal, and the fraction relabelled with a goal
-    #: drawn from the VAE's prior; the rest get a future goal of the same trajectory.
+    #: drawn from the VAE's prior; the rest get a future goal of the same trajectory. Ours: no
+    #: prior goals (a draw from N(0, I) is a scene no path reaches; with reachable rollout goals the
+    #: controller then took the hand to 3.3 cm of a goal picture where 0.5 left it at 4.3:
+    #: docs/methods.md), so 0.2 rollout and 0.8 future, GT Hier's HER.
     relabel_rollout_fraction: float = 0.2
-    relabel_prior_fraction: float = 0.5
+    relabel_prior_fraction: float = 0.0
     #: The controller's SAC learning rate and batch (the meta-controller keeps ``learning_rate``
     #: and ``batch_size``): docs/methods.md, the departures table.
     controller_learning_rate: float = 1e-3
@@ -137,6 +143,13 @@ class IFIGConfig:
     #: at most ``meta_goal_step`` of the latent box's width per dimension) or "absolute" (the paper).
     meta_goals: str = "relative"
     meta_goal_step: float = 0.5
+    #: The controller's rollout goals (CONTROLLER_GOALS): "pool" is Skew-Fit's; "layout" (ours) is
+    #: a picture of the scene the path starts in with one movable object moved by at most
+    #: ``controller_goal_distance`` (GT Hier's controller goals, drawn as pictures:
+    #: LayoutGoalPictures). At `quick` on the fixed goal pictures: hand 7.5 cm from its goal with
+    #: "pool", 3.3 with "layout" (docs/methods.md).
+    controller_goals: str = "layout"
+    controller_goal_distance: float = 0.15
     #: Controller path length (TASK_SPEC: 25).
     path_length: int = CONTROLLER_PATH_LENGTH
     #: Goals per episode (TASK_SPEC: 10, so 250 steps).
@@ -145,6 +158,9 @@ class IFIGConfig:
     def __post_init__(self):
         if self.meta_goals not in META_GOALS:
             raise ValueError(f"unknown meta_goals {self.meta_goals!r}; allowed: {', '.join(META_GOALS)}")
+        if self.controller_goals not in CONTROLLER_GOALS:
+            raise ValueError(f"unknown controller_goals {self.controller_goals!r}; "
+                             f"allowed: {', '.join(CONTROLLER_GOALS)}")
         if self.explore_layout_steps < 1:
             raise ValueError(f"explore_layout_steps = {self.explore_layout_steps!r}; expected at least 1")
         if not 0.0 < self.meta_goal_step <= 1.0:
@@ -207,6 +223,49 @@ def goal_picture_layout(goal: ControllerGoal, task: str) -> Layout | None:
     try:
         return Layout.from_positions(task, positions)
     except ValueError:
+        return None
+
+
+class LayoutGoalPictures:
+    """Controller goals a path can reach, as pictures (IFIGConfig.controller_goals = "layout").
+
+    Skew-Fit draws a path's goal from the frames seen so far; with a fresh layout every episode
+    nearly all of them show another layout: a landmark elsewhere, pucks elsewhere, a scene no
+    25-step path reaches. This draws GT Hier's kind of goal instead (gt_hier.draw_reachable_goal:
+    one movable object moved by at most ``max_distance`` from where it is now, the rest where they
+    are) and renders it on a second env of the same engine (``env``, reset to that layout; the
+    training env is not touched), the hand behind a pushed puck as goal_picture_layout places it.
+    It reads the true state to build the goal, as the environment's own goal sampler would; the
+    controller still sees pictures only. Returns None after ``attempts`` draws with no valid
+    layout (a puck pushed out of its sampling region, say): the caller falls back to the pool."""
+
+    def __init__(self, env, max_distance: float, attempts: int = 20):
+        self.env, self.max_distance, self.attempts = env, float(max_distance), int(attempts)
+        self.task = env.unwrapped.task
+        self.names = movable_objects(self.task)
+        self.state_names = spec.get_task(self.task).state_names
+
+    def current_layout(self, state) -> Layout:
+        """The scene now as a Layout, unvalidated (mid-episode a puck may sit where no layout may)."""
+        xy = {name: tuple(float(v) for v in np.asarray(state, np.float64)[2 * k:2 * k + 2])
+              for k, name in enumerate(self.state_names)}
+        objects = spec.get_task(self.task).objects
+        return Layout(self.task, xy["hand"], tuple((o, xy[o]) for o in objects))
+
+    def __call__(self, state, rng: np.random.Generator) -> np.ndarray | None:
+        if state is None:
+            raise ValueError("LayoutGoalPictures needs the env's true state (an env with a 'state' observation)")
+        now = self.current_layout(state)
+        for _ in range(self.attempts):
+            entity, goal = draw_reachable_goal(state, self.task, rng, self.max_distance)
+            layout = goal_picture_layout(ControllerGoal(now, self.names[entity], goal), self.task)
+            if layout is None:
+                continue
+            try:
+                obs, _ = self.env.reset(seed=int(rng.integers(2**31)), options={"layout": layout.to_dict()})
+            except ValueError:  # no instruction is feasible there: the env refuses the layout
+                continue
+            return obs["image"]
         return None
 
 
@@ -429,7 +488,8 @@ class IFIGTrainer:
         explore = data["images"][~data["held_out"]]  # goals and fine-tuning frames: training layouts only
         steps_per_round = max(c.path_length, (p.controller.steps // p.skewfit_rounds) // c.path_length * c.path_length)
         total = steps_per_round * p.skewfit_rounds
-        capacity = len(explore) + total + total // c.path_length + 64
+        # every frame seen, a reset frame per path at most, and a goal picture per path
+        capacity = len(explore) + total + 2 * (total // c.path_length) + 64
         pool = GoalPool(capacity, latent_dim=c.vae.latent_dim, alpha=c.skew_alpha)
         resume = ctx.resume_point()
         env = EpisodeLog(ctx.make_env(include_image=True))
@@ -449,9 +509,12 @@ class IFIGTrainer:
         pool.update_weights(np.random.default_rng([ctx.seed, 3]))
         if restored is not None:  # the weights the uninterrupted run had after its last re-encoding
             pool._weights = saved["weights"].copy()
+        picture_env = ctx.make_env(include_image=True) if c.controller_goals == "layout" else None
+        goal_pictures = None if picture_env is None else LayoutGoalPictures(picture_env, c.controller_goal_distance)
         wrapper = LatentGoalEnv(env, vae, pool,
                                 seed=int(np.random.default_rng([ctx.seed, 4, done_rounds]).integers(2**31)),
-                                path_length=c.path_length, paths_per_reset=c.goals_per_episode)
+                                path_length=c.path_length, paths_per_reset=c.goals_per_episode,
+                                goal_pictures=goal_pictures)
         if resume is None:
             train_freq, gradient_steps = utd_schedule(p.controller.utd)
             model = FastSAC(
@@ -520,12 +583,18 @@ class IFIGTrainer:
         self._report_vae(ctx, "final", vae, data)
         env.close()
         probe_env.close()
+        if picture_env is not None:
+            picture_env.close()
         evaluation_env = ctx.make_env(include_image=True)
         try:
             vae, controller, _, _ = self.load_controller(ctx)
             figures = evaluate_picture_controller(controller, vae, evaluation_env, c.path_length)
         finally:
             evaluation_env.close()
+        # where this phase's rollout goals came from (after a resume: since the resume)
+        figures["goal_source"] = {"controller_goals": c.controller_goals, "pictures": wrapper.picture_goals,
+                                  "pool": (wrapper.fallback_goals if goal_pictures is not None
+                                           else len(wrapper.path_distances))}
         atomic_write_json(ctx.run_dir.root / self.controller_evaluation_file, figures)
 
     @staticmethod

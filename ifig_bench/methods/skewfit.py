@@ -153,8 +153,18 @@ class LatentGoalEnv(ResumableWrapper, gym.Wrapper):
     resume_fields = ("rng", "_needs_reset", "_paths", "_t", "_frame", "_goal", "_z", "_zg")
 
     def __init__(self, env: gym.Env, vae, pool: GoalPool, *, seed: int = 0,
-                 path_length: int = CONTROLLER_PATH_LENGTH, paths_per_reset: int = GOALS_PER_EPISODE):
+                 path_length: int = CONTROLLER_PATH_LENGTH, paths_per_reset: int = GOALS_PER_EPISODE,
+                 goal_pictures=None):
         super().__init__(env)
+        #: ``goal_pictures(state, rng) -> image | None`` (optional): each path's goal is that picture
+        #: (a scene its start can reach, ifig.LayoutGoalPictures) instead of a pool draw; a None
+        #: (no picture found) falls back to the pool. The pictures join the pool (the VAE's
+        #: fine-tuning data, and the replay buffer's re-encoding finds their latents there).
+        self.goal_pictures = goal_pictures
+        self.picture_goals = self.fallback_goals = 0
+        self._state = None
+        if goal_pictures is not None:
+            self.resume_fields = type(self).resume_fields + ("_state", "picture_goals", "fallback_goals")
         if "image" not in env.observation_space.spaces:
             raise ValueError("LatentGoalEnv needs an env made with include_image=True")
         self.vae, self.pool = vae, pool
@@ -176,9 +186,23 @@ class LatentGoalEnv(ResumableWrapper, gym.Wrapper):
     def _obs(self) -> dict[str, np.ndarray]:
         return {"observation": self._z.copy(), "achieved_goal": self._z.copy(), "desired_goal": self._zg.copy()}
 
-    def _store(self, image) -> None:
-        self._z = self.vae.encode(image)
-        self._frame = self.pool.add(image, self._z)
+    def _store(self, obs) -> None:
+        self._z = self.vae.encode(obs["image"])
+        self._frame = self.pool.add(obs["image"], self._z)
+        if "state" in obs:  # for goal_pictures only: the controller never sees it
+            self._state = np.array(obs["state"], np.float64)
+
+    def _draw_goal(self) -> None:
+        picture = None if self.goal_pictures is None else self.goal_pictures(self._state, self.rng)
+        if picture is not None:
+            self._zg = self.vae.encode(picture)
+            self._goal = self.pool.add(picture, self._zg)
+            self.picture_goals += 1
+            return
+        if self.goal_pictures is not None:
+            self.fallback_goals += 1
+        self._goal = int(self.pool.sample_indices(self.rng, 1)[0])
+        self._zg = self.pool.latents[self._goal].copy()
 
     def reset(self, *, seed=None, options=None):
         if self.restoring():  # a checkpoint's path, where it stood (its frames are in the pool already)
@@ -187,17 +211,16 @@ class LatentGoalEnv(ResumableWrapper, gym.Wrapper):
             return self._obs(), {}
         if self._needs_reset or self._paths >= self.paths_per_reset:
             obs, _ = self.env.reset(seed=int(self.rng.integers(2**31)) if seed is None else seed)
-            self._store(obs["image"])
+            self._store(obs)
             self._needs_reset, self._paths = False, 0
-        self._goal = int(self.pool.sample_indices(self.rng, 1)[0])
-        self._zg = self.pool.latents[self._goal].copy()
+        self._draw_goal()
         self._t = 0
         return self._obs(), {}
 
     def step(self, action):
         obs, _, terminated, truncated, info = self.env.step(action)  # task reward and success ignored
         previous = self._frame
-        self._store(obs["image"])
+        self._store(obs)
         self.transitions.append((previous, self._frame, self._goal))
         self._t += 1
         distance = float(np.linalg.norm(self._z - self._zg))
