@@ -6,7 +6,8 @@ configuration (IFIGConfig, quick's learning starts and update-to-data ratio for 
     python docs/results/tuning/ifig_meta_long.py IFIG_RUN DECISIONS SEED [CHUNK] [JSON_EXTRA]
 
 JSON_EXTRA (optional): {"lr": x} the meta-controller's SAC learning rate (IFIGConfig: the paper's
-5e-3); {"gamma": g} its discount. Writes
+5e-3); {"gamma": g} its discount; {"step": s} IFIGConfig.meta_goal_step (the largest latent step
+from the episode's first encoding, a fraction of the latent box's width per dimension). Writes
 docs/results/tuning/ifig_meta_<task>_<decisions>_s<seed>[_extra].json after every CHUNK decisions
 (default 1,000), so a killed run keeps what it had finished.
 """
@@ -14,6 +15,7 @@ docs/results/tuning/ifig_meta_<task>_<decisions>_s<seed>[_extra].json after ever
 import json
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +47,8 @@ def main():
     controller = GoalReachingController(SAC.load(folder / "controller.zip", device="cpu", custom_objects={
         "replay_buffer_class": DictReplayBuffer, "replay_buffer_kwargs": {}, "buffer_size": 1}))
     c, quick = IFIGConfig(), get_preset("quick").budget("ifig").meta
+    if "step" in extra:
+        c = replace(c, meta_goal_step=float(extra["step"]))
     goal_map = c.goal_map(low, high)
     torch.manual_seed(seed)
     env = meta_controller_env(make_env(task, "mujoco", True), vae, controller, low, high, goal_steps=c.path_length,
