@@ -115,14 +115,19 @@ def test_goal_pool_samples_rare_frames_more_often():
     assert share_rare > 0.2, share_rare  # 10 of 260 frames (4 %) get far more than 4 % of the goals
 
 
-@pytest.fixture()
-def latent_env(frames):
+def _latent_goal_env(frames, **kwargs) -> LatentGoalEnv:
+    """A LatentGoalEnv on MuJoCo with a fresh VAE and ``frames`` in its pool."""
     torch.manual_seed(0)
     vae = BetaVAE()
     pool = GoalPool(capacity=2000)
     pool.add_many(frames, vae.encode(frames))
     base = gym.make(ENV_ID, task="single", backend="mujoco", include_image=True)
-    env = LatentGoalEnv(base, vae, pool, seed=0)
+    return LatentGoalEnv(base, vae, pool, seed=0, **kwargs)
+
+
+@pytest.fixture()
+def latent_env(frames):
+    env = _latent_goal_env(frames)
     yield env
     env.close()
 
@@ -264,13 +269,9 @@ def test_layout_goal_pictures_show_the_current_scene_with_one_object_moved():
 def test_latent_goal_env_with_goal_pictures_adds_each_goal_to_the_pool(frames):
     from ifig_bench.methods.ifig import LayoutGoalPictures
 
-    torch.manual_seed(0)
-    vae = BetaVAE()
-    pool = GoalPool(capacity=2000)
-    pool.add_many(frames, vae.encode(frames))
-    base = gym.make(ENV_ID, task="single", backend="mujoco", include_image=True)
     picture_env = gym.make(ENV_ID, task="single", backend="mujoco", include_image=True)
-    env = LatentGoalEnv(base, vae, pool, seed=0, goal_pictures=LayoutGoalPictures(picture_env, 0.15))
+    env = _latent_goal_env(frames, goal_pictures=LayoutGoalPictures(picture_env, 0.15))
+    vae, pool = env.vae, env.pool
     assert {"_state", "picture_goals", "fallback_goals"} <= set(env.resume_fields)
     for _ in range(3):
         obs, _ = env.reset()

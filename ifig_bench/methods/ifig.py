@@ -50,7 +50,13 @@ from ifig_bench.methods.goal_choosing import (
     HierarchicalPolicy,
     RelativeGoals,
 )
-from ifig_bench.methods.gt_hier import ControllerGoal, controller_goal_set, draw_reachable_goal, evaluate_controller
+from ifig_bench.methods.gt_hier import (
+    ControllerGoal,
+    GTHierConfig,
+    controller_goal_set,
+    draw_reachable_goal,
+    evaluate_controller,
+)
 from ifig_bench.methods.latent_probe import held_out_layouts, probe_entities
 from ifig_bench.methods.resume import EpisodeLog
 from ifig_bench.methods.sac import (
@@ -149,7 +155,7 @@ class IFIGConfig:
     #: LayoutGoalPictures). At `quick` on the fixed goal pictures: hand 7.5 cm from its goal with
     #: "pool", 3.3 with "layout" (docs/methods.md).
     controller_goals: str = "layout"
-    controller_goal_distance: float = 0.15
+    controller_goal_distance: float = GTHierConfig.controller_goal_distance  # GT Hier's (0.15 m), one place
     #: Controller path length (TASK_SPEC: 25).
     path_length: int = CONTROLLER_PATH_LENGTH
     #: Goals per episode (TASK_SPEC: 10, so 250 steps).
@@ -243,14 +249,12 @@ class LayoutGoalPictures:
         self.env, self.max_distance, self.attempts = env, float(max_distance), int(attempts)
         self.task = env.unwrapped.task
         self.names = movable_objects(self.task)
-        self.state_names = spec.get_task(self.task).state_names
+        self.definition = spec.get_task(self.task)
 
     def current_layout(self, state) -> Layout:
         """The scene now as a Layout, unvalidated (mid-episode a puck may sit where no layout may)."""
-        xy = {name: tuple(float(v) for v in np.asarray(state, np.float64)[2 * k:2 * k + 2])
-              for k, name in enumerate(self.state_names)}
-        objects = spec.get_task(self.task).objects
-        return Layout(self.task, xy["hand"], tuple((o, xy[o]) for o in objects))
+        xy = dict(zip(self.definition.state_names, map(tuple, np.asarray(state, np.float64).reshape(-1, 2).tolist())))
+        return Layout(self.task, xy["hand"], tuple((o, xy[o]) for o in self.definition.objects))
 
     def __call__(self, state, rng: np.random.Generator) -> np.ndarray | None:
         if state is None:

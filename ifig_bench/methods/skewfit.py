@@ -189,7 +189,7 @@ class LatentGoalEnv(ResumableWrapper, gym.Wrapper):
     def _store(self, obs) -> None:
         self._z = self.vae.encode(obs["image"])
         self._frame = self.pool.add(obs["image"], self._z)
-        if "state" in obs:  # for goal_pictures only: the controller never sees it
+        if self.goal_pictures is not None:  # their goals start from the true state; the controller never sees it
             self._state = np.array(obs["state"], np.float64)
 
     def _draw_goal(self) -> None:
