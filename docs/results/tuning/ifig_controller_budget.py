@@ -10,7 +10,8 @@ which does not touch the evaluation set. The runs directory is a scratch one, ne
 
     python docs/results/tuning/ifig_controller_budget.py RUNS_DIR STEPS SEED [TASK] [JSON_EXTRA]
 
-JSON_EXTRA (optional): IFIGConfig fields to change, e.g. {"relabel_prior_fraction": 0.0}; a
+JSON_EXTRA (optional): IFIGConfig fields to change, e.g. {"relabel_prior_fraction": 0.0}, and
+``"vae": {...}``, VAEConfig fields changed from IFIG's VAE (e.g. {"vae": {"latent_dim": 32}}); a
 changed configuration needs its own RUNS_DIR. Writes
 docs/results/tuning/ifig_controller_<task>_<steps>_s<seed>[_extra].json (the controller evaluation,
 the probe curve, the VAE report and the phase timings) when the Skew-Fit phase ends; a killed run
@@ -44,7 +45,10 @@ def main() -> None:
     torch.set_num_threads(1)
     # the registry builds IFIG's trainer with ifig.IFIGConfig(): make that one the changed configuration
     frozen = ifig_module.IFIGConfig
-    ifig_module.IFIGConfig = lambda **fields: frozen(**{**extra, **fields})
+    fields_changed = dict(extra)
+    if "vae" in fields_changed:
+        fields_changed["vae"] = replace(frozen().vae, **fields_changed["vae"])
+    ifig_module.IFIGConfig = lambda **fields: frozen(**{**fields_changed, **fields})
     quick = get_preset("quick")
     budget = quick.budgets["ifig"]
     round_steps = budget.controller.steps // budget.skewfit_rounds
@@ -69,7 +73,9 @@ def main() -> None:
     out = {"task": task, "seed": seed, "controller_steps": rounds * round_steps, "rounds": rounds,
            "controller_evaluation": read("controller_evaluation.json"), "vae_report": read("vae_report.json"),
            "controller_probe_csv": probe, "timings": read("timings.json")}
-    suffix = "".join(f"_{k}{v}" for k, v in extra.items())
+    flat = {**{k: v for k, v in extra.items() if k != "vae"},
+            **{f"vae_{k}": v for k, v in extra.get("vae", {}).items()}}
+    suffix = "".join(f"_{k}{v}" for k, v in flat.items())
     out["extra"] = extra
     path = Path(__file__).parent / f"ifig_controller_{task}_{rounds * round_steps}_s{seed}{suffix}.json"
     path.write_text(json.dumps(out, indent=1))

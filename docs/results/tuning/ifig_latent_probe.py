@@ -14,7 +14,12 @@ code z (the encoder mean) predicts each entity's xy:
   position still passes;
 * the same probe from the pixels' colour-mask centroid of that object, as a ceiling where the
   picture shows the object (the probe's error when the picture alone is read perfectly);
-* the per-object reconstruction error (ifig_bench.methods.vae.object_reconstruction_errors).
+* the per-object reconstruction error (ifig_bench.methods.vae.object_reconstruction_errors);
+* (session 14) how far the code moves when one object moves: on held-out layouts, the latent
+  distance between the picture of a layout and the picture of the same layout with the hand
+  moved by ``MOVE`` (10 cm, an instruction's distance), and with the puck moved by as much
+  (``latent_shift``). The controller's reward is that distance: if a puck's move shifts the code
+  far less than the hand's, the reward cannot see a push.
 
     python docs/results/tuning/ifig_latent_probe.py OUT.json [--task single] [--frames 5000]
         [--updates 3000,10000] [--betas 1] [--latent-dims 6]
@@ -39,6 +44,7 @@ from ifig_bench.methods.latent_probe import knn_probe
 from ifig_bench.methods.vae import FOREGROUND_THRESHOLD, BetaVAE, VAEConfig, object_reconstruction_errors, train_vae
 from tasks import spec
 from tasks.colours import colour_masks
+from tasks.layout import Layout
 
 LAYOUT_STEPS = 25  # IFIGConfig.explore_layout_steps (session 7's choice)
 
@@ -91,6 +97,50 @@ def centroids(images: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
     return out, seen
 
 
+#: How far latent_shift moves one object (m): the distance an instruction moves its entity.
+MOVE = spec.GOAL_DISTANCE
+
+
+def moved_pairs(task: str, backend: str, count: int, seed: int) -> np.ndarray:
+    """(count, 3, 48, 48, 3) uint8: per held-out layout, its picture, the picture with the hand
+    moved by MOVE and the picture with the task's first object (the blue puck) moved by MOVE (a
+    random direction each, redrawn until the layout is valid)."""
+    env = PuckArrangementEnv(task=task, backend=backend, include_image=True)
+    rng = np.random.default_rng([seed, 9])
+    puck = spec.get_task(task).objects[0]
+    out = []
+    while len(out) < count:
+        obs, _ = env.reset(seed=int(rng.integers(2**31)))
+        names = spec.get_task(task).state_names
+        base = {n: obs["state"][2 * i: 2 * i + 2].tolist() for i, n in enumerate(names)}
+        images = [obs["image"]]
+        for name in ("hand", puck):
+            for _ in range(50):
+                angle = rng.uniform(0, 2 * np.pi)
+                xy = np.asarray(base[name]) + MOVE * np.array([np.cos(angle), np.sin(angle)])
+                try:
+                    layout = Layout.from_positions(task, {**base, name: xy.tolist()})
+                    moved, _ = env.reset(seed=0, options={"layout": layout.to_dict()})
+                except ValueError:
+                    continue
+                images.append(moved["image"])
+                break
+        if len(images) == 3:
+            out.append(np.stack(images))
+    env.close()
+    return np.stack(out)
+
+
+def latent_shift(vae, pairs: np.ndarray) -> dict:
+    """Mean latent distance from each layout's code to its hand-moved and puck-moved codes, and
+    their ratio (puck / hand)."""
+    z = vae.encode(pairs.reshape(-1, *pairs.shape[2:])).reshape(len(pairs), 3, -1)
+    hand = np.linalg.norm(z[:, 1] - z[:, 0], axis=1)
+    puck = np.linalg.norm(z[:, 2] - z[:, 0], axis=1)
+    return {"hand": float(hand.mean()), "puck": float(puck.mean()), "puck_over_hand": float(puck.mean() / hand.mean()),
+            "pairs": len(pairs)}
+
+
 class SymmetricForegroundVAE(BetaVAE):
     """The foreground-weighted beta-VAE (VAEConfig.foreground_weight) whose weight also covers the
     pixels where the reconstruction, not the picture, differs from the background: painting puck
@@ -134,6 +184,12 @@ def main() -> None:
         np.savez_compressed(cache, images=images, states=states, test_images=test_images,
                             test_states=test_states)
     print(f"collected {len(images)} + {len(test_images)} frames in {time.time() - started:.0f} s", flush=True)
+    pairs_cache = args.out.with_suffix(".pairs.npz")
+    if pairs_cache.exists():
+        pairs = np.load(pairs_cache)["pairs"]
+    else:
+        pairs = moved_pairs(args.task, args.backend, 100, args.seed + 2000)
+        np.savez_compressed(pairs_cache, pairs=pairs)
     objects = spec.get_task(args.task).objects
     entities = {"hand": slice(0, 2), objects[0]: slice(2, 4), objects[1]: slice(4, 6)}
     results = json.loads(args.out.read_text()) if args.out.exists() else {}
@@ -157,7 +213,7 @@ def main() -> None:
                 key = f"beta={beta},latent={latent},updates={updates}"
                 if weight != 1.0:
                     key += f",foreground_weight={weight}" + (",symmetric" if args.symmetric else "")
-                if key in results:
+                if key in results and "latent_shift" in results[key]:
                     continue
                 torch.manual_seed(args.seed)
                 config = replace(VAEConfig(), beta=beta, latent_dim=latent, foreground_weight=weight)
@@ -173,9 +229,11 @@ def main() -> None:
                     "knn_probe": {name: knn_probe(z, states[:, cols], z_test, test_states[:, cols])
                                   for name, cols in entities.items()},
                     "reconstruction": object_reconstruction_errors(vae, test_images[:256], objects),
+                    "latent_shift": latent_shift(vae, pairs),
                 }
                 args.out.write_text(json.dumps(results, indent=1))
-                print(key, json.dumps(results[key]["probe"]), json.dumps(results[key]["knn_probe"]), flush=True)
+                print(key, json.dumps(results[key]["probe"]), json.dumps(results[key]["knn_probe"]),
+                      json.dumps(results[key]["latent_shift"]), flush=True)
 
 
 if __name__ == "__main__":
