@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from ifig_bench.methods.latent_probe import held_out_layouts, knn_probe, probe_entities
-from ifig_bench.methods.vae import FOREGROUND_THRESHOLD, BetaVAE, VAEConfig
+from ifig_bench.methods.vae import FOREGROUND_THRESHOLD, BetaVAE, VAEConfig, object_pixels
 
 
 def _positions(n, seed):
@@ -106,3 +106,26 @@ def test_the_background_is_saved_and_a_vae_saved_without_one_loads(tmp_path):
     torch.save(payload, tmp_path / "old.pt")
     old, _ = BetaVAE.load(tmp_path / "old.pt")
     assert old.config.foreground_weight == 1.0 and not old.background.any()
+
+
+def test_object_weight_weighs_the_puck_pixels_and_not_the_arms():
+    rng = np.random.default_rng(2)
+    images = _scene(rng, 16)  # a blue 6x6 puck on the table
+    images[:, 30:40, 0:12] = (180, 10, 10)  # and a red arm block
+    x = BetaVAE.to_tensor(images)
+    found = object_pixels(x)
+    assert found.shape == (16, 1, 48, 48) and found.dtype == torch.bool
+    puck = (images == (20, 20, 200)).all(-1)
+    assert puck.any() and (found[:, 0].numpy() == puck).all()  # the puck's pixels only, never the arm's
+    plain = BetaVAE(VAEConfig(foreground_weight=10.0))
+    weighted = BetaVAE(VAEConfig(foreground_weight=10.0, object_weight=5.0))
+    weighted.load_state_dict(plain.state_dict())
+    for vae in (plain, weighted):
+        vae.set_background(images)
+    recon = torch.rand_like(x)
+    foreground = (x - plain.background).abs().amax(1, keepdim=True) > FOREGROUND_THRESHOLD
+    expected = ((recon - x).pow(2) * (1 + 9 * foreground.float()) * (1 + 4 * found.float())).flatten(1).sum(1)
+    assert torch.allclose(weighted.reconstruction_loss(recon, x), expected)
+    assert torch.all(weighted.reconstruction_loss(recon, x) > plain.reconstruction_loss(recon, x))
+    with pytest.raises(ValueError, match="object_weight = 0.0"):
+        VAEConfig(object_weight=0.0)

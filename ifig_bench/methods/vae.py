@@ -43,14 +43,39 @@ class VAEConfig:
     #: paper's plain beta-VAE loss. A puck covers about 40 of the 2,304 pixels, and under the
     #: plain loss the code said nothing about where it was (docs/methods.md, "IFIG's latent code").
     foreground_weight: float = 1.0
+    #: Extra weight of the pixels that show a puck or the landmark (tasks/colours.py: their spec
+    #: colours in the true picture; not the arm's red), on top of ``foreground_weight``. A puck
+    #: covers about 40 pixels to the arm's 400, so with the foreground weight alone moving a puck
+    #: 10 cm shifts the code half as far as moving the hand 10 cm, and the controller's latent
+    #: reward barely sees a push (docs/methods.md, "IFIG's reward: what a push is worth"). 1: no
+    #: extra weight.
+    object_weight: float = 1.0
 
     def __post_init__(self):
-        if not self.foreground_weight >= 1.0:
-            raise ValueError(f"foreground_weight = {self.foreground_weight!r}; expected at least 1 (1: the plain loss)")
+        for name in ("foreground_weight", "object_weight"):
+            value = getattr(self, name)
+            if not value >= 1.0:
+                raise ValueError(f"{name} = {value!r}; expected at least 1 (1: no extra weight)")
 
 
 #: A pixel is foreground where some channel differs from the background by more than this (images in [0, 1]).
 FOREGROUND_THRESHOLD = 0.1
+
+
+#: The objects whose pixels VAEConfig.object_weight weighs: the pucks and the landmark (the arm is
+#: the rest of the foreground).
+WEIGHTED_OBJECTS = tuple(name for name in MASKED_OBJECTS if name != "arm")
+
+
+def object_pixels(x: torch.Tensor) -> torch.Tensor:
+    """(N, 1, H, W) bool: the pixels of float images ``x`` (N, 3, H, W) in [0, 1] that show one of
+    WEIGHTED_OBJECTS by its spec colour (tasks.colours.colour_masks, on the uint8 picture)."""
+    pixels = (x.detach() * 255.0).round().to(torch.uint8).permute(0, 2, 3, 1).numpy()
+    masks = colour_masks(pixels)
+    found = np.zeros(pixels.shape[:3], bool)
+    for name in WEIGHTED_OBJECTS:
+        found |= masks[name]
+    return torch.as_tensor(found).unsqueeze(1)
 
 
 class BetaVAE(nn.Module):
@@ -113,6 +138,8 @@ class BetaVAE(nn.Module):
         if self.config.foreground_weight != 1.0:
             foreground = (x - self.background).abs().amax(dim=1, keepdim=True) > FOREGROUND_THRESHOLD
             squared = squared * (1.0 + (self.config.foreground_weight - 1.0) * foreground.float())
+        if self.config.object_weight != 1.0:
+            squared = squared * (1.0 + (self.config.object_weight - 1.0) * object_pixels(x).float())
         return squared.flatten(1).sum(1)
 
     def loss(self, x: torch.Tensor) -> dict[str, torch.Tensor]:

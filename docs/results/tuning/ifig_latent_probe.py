@@ -169,6 +169,8 @@ def main() -> None:
                         help="weights of the pixels that differ from the table (1: the plain loss)")
     parser.add_argument("--layout-steps", type=int, default=LAYOUT_STEPS,
                         help="training frames per layout (held-out frames keep 25)")
+    parser.add_argument("--object-weight", type=float, default=1.0,
+                        help="extra weight of the pixels that show a puck or the landmark (VAEConfig.object_weight)")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -213,10 +215,13 @@ def main() -> None:
                 key = f"beta={beta},latent={latent},updates={updates}"
                 if weight != 1.0:
                     key += f",foreground_weight={weight}" + (",symmetric" if args.symmetric else "")
+                if args.object_weight != 1.0:
+                    key += f",object_weight={args.object_weight}"
                 if key in results and "latent_shift" in results[key]:
                     continue
                 torch.manual_seed(args.seed)
-                config = replace(VAEConfig(), beta=beta, latent_dim=latent, foreground_weight=weight)
+                config = replace(VAEConfig(), beta=beta, latent_dim=latent, foreground_weight=weight,
+                                 object_weight=args.object_weight)
                 vae = (SymmetricForegroundVAE if args.symmetric and weight != 1.0 else BetaVAE)(config)
                 vae.set_background(images)
                 t0 = time.time()

@@ -7,7 +7,9 @@ configuration (IFIGConfig, quick's learning starts and update-to-data ratio for 
 
 JSON_EXTRA (optional): {"lr": x} the meta-controller's SAC learning rate (IFIGConfig: the paper's
 5e-3); {"gamma": g} its discount; {"step": s} IFIGConfig.meta_goal_step (the largest latent step
-from the episode's first encoding, a fraction of the latent box's width per dimension). Writes
+from the episode's first encoding, a fraction of the latent box's width per dimension); {"subspace": k}
+(session 14) the goal is the episode's first encoding plus a step in the span of the k principal
+directions of the controller's own goal steps (SubspaceGoals). Writes
 docs/results/tuning/ifig_meta_<task>_<decisions>_s<seed>[_extra].json after every CHUNK decisions
 (default 1,000), so a killed run keeps what it had finished.
 """
@@ -21,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from gt_hier_high_level import VALIDATION_EPISODES, VALIDATION_SEED, validate  # this folder: the same episodes
+from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import DictReplayBuffer
 
@@ -31,6 +34,36 @@ from ifig_bench.methods.goal_choosing import GoalReachingController, Hierarchica
 from ifig_bench.methods.ifig import IFIGConfig, latent_encoder, meta_controller_env
 from ifig_bench.methods.sac import utd_schedule
 from ifig_bench.methods.vae import BetaVAE
+
+
+class SubspaceGoals:
+    """goal = clip(start + sum_j scale_j a_j v_j, low, high), a in [-1, 1]^k: v_j the k principal
+    directions of the controller's training goal steps (goal picture's code minus the code of the
+    frame its path started from, every Skew-Fit path with a picture goal), scale_j twice the
+    spread of those steps along v_j. The zero action keeps the scene as it began; every action is
+    a step of the kind the controller learnt to make (one object moved)."""
+
+    uses_start = True
+
+    def __init__(self, steps: np.ndarray, k: int, low, high):
+        _, _, vt = np.linalg.svd(np.asarray(steps, np.float64), full_matrices=False)
+        self.basis = vt[:k].astype(np.float32)
+        self.scale = (2.0 * (steps @ vt[:k].T).std(axis=0)).astype(np.float32)
+        self.low, self.high = np.asarray(low, np.float32), np.asarray(high, np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (k,), np.float32)
+
+    def __call__(self, code, action, start=None) -> np.ndarray:
+        step = (self.scale * np.clip(np.asarray(action, np.float32), -1.0, 1.0)) @ self.basis
+        return np.clip(np.asarray(start, np.float32) + step, self.low, self.high).astype(np.float32)
+
+
+def controller_goal_steps(folder: Path) -> np.ndarray:
+    """Each Skew-Fit path's goal step in the final VAE's code (pool.npz: its re-encoded latents and
+    the (frame, next frame, goal) log; a path's first row is where its goal index changes)."""
+    saved = np.load(folder / "pool.npz")
+    log, z = saved["transitions"], saved["latents"]
+    first = np.r_[True, log[1:, 2] != log[:-1, 2]]
+    return z[log[first, 2]] - z[log[first, 0]]
 
 
 def main():
@@ -50,6 +83,8 @@ def main():
     if "step" in extra:
         c = replace(c, meta_goal_step=float(extra["step"]))
     goal_map = c.goal_map(low, high)
+    if "subspace" in extra:
+        goal_map = SubspaceGoals(controller_goal_steps(folder), int(extra["subspace"]), low, high)
     torch.manual_seed(seed)
     env = meta_controller_env(make_env(task, "mujoco", True), vae, controller, low, high, goal_steps=c.path_length,
                               goals_per_episode=c.goals_per_episode, goal_map=goal_map)
