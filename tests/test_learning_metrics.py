@@ -93,3 +93,17 @@ def test_every_ground_truth_method_has_one_fingerprint_per_preset(method):
                                                   get_method(method).budget_key_in(get_preset(p).budgets)])
                     for p in ("smoke", "quick"))
     assert smoke != quick and len(smoke) == 12
+
+
+def test_a_hyperparameter_added_later_keeps_old_fingerprints_at_its_old_value():
+    hyper = get_method("ifig").trainer().hyperparameters()
+    budget = {"steps": 10}
+    assert hyper["vae"]["object_weight"] == 1.0
+    before = {**hyper, "vae": {k: v for k, v in hyper["vae"].items() if k != "object_weight"}}
+    # the same settings, with and without the field that did not exist when older runs were made
+    assert configuration_fingerprint("ifig", hyper, budget) == configuration_fingerprint("ifig", before, budget)
+    changed = {**hyper, "vae": {**hyper["vae"], "object_weight": 10.0}}
+    assert configuration_fingerprint("ifig", changed, budget) != configuration_fingerprint("ifig", hyper, budget)
+    # the rule belongs to the method it was added to
+    assert configuration_fingerprint("gt-flat", hyper, budget) != configuration_fingerprint("gt-flat", before, budget)
+    assert hyper["vae"]["object_weight"] == 1.0  # the caller's dict is not changed

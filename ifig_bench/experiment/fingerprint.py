@@ -10,6 +10,10 @@ those are the same configuration, which is what the cross-engine comparison need
 ``config.json`` stores it (``fingerprint``); for a run made before it was stored,
 :func:`fingerprint_of_config` computes it from the stored fields, so old and new runs of the
 same settings agree.
+
+A hyperparameter added to a method after runs were made (``ADDED_LATER``) is left out of the hash
+while it holds the value the code had before it existed, so adding an option does not split the
+runs of unchanged settings; set to anything else, it is hashed as any other.
 """
 
 from __future__ import annotations
@@ -24,9 +28,29 @@ from ifig_bench.methods import METHODS
 FINGERPRINT_LENGTH = 12
 
 
+#: Method -> hyperparameters added after its runs were made: the path into ``hyperparameters``
+#: and the value that means "as before it existed".
+ADDED_LATER: dict[str, dict[tuple[str, ...], object]] = {
+    "ifig": {("vae", "object_weight"): 1.0},  # session 14 (VAEConfig.object_weight)
+}
+
+
+def _without_added_defaults(method: str, hyperparameters: dict) -> dict:
+    out = json.loads(json.dumps(hyperparameters, default=str))  # a deep copy, as JSON stores it
+    for path, default in ADDED_LATER.get(method, {}).items():
+        parent = out
+        for key in path[:-1]:
+            parent = parent.get(key) if isinstance(parent, dict) else None
+        if isinstance(parent, dict) and path[-1] in parent and parent[path[-1]] == default:
+            del parent[path[-1]]
+    return out
+
+
 def configuration_fingerprint(method: str, hyperparameters: dict, budget: dict | None) -> str:
-    """The fingerprint of ``method`` run with ``hyperparameters`` on ``budget`` (as JSON stores them)."""
-    canonical = json.dumps({"method": method, "hyperparameters": hyperparameters, "budget": budget},
+    """The fingerprint of ``method`` run with ``hyperparameters`` on ``budget`` (as JSON stores
+    them; ``ADDED_LATER`` fields at their old value left out)."""
+    canonical = json.dumps({"method": method, "hyperparameters": _without_added_defaults(method, hyperparameters),
+                            "budget": budget},
                            sort_keys=True, default=str)
     return hashlib.sha256(canonical.encode()).hexdigest()[:FINGERPRINT_LENGTH]
 
