@@ -16,7 +16,9 @@ distance (that VAE) and the true puck and hand distances at the end: GT Hier's s
 (which pushes) and IFIG's own. If the pushes of GT Hier's controller end at a smaller latent
 distance than IFIG's controller reaches, the reward favours pushing and the pixel controller has
 not found it; if not, the reward does not ask for the push. Layouts where the hand cannot stand at
-its goal beside the puck's start are left out of ``hand_matched`` (counted).
+its goal beside the puck's start are left out of ``hand_matched`` (counted): on the fixed goals that
+is every one (a 10 cm push puts the picture's hand 8.5 cm behind the moved puck, 1.5 cm from where
+the puck starts, closer than a valid layout allows).
 
     python docs/results/tuning/ifig_reward_split.py IFIG_RUN GT_HIER_RUN OUT.json
 """
