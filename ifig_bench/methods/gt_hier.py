@@ -32,7 +32,6 @@ import numpy as np
 import torch
 from gymnasium import spaces
 from stable_baselines3 import SAC
-from stable_baselines3.common.buffers import DictReplayBuffer
 
 from ifig_bench.files import atomic_write_json, read_json
 from ifig_bench.methods.budgets import GTHierBudget
@@ -47,7 +46,7 @@ from ifig_bench.methods.goal_choosing import (
     RelativeGoals,
 )
 from ifig_bench.methods.resume import EpisodeLog, ResumableWrapper
-from ifig_bench.methods.sac import per_task, sac_counts, sac_policy, train_sac_phase, utd_schedule
+from ifig_bench.methods.sac import load_goal_controller, per_task, sac_counts, sac_policy, train_sac_phase, utd_schedule
 from ifig_bench.methods.state_coordinates import (
     GOAL_OBJECTS,
     SCALE,
@@ -511,8 +510,7 @@ class GTHierTrainer:
 
     def load_controller(self, ctx) -> GoalReachingController:
         # for acting only: no HER buffer (which needs an env), a one-slot plain buffer instead
-        model = SAC.load(ctx.output("controller") / self.controller_file, device="cpu", custom_objects={
-            "replay_buffer_class": DictReplayBuffer, "replay_buffer_kwargs": {}, "buffer_size": 1})
+        model = load_goal_controller(ctx.output("controller") / self.controller_file)
         return GoalReachingController(model, achieved=self.achieved(ctx.task))
 
     def achieved(self, task: str):

@@ -36,7 +36,6 @@ import numpy as np
 import torch
 from gymnasium import spaces
 from stable_baselines3 import SAC
-from stable_baselines3.common.buffers import DictReplayBuffer
 
 from ifig_bench.files import atomic_write_json, atomic_write_via, read_json
 from ifig_bench.methods.budgets import IFIGBudget
@@ -65,6 +64,7 @@ from ifig_bench.methods.sac import (
     act_deterministic,
     capture_random_state,
     count,
+    load_goal_controller,
     load_random_state,
     restore_random_state,
     sac_counts,
@@ -618,8 +618,7 @@ class IFIGTrainer:
         folder = ctx.output("skewfit")
         vae, extra = BetaVAE.load(folder / "vae.pt")
         # for acting only: no HER buffer (which needs an env), a one-slot plain buffer instead
-        model = SAC.load(folder / "controller.zip", device="cpu", custom_objects={
-            "replay_buffer_class": DictReplayBuffer, "replay_buffer_kwargs": {}, "buffer_size": 1})
+        model = load_goal_controller(folder / "controller.zip")
         controller = GoalReachingController(model)
         return vae, controller, np.asarray(extra["low"], np.float32), np.asarray(extra["high"], np.float32)
 

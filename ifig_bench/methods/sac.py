@@ -40,6 +40,7 @@ from typing import Callable, Sequence
 import numpy as np
 import torch
 from stable_baselines3 import SAC
+from stable_baselines3.common.buffers import DictReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.sac.policies import SACPolicy
@@ -127,6 +128,13 @@ class NonFiniteGuard(BaseCallback):
 def sac_losses(model) -> dict:
     v = model.logger.name_to_value
     return {k.split("/")[1]: float(v[k]) for k in ("train/critic_loss", "train/actor_loss", "train/ent_coef") if k in v}
+
+
+def load_goal_controller(path) -> SAC:
+    """A goal-reaching controller (a SAC trained with a HER replay buffer) loaded for acting only:
+    a one-slot plain dict buffer replaces HER's, which needs its training env to load."""
+    return SAC.load(path, device="cpu", custom_objects={
+        "replay_buffer_class": DictReplayBuffer, "replay_buffer_kwargs": {}, "buffer_size": 1})
 
 
 def act_deterministic(model: SAC, obs) -> np.ndarray:

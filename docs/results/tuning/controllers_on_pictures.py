@@ -16,14 +16,13 @@ import sys
 from pathlib import Path
 
 import gymnasium as gym
-from stable_baselines3 import SAC
-from stable_baselines3.common.buffers import DictReplayBuffer
 
 import ifig_bench  # noqa: F401  (registers the env)
 from ifig_bench.env import ENV_ID
 from ifig_bench.methods.goal_choosing import GoalReachingController
 from ifig_bench.methods.gt_hier import evaluate_controller
 from ifig_bench.methods.ifig import picture_goal_set
+from ifig_bench.methods.sac import load_goal_controller
 from ifig_bench.methods.state_coordinates import movable_indices
 
 
@@ -32,8 +31,7 @@ def main() -> None:
     config = json.loads((gt_run / "config.json").read_text())
     task, backend = config["task"], config["backend"]
     pointer = json.loads((gt_run / "checkpoints" / "controller.json").read_text())
-    model = SAC.load(gt_run / "checkpoints" / pointer["folder"] / "controller.zip", device="cpu", custom_objects={
-        "replay_buffer_class": DictReplayBuffer, "replay_buffer_kwargs": {}, "buffer_size": 1})
+    model = load_goal_controller(gt_run / "checkpoints" / pointer["folder"] / "controller.zip")
     index = movable_indices(task)
     controller = GoalReachingController(model, achieved=lambda code: code[index])
     env = gym.make(ENV_ID, task=task, backend=backend, include_image=True)

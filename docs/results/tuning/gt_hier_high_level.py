@@ -35,8 +35,6 @@ import gymnasium as gym
 import numpy as np
 import torch
 from gymnasium import spaces
-from stable_baselines3 import SAC
-from stable_baselines3.common.buffers import DictReplayBuffer
 
 from ifig_bench.evaluation import family_scores
 from ifig_bench.experiment.runner import make_env
@@ -50,7 +48,7 @@ from ifig_bench.methods.gt_hier import (
     ground_truth,
     moved_goal,
 )
-from ifig_bench.methods.sac import utd_schedule
+from ifig_bench.methods.sac import load_goal_controller, utd_schedule
 from ifig_bench.methods.state_coordinates import denormalise, movable_indices, movable_objects, normalise
 from tasks import spec
 
@@ -138,8 +136,7 @@ def main():
     torch.set_num_threads(1)
     cfg = GTHierConfig(high_context=extra.get("obs", "none"))
     trainer = GTHierTrainer(cfg)
-    model = SAC.load(controller_zip, device="cpu", custom_objects={
-        "replay_buffer_class": DictReplayBuffer, "replay_buffer_kwargs": {}, "buffer_size": 1})
+    model = load_goal_controller(controller_zip)
     controller = GoalReachingController(model, achieved=trainer.achieved(task))
     index = np.arange(6)[trainer.achieved(task)(np.arange(6))]
     out = {"controller": controller_zip, "task": task, "form": form, "decisions": decisions, "seed": seed,

@@ -24,15 +24,13 @@ import numpy as np
 import torch
 from gt_hier_high_level import VALIDATION_EPISODES, VALIDATION_SEED, validate  # this folder: the same episodes
 from gymnasium import spaces
-from stable_baselines3 import SAC
-from stable_baselines3.common.buffers import DictReplayBuffer
 
 from ifig_bench.experiment.presets import get_preset
 from ifig_bench.experiment.runner import make_env
 from ifig_bench.methods.fast_sac import FastSAC
 from ifig_bench.methods.goal_choosing import GoalReachingController, HierarchicalPolicy
 from ifig_bench.methods.ifig import IFIGConfig, latent_encoder, meta_controller_env
-from ifig_bench.methods.sac import utd_schedule
+from ifig_bench.methods.sac import load_goal_controller, utd_schedule
 from ifig_bench.methods.vae import BetaVAE
 
 
@@ -77,8 +75,7 @@ def main():
     folder = run / "checkpoints" / pointer["folder"]
     vae, bounds = BetaVAE.load(folder / "vae.pt")  # (before session 12 this overwrote ``extra``)
     low, high = np.asarray(bounds["low"], np.float32), np.asarray(bounds["high"], np.float32)
-    controller = GoalReachingController(SAC.load(folder / "controller.zip", device="cpu", custom_objects={
-        "replay_buffer_class": DictReplayBuffer, "replay_buffer_kwargs": {}, "buffer_size": 1}))
+    controller = GoalReachingController(load_goal_controller(folder / "controller.zip"))
     c, quick = IFIGConfig(), get_preset("quick").budget("ifig").meta
     if "step" in extra:
         c = replace(c, meta_goal_step=float(extra["step"]))

@@ -23,14 +23,13 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from stable_baselines3 import SAC
-from stable_baselines3.common.buffers import DictReplayBuffer
 
 from ifig_bench.evaluation import family_scores
 from ifig_bench.experiment.runner import make_env
 from ifig_bench.methods.goal_choosing import GoalReachingController
 from ifig_bench.methods.gt_hier import ControllerGoal
 from ifig_bench.methods.ifig import goal_picture_layout
+from ifig_bench.methods.sac import load_goal_controller
 from ifig_bench.methods.state_coordinates import movable_objects
 from ifig_bench.methods.vae import BetaVAE
 from tasks import spec
@@ -61,8 +60,7 @@ def main() -> None:
     pointer = json.loads((args.run_dir / "checkpoints" / "skewfit.json").read_text())
     folder = args.run_dir / "checkpoints" / pointer["folder"]
     vae, _ = BetaVAE.load(folder / "vae.pt")
-    model = SAC.load(folder / "controller.zip", device="cpu", custom_objects={
-        "replay_buffer_class": DictReplayBuffer, "replay_buffer_kwargs": {}, "buffer_size": 1})
+    model = load_goal_controller(folder / "controller.zip")
     controller = GoalReachingController(model)
     env, painter = make_env(task, backend, True), make_env(task, backend, True)
     rows = {"still": [], "oracle": [], "oracle-arm": []}

@@ -32,22 +32,16 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch
-from stable_baselines3 import SAC
-from stable_baselines3.common.buffers import DictReplayBuffer
 
 import ifig_bench  # noqa: F401  (registers the env)
 from ifig_bench.env import ENV_ID
 from ifig_bench.methods.goal_choosing import CONTROLLER_PATH_LENGTH, GoalReachingController
 from ifig_bench.methods.gt_hier import CONTROLLER_EVAL_SEED
 from ifig_bench.methods.ifig import picture_goal_set
+from ifig_bench.methods.sac import load_goal_controller
 from ifig_bench.methods.state_coordinates import movable_indices, movable_objects, normalise
 from ifig_bench.methods.vae import BetaVAE
 from tasks.layout import Layout
-
-
-def load_sac(path: Path) -> SAC:
-    return SAC.load(path, device="cpu", custom_objects={
-        "replay_buffer_class": DictReplayBuffer, "replay_buffer_kwargs": {}, "buffer_size": 1})
 
 
 def picture(env, task: str, positions: dict, seed: int):
@@ -66,11 +60,11 @@ def main() -> None:
     task, backend = config["task"], config["backend"]
     folder = ifig_run / "checkpoints" / json.loads((ifig_run / "checkpoints" / "skewfit.json").read_text())["folder"]
     vae, _ = BetaVAE.load(folder / "vae.pt")
-    ifig_controller = GoalReachingController(load_sac(folder / "controller.zip"))
+    ifig_controller = GoalReachingController(load_goal_controller(folder / "controller.zip"))
     pointer = json.loads((gt_run / "checkpoints" / "controller.json").read_text())
     index = movable_indices(task)
-    gt_controller = GoalReachingController(load_sac(gt_run / "checkpoints" / pointer["folder"] / "controller.zip"),
-                                           achieved=lambda code: code[index])
+    gt_model = load_goal_controller(gt_run / "checkpoints" / pointer["folder"] / "controller.zip")
+    gt_controller = GoalReachingController(gt_model, achieved=lambda code: code[index])
     names = movable_objects(task)
     env = gym.make(ENV_ID, task=task, backend=backend, include_image=True)
     rows = []
