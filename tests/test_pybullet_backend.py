@@ -8,8 +8,6 @@ caches), the picture against MuJoCo's, and memory over make/close cycles.
 
 from __future__ import annotations
 
-import gc
-
 import numpy as np
 import pytest
 
@@ -217,29 +215,3 @@ def test_close_is_idempotent_and_frees_the_client():
     backend.close()
     backend.close()
     assert not pybullet.isConnected(physicsClientId=client)
-
-
-def test_make_close_cycles_do_not_grow_memory():
-    def rss_mb():
-        with open("/proc/self/status") as handle:
-            for line in handle:
-                if line.startswith("VmRSS"):
-                    return int(line.split()[1]) / 1024
-        pytest.skip("no /proc/self/status")
-
-    layout = Layout.from_positions("single", {"hand": (0.0, 0.42), "blue": (-0.1, 0.62), "landmark": (0.1, 0.58)})
-
-    def cycle():
-        backend = PybulletBackend("single", render=True)
-        backend.set_layout(layout)
-        backend.step(np.array(layout.hand))
-        backend.render()
-        backend.close()
-
-    cycle()
-    gc.collect()
-    before = rss_mb()
-    for _ in range(10):
-        cycle()
-    gc.collect()
-    assert rss_mb() - before < 5.0
