@@ -30,7 +30,7 @@ figure IFIG's ``controller_evaluation.json`` reports: true final distance of the
 puck, cm). Training layouts only (the env's seeded stream); the fixed evaluation set is not used.
 
     python docs/results/tuning/ifig_split_controller.py RUN OUT.json [--steps 60000]
-        [--eval-every 20000] [--reward latent|state] [--reward-scale 1] [--seed 0]
+        [--eval-every 20000] [--reward latent|state] [--reward-scale 1] [--seed 0] [--save CONTROLLER.zip]
 """
 
 from __future__ import annotations
@@ -200,6 +200,7 @@ def main() -> None:
     parser.add_argument("--eval-every", type=int, default=20_000)
     parser.add_argument("--reward", choices=REWARDS, default="latent")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--save", type=Path, default=None, help="where to save the trained controller (SB3 zip)")
     parser.add_argument("--reward-scale", type=float, default=1.0,
                         help="multiplies the reward (both kinds); 1: a latent distance, or a normalised state distance")
     args = parser.parse_args()
@@ -253,6 +254,8 @@ def main() -> None:
                                    "goal_fallbacks": env.fallbacks})
         args.out.write_text(json.dumps(out, indent=1))
         print(json.dumps({"steps": done, "wall_s": round(time.time() - started), **figures}), flush=True)
+        if args.save is not None:
+            model.save(args.save)
 
 
 if __name__ == "__main__":
