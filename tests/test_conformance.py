@@ -23,11 +23,12 @@ from backends.registry import available_backends, backend_class, make_backend
 from ifig_bench.env import ENV_ID
 from ifig_bench.evaluation import evaluate
 from ifig_bench.experiment.image_agreement import object_centroids
+from ifig_bench.experiment.picture_repeatability import differing_pixel_share, pictures_of_one_state
 from ifig_bench.methods.reference import OraclePolicy
 from tasks import spec
 from tasks.evaluation_set import evaluation_set
 from tasks.instructions import instruction_set
-from tasks.layout import Layout, sample_layout
+from tasks.layout import Layout
 
 BACKENDS = available_backends()
 REFERENCE = "mujoco"
@@ -176,68 +177,31 @@ def test_same_layout_renders_the_same_picture(backend_name, task, reference_imag
         assert np.linalg.norm(ours[obj] - projected) <= 1.5
 
 
-#: Layouts (training stream) and detour of the picture-repeatability test; the share of pixels
-#: whose colour may differ between two pictures of one state.
-REPEATABILITY_LAYOUTS, REPEATABILITY_SEED, REPEATABILITY_DETOUR = 6, 27_182, 0.12
+#: Layouts (training stream) of the picture-repeatability test, their seed, and the share of
+#: pixels that may differ between two pictures of one state.
+REPEATABILITY_LAYOUTS, REPEATABILITY_SEED = 6, 27_182
 REPEATABLE_PIXEL_SHARE = 0.01
 #: Measured (docs/methods.md, "IFIG's controller: what it sees, or what it is paid?"): the
 #: 7-joint arms of MuJoCo (the hand welded to a mocap body, no posture objective) and robosuite
 #: (OSC) end in another posture for the same hand position depending on how the hand got there:
-#: 7.4 % of pixels differ on average over 40 layouts on MuJoCo, 2.9 % over 20 on robosuite,
+#: 7.3 % of pixels differ on average over 40 layouts on MuJoCo, 2.9 % over 20 on robosuite,
 #: PyBullet 0.3 % (its IK has rest poses); in this test's 6 layouts 2.5, 1.9 and 0.06 %. Not fixed
 #: yet: changing an engine's arm changes every result of that engine.
 HISTORY_DEPENDENT_POSTURE = {"mujoco", "robosuite"}
-
-
-def _pictures_of_one_state(backend: str, task: str, layouts: int) -> list[float]:
-    """Per layout: the share of pixels that differ (by more than 0.1 of full colour in a channel)
-    between the layout's picture as reset and the picture after the hand was reset
-    REPEATABILITY_DETOUR away and driven back to the same position by the env's own actions, on a
-    route at least 9 cm from every puck."""
-    env = _make(backend, task, include_image=True)
-    rng = np.random.default_rng(REPEATABILITY_SEED)
-    pucks = spec.get_task(task).pucks
-    shares = []
-    try:
-        for attempt in range(50 * layouts):
-            if len(shares) == layouts:
-                break
-            layout = sample_layout(task, rng)
-            hand = np.asarray(layout.hand, np.float64)
-            angle = rng.uniform(0.0, 2 * np.pi)
-            away = spec.HAND_WORKSPACE.clip(hand + REPEATABILITY_DETOUR * np.array([np.cos(angle), np.sin(angle)]))
-            route = np.linspace(away, hand, 20)
-            if min(np.linalg.norm(route - np.asarray(layout.position(p)), axis=1).min() for p in pucks) < 0.09:
-                continue
-            try:
-                moved = Layout.from_positions(task, {**layout.to_dict(), "hand": away.tolist()})
-            except ValueError:
-                continue
-            placed, _ = env.reset(seed=attempt, options={"layout": layout.to_dict()})
-            obs, _ = env.reset(seed=attempt, options={"layout": moved.to_dict()})
-            ended = False
-            for _ in range(40):
-                delta = hand - np.asarray(obs["state"][:2], np.float64)
-                obs, _, terminated, truncated, _ = env.step(np.clip(delta / 0.02, -1.0, 1.0).astype(np.float32))
-                ended = terminated or truncated
-                if ended:  # the episode's ARM instruction was met on the way: another layout
-                    break
-            if ended:
-                continue
-            assert np.abs(obs["state"] - placed["state"]).max() < 0.002, "the hand did not get back"
-            gap = np.abs(placed["image"].astype(np.int16) - obs["image"].astype(np.int16)).max(axis=-1)
-            shares.append(float((gap > 25.5).mean()))
-    finally:
-        env.close()
-    assert len(shares) == layouts, f"only {len(shares)} usable layouts"
-    return shares
 
 
 def test_a_state_renders_the_same_picture_however_the_hand_got_there(backend_name, report):
     """A picture is a function of the state (TASK_SPEC: the camera sees hand, pucks, landmark):
     pictures of one state reached two ways differ in at most 1 % of their pixels on average. A
     pixel agent's goal picture (rendered from a reset) must be a picture its controller can reach."""
-    shares = _pictures_of_one_state(backend_name, "single", REPEATABILITY_LAYOUTS)
+    env = _make(backend_name, "single", include_image=True)
+    try:
+        pairs = pictures_of_one_state(env, REPEATABILITY_LAYOUTS, REPEATABILITY_SEED)
+    finally:
+        env.close()
+    for placed, driven in pairs:
+        assert np.abs(driven["state"] - placed["state"]).max() < 0.002, "the hand did not get back"
+    shares = [differing_pixel_share(placed["image"], driven["image"]) for placed, driven in pairs]
     report(backend_name, "pixels differing between two pictures of one state (%)", 100 * float(np.mean(shares)))
     if backend_name in HISTORY_DEPENDENT_POSTURE:
         assert np.mean(shares) >= REPEATABLE_PIXEL_SHARE, f"{backend_name}'s pictures became repeatable: drop the xfail"
