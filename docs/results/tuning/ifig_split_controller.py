@@ -7,7 +7,7 @@ from 9 cm at `quick`'s 60k steps). This script trains the controller in between:
 the true state and its goal's true state, as GT Hier's does, and is *rewarded* as IFIG's is, by
 minus the latent distance between the picture it is in and the goal picture, with the VAE of a
 finished IFIG explore + VAE phase (``RUN``: an IFIG run directory whose ``vae`` phase has
-finished, e.g. from docs/results/tuning/ifig_controller_budget.py). Everything else is GT Hier's
+finished, e.g. from docs/results/tuning/ifig_vae_phases.py). Everything else is GT Hier's
 controller (GTHierConfig and `quick`'s budget: SAC 256-256, lr 1e-3, gamma 0.95, batch 64, HER 4
 future goals, 25-step paths, 10 paths per task episode, 2,000 random steps first).
 
