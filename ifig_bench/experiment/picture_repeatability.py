@@ -16,9 +16,9 @@ from tasks import spec
 from tasks.layout import Layout, sample_layout
 
 #: How far from its position the hand is reset before it is driven back (m), and how close the
-#: straight route back may pass a puck's centre (m: a hand's clearance plus a margin).
+#: straight route back may pass a puck's centre (m: the spec's hand clearance plus 1 cm).
 DETOUR = 0.12
-ROUTE_CLEARANCE = 0.09
+ROUTE_CLEARANCE = spec.HAND_PUCK_CLEARANCE + 0.01
 #: A pixel differs when a channel differs by more than this (of 255).
 PIXEL_TOLERANCE = 25.5
 #: Steps allowed to drive the hand back (each moves its command at most ACTION_SCALE).

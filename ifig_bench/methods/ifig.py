@@ -257,6 +257,11 @@ class LayoutGoalPictures:
         return Layout(self.task, xy["hand"], tuple((o, xy[o]) for o in self.definition.objects))
 
     def __call__(self, state, rng: np.random.Generator) -> np.ndarray | None:
+        drawn = self.draw(state, rng)
+        return None if drawn is None else drawn[2]
+
+    def draw(self, state, rng: np.random.Generator) -> tuple[str, Layout, np.ndarray] | None:
+        """(the moved object's name, the picture's layout, the picture), or None (``__call__``)."""
         if state is None:
             raise ValueError("LayoutGoalPictures needs the env's true state (an env with a 'state' observation)")
         now = self.current_layout(state)
@@ -269,7 +274,7 @@ class LayoutGoalPictures:
                 obs, _ = self.env.reset(seed=int(rng.integers(2**31)), options={"layout": layout.to_dict()})
             except ValueError:  # no instruction is feasible there: the env refuses the layout
                 continue
-            return obs["image"]
+            return self.names[entity], layout, obs["image"]
         return None
 
 

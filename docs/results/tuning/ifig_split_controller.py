@@ -18,9 +18,10 @@ future goals, 25-step paths, 10 paths per task episode, 2,000 random steps first
 
 ``--reward state`` trains the same controller on the true distance of the same goals (the
 control: GT Hier's controller with picture goals). Goals: GT Hier's kind
-(gt_hier.draw_reachable_goal: one movable object moved by at most 15 cm), drawn as IFIG's
-``LayoutGoalPictures`` draws them (the picture's layout, the hand PICTURE_HAND_BEHIND_PUCK behind
-a pushed puck, rendered on a second env); the goal state is that picture's layout, so observation
+(gt_hier.draw_reachable_goal: one movable object moved by at most 15 cm), drawn by IFIG's
+``LayoutGoalPictures.draw`` (20 attempts, else the path's goal is to stay where it is; the
+picture's layout, the hand PICTURE_HAND_BEHIND_PUCK behind a pushed puck, rendered on a second
+env); the goal state is that picture's layout, so observation
 and reward name the same goal. HER relabels both halves of the goal together (the achieved goal
 is [true movable positions, latent code]); the policy's input is [state, goal state] only
 (:class:`StateAndStateGoal`), never a latent.
@@ -50,17 +51,11 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 import ifig_bench  # noqa: F401  (registers the env)
 from ifig_bench.env import ENV_ID
 from ifig_bench.methods.fast_sac import FastHerReplayBuffer, FastSAC
-from ifig_bench.methods.gt_hier import (
-    ControllerGoal,
-    GTHierConfig,
-    draw_reachable_goal,
-    evaluate_controller,
-)
-from ifig_bench.methods.ifig import goal_picture_layout, picture_goal_set
+from ifig_bench.methods.gt_hier import GTHierConfig, evaluate_controller
+from ifig_bench.methods.ifig import LayoutGoalPictures, picture_goal_set
 from ifig_bench.methods.state_coordinates import SCALE, movable_indices, movable_objects, normalise
 from ifig_bench.methods.vae import BetaVAE
 from tasks import spec
-from tasks.layout import Layout
 
 REWARDS = ("latent", "state")
 
@@ -89,7 +84,8 @@ class SplitGoalEnv(gym.Wrapper):
         super().__init__(env)
         if reward not in REWARDS:
             raise ValueError(f"unknown reward {reward!r}; allowed: {', '.join(REWARDS)}")
-        self.picture_env, self.vae, self.reward_kind, self.reward_scale = picture_env, vae, reward, float(reward_scale)
+        self.vae, self.reward_kind, self.reward_scale = vae, reward, float(reward_scale)
+        self.pictures = LayoutGoalPictures(picture_env, max_goal_distance)
         self.task = env.unwrapped.task
         self.index = movable_indices(self.task)
         self.names = movable_objects(self.task)
@@ -101,7 +97,7 @@ class SplitGoalEnv(gym.Wrapper):
             "observation": spaces.Box(-np.inf, np.inf, (len(self.definition.state_names) * 2,), np.float32),
             "achieved_goal": goal_box, "desired_goal": goal_box})
         self.rng = np.random.default_rng(seed)
-        self.max_goal_distance, self.path_length, self.paths_per_reset = max_goal_distance, path_length, paths_per_reset
+        self.path_length, self.paths_per_reset = path_length, paths_per_reset
         self._needs_reset, self._paths, self._t = True, 0, 0
         self.fallbacks = 0
         self.path_rows: list[dict] = []
@@ -118,24 +114,14 @@ class SplitGoalEnv(gym.Wrapper):
         self._z = self.vae.encode(obs["image"])
 
     def _draw_goal(self) -> None:
-        xy = dict(zip(self.definition.state_names, map(tuple, self._s.reshape(-1, 2).tolist())))
-        now = Layout(self.task, xy["hand"], tuple((o, xy[o]) for o in self.definition.objects))
-        for _ in range(50):
-            entity, goal = draw_reachable_goal(self._s, self.task, self.rng, self.max_goal_distance)
-            layout = goal_picture_layout(ControllerGoal(now, self.names[entity], goal), self.task)
-            if layout is None:
-                continue
-            try:
-                picture = self.picture_env.reset(seed=int(self.rng.integers(2**31)),
-                                                 options={"layout": layout.to_dict()})[0]["image"]
-            except ValueError:  # no instruction is feasible there: the env refuses the layout
-                continue
-            state_goal = normalise(np.concatenate([layout.position(n) for n in self.names]))
-            self._goal = np.concatenate([state_goal, self.vae.encode(picture)]).astype(np.float32)
-            self._goal_entity = self.names[entity]
+        drawn = self.pictures.draw(self._s, self.rng)
+        if drawn is None:  # no valid picture: stay where you are
+            self.fallbacks += 1
+            self._goal, self._goal_entity = self._achieved(), "none"
             return
-        self.fallbacks += 1  # no valid picture: stay where you are
-        self._goal, self._goal_entity = self._achieved(), "none"
+        self._goal_entity, layout, picture = drawn
+        state_goal = normalise(np.concatenate([layout.position(n) for n in self.names]))
+        self._goal = np.concatenate([state_goal, self.vae.encode(picture)]).astype(np.float32)
 
     def reset(self, *, seed=None, options=None):
         if self._needs_reset or self._paths >= self.paths_per_reset:
