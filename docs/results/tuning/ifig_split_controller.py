@@ -19,7 +19,7 @@ future goals, 25-step paths, 10 paths per task episode, 2,000 random steps first
 ``--reward state`` trains the same controller on the true distance of the same goals (the
 control: GT Hier's controller with picture goals). Goals: GT Hier's kind
 (gt_hier.draw_reachable_goal: one movable object moved by at most 15 cm), drawn by IFIG's
-``LayoutGoalPictures.draw`` (20 attempts, else the path's goal is to stay where it is; the
+``LayoutGoalPictures.draw`` (50 attempts, else the path's goal is to stay where it is; the
 picture's layout, the hand PICTURE_HAND_BEHIND_PUCK behind a pushed puck, rendered on a second
 env); the goal state is that picture's layout, so observation
 and reward name the same goal. HER relabels both halves of the goal together (the achieved goal
@@ -85,7 +85,7 @@ class SplitGoalEnv(gym.Wrapper):
         if reward not in REWARDS:
             raise ValueError(f"unknown reward {reward!r}; allowed: {', '.join(REWARDS)}")
         self.vae, self.reward_kind, self.reward_scale = vae, reward, float(reward_scale)
-        self.pictures = LayoutGoalPictures(picture_env, max_goal_distance)
+        self.pictures = LayoutGoalPictures(picture_env, max_goal_distance, attempts=50)
         self.task = env.unwrapped.task
         self.index = movable_indices(self.task)
         self.names = movable_objects(self.task)
