@@ -7,7 +7,9 @@
   (without it a flat cylinder sinks ~1.2 cm into the table box and cannot be pushed).
   Friction by MuJoCo's max-of-pair rule (``mujoco_tools.max_rule_frictions``).
 - Control: the hand is welded to a mocap body, the arm gravity-compensated; the hand height
-  is calibrated once at build so the closed gripper clears the table by HAND_CLEARANCE.
+  is calibrated once at build so the closed gripper clears the table by HAND_CLEARANCE. A
+  null-space posture spring (``mujoco_posture``) holds the arm's redundant joint, so the picture
+  of a state does not depend on the route the hand took.
 - Rendering: one ``mujoco.Renderer`` per size, shadows and MSAA off: 4-6 ms per 48x48 frame.
 
 docs/engines/mujoco.md has every setting, what was measured and why, and the engine facts
@@ -29,6 +31,7 @@ except ImportError as exc:  # pragma: no cover - mujoco is a dependency
     raise BackendUnavailable(f"the MuJoCo backend needs the 'mujoco' package ({exc})") from exc
 
 from backends.base import BackendUnavailable
+from backends.mujoco_posture import NullSpacePosture
 from backends.mujoco_tools import (
     TABLE_HALF_THICKNESS,
     MujocoFamilyBackend,
@@ -181,7 +184,9 @@ class MujocoBackend(MujocoFamilyBackend):
         self._landmark_mocap = {o: self.model.body(o).mocapid[0] for o in self.landmark_names}
         self._hand_geoms = collision_geoms_below(self.model, self.model.body("right_hand").id)
         set_hand_friction(self.model, self._hand_geoms)
+        self._posture: NullSpacePosture | None = None  # calibration runs without it
         self._arm_rest_qpos, self.hand_height = self._calibrate_hand()
+        self._posture = NullSpacePosture(self.model, self._hand_body, ARM_JOINTS, self._arm_rest_qpos)
         self._open_renderers()
 
     # -- construction helpers ---------------------------------------------------------------
@@ -192,8 +197,13 @@ class MujocoBackend(MujocoFamilyBackend):
         self.data.mocap_pos[self._mocap] = [xy[0], xy[1], z]
         self.data.mocap_quat[self._mocap] = HAND_QUAT
         self.data.ctrl[:] = FINGERS_CLOSED
-        for _ in range(int(round(seconds / TIMESTEP))):
-            mujoco.mj_step(self.model, self.data)
+        self._run_substeps(int(round(seconds / TIMESTEP)))
+
+    def _run_substeps(self, substeps: int) -> None:
+        if self._posture is None:
+            mujoco.mj_step(self.model, self.data, nstep=substeps)
+        else:
+            self._posture.step(self.data, substeps)
 
     def _calibrate_hand(self) -> tuple[np.ndarray, float]:
         """Mocap z that puts the closed gripper's lowest point HAND_CLEARANCE above the table,
@@ -214,6 +224,7 @@ class MujocoBackend(MujocoFamilyBackend):
     def _place(self, layout: Layout) -> None:
         mujoco.mj_resetData(self.model, self.data)
         self.data.qpos[:] = self._arm_rest_qpos
+        mujoco.mj_forward(self.model, self.data)  # the posture spring's Jacobian needs current kinematics
         # Bring the arm to the layout's hand position with contacts off, so it cannot sweep
         # anything on its way; the pucks are placed afterwards.
         self.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
@@ -229,7 +240,7 @@ class MujocoBackend(MujocoFamilyBackend):
 
     def _step(self, hand_target_xy) -> None:
         self.data.mocap_pos[self._mocap] = [hand_target_xy[0], hand_target_xy[1], self.hand_height]
-        mujoco.mj_step(self.model, self.data, nstep=SUBSTEPS)
+        self._run_substeps(SUBSTEPS)
 
     def _hand_point(self) -> np.ndarray:
         return self.data.xpos[self._hand_body]
@@ -250,7 +261,9 @@ class MujocoBackend(MujocoFamilyBackend):
             "iterations": ITERATIONS,
             "cone": "elliptic",
             "multiccd": True,
-            "control": "mocap weld (solref 0.02 1, torquescale 5), arm gravity-compensated",
+            "control": "mocap weld (solref 0.02 1, torquescale 5), arm gravity-compensated, "
+                       "null-space posture spring toward the rest configuration",
+            "posture": NullSpacePosture.describe(),
             "arm_joint_damping": ARM_JOINT_DAMPING,
             "hand_height": self.hand_height,
             **describe_max_rule_frictions("hand"),

@@ -181,13 +181,13 @@ def test_same_layout_renders_the_same_picture(backend_name, task, reference_imag
 #: pixels that may differ between two pictures of one state.
 REPEATABILITY_LAYOUTS, REPEATABILITY_SEED = 6, 27_182
 REPEATABLE_PIXEL_SHARE = 0.01
-#: Measured (docs/methods.md, "IFIG's controller: what it sees, or what it is paid?"): the
-#: 7-joint arms of MuJoCo (the hand welded to a mocap body, no posture objective) and robosuite
-#: (OSC) end in another posture for the same hand position depending on how the hand got there:
-#: 7.3 % of pixels differ on average over 40 layouts on MuJoCo, 2.9 % over 20 on robosuite,
-#: PyBullet 0.3 % (its IK has rest poses); in this test's 6 layouts 2.5, 1.9 and 0.06 %. Not fixed
-#: yet: changing an engine's arm changes every result of that engine.
-HISTORY_DEPENDENT_POSTURE = {"mujoco", "robosuite"}
+#: Measured (docs/methods.md, "IFIG's controller: what it sees, or what it is paid?"): robosuite's
+#: 7-joint arm (OSC) ends in another posture for the same hand position depending on how the hand
+#: got there: 2.9 % of pixels differ on average over 20 layouts (1.9 % in this test's 6). Not
+#: fixed yet: changing an engine's arm changes every result of that engine. MuJoCo's arm had the
+#: same fault (7.3 % over 40 layouts) until session 16 gave it a null-space posture spring
+#: (backends/mujoco_posture.py: 0.6 %, 0.25 % here); PyBullet's IK rest pose: 0.3 %, 0.06 % here.
+HISTORY_DEPENDENT_POSTURE = {"robosuite"}
 
 
 def test_a_state_renders_the_same_picture_however_the_hand_got_there(backend_name, report):

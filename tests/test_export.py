@@ -6,6 +6,7 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
+from backends.registry import REALISATIONS
 from ifig_bench.analysis.cross_engine import summarise
 from ifig_bench.analysis.export import export_compact
 from ifig_bench.analysis.results import collect_runs
@@ -17,6 +18,7 @@ from ifig_bench.files import atomic_write_csv, atomic_write_json, atomic_write_t
 def _run(runs_dir, task, backend, method, seed, done=True):
     folder = runs_dir / task / backend / method / f"seed{seed}"
     atomic_write_json(folder / "config.json", {"task": task, "backend": backend, "method": method, "seed": seed,
+                                               "backend_realisation": REALISATIONS[backend],
                                                "preset": {"name": "quick", "eval_episodes": 100}})
     atomic_write_json(folder / "status.json", {"state": "done" if done else "running", "error": None})
     atomic_write_json(folder / "timings.json", {"train": {"wall_s": 5.0, "env_steps": 100}})

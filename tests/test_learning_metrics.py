@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import pytest
 
+from backends.registry import REALISATIONS
 from ifig_bench.analysis.results import collect_runs, separate_configurations
 from ifig_bench.analysis.tables import build_report, render
 from ifig_bench.evaluation import family_scores
@@ -57,7 +58,7 @@ def test_fingerprint_follows_settings_not_seed_engine_or_task():
 def _run(root, method, seed, error, fingerprint, backend="mujoco"):
     folder = root / "single" / backend / method / f"seed{seed}"
     atomic_write_json(folder / "config.json", {"task": "single", "backend": backend, "method": method, "seed": seed,
-                                               "fingerprint": fingerprint,
+                                               "fingerprint": fingerprint, "backend_realisation": REALISATIONS[backend],
                                                "preset": {"name": "quick", "eval_episodes": 100}})
     atomic_write_json(folder / "status.json", {"state": "done"})
     atomic_write_json(folder / "timings.json", {"train": {"wall_s": 1.0, "env_steps": 10}, "evaluate": {"wall_s": 1.0}})

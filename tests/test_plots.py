@@ -11,6 +11,7 @@ import pandas as pd
 import pytest
 from PIL import Image
 
+from backends.registry import REALISATIONS
 from ifig_bench.analysis import plots
 from ifig_bench.analysis.results import collect_runs
 from ifig_bench.cli import main
@@ -27,6 +28,7 @@ def write_run(runs_dir: Path, task: str, backend: str, method: str, seed: int, *
     """A run directory as the runner leaves it; ``steps``/``returns`` fill its learning curve."""
     root = runs_dir / task / backend / method / f"seed{seed}"
     atomic_write_json(root / "config.json", {"task": task, "backend": backend, "method": method, "seed": seed,
+                                             "backend_realisation": REALISATIONS[backend],
                                              "preset": {"name": preset, "eval_episodes": 100}})
     atomic_write_json(root / "status.json", {"state": state})
     atomic_write_json(root / "timings.json", {})

@@ -12,6 +12,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from backends.registry import realisation
 from ifig_bench.cli import main
 from ifig_bench.env import ENV_ID
 from ifig_bench.experiment.presets import PRESETS, get_preset, preset_from_dict, upgrade_preset_dict
@@ -134,6 +135,10 @@ def test_an_old_flat_config_json_loads_as_todays_preset(tmp_path):
     with pytest.raises(ValueError, match="other gt-flat hyperparameters"):  # (the stored ones are older)
         check_compatible(stored, config, trainer)
     stored["hyperparameters"] = json.loads(json.dumps(trainer.hyperparameters()))
+    # (it was made by MuJoCo's first realisation, before the arm's posture spring: refused as such)
+    with pytest.raises(ValueError, match="made by realisation 1 of the mujoco backend and this code is realisation 2"):
+        check_compatible(stored, config, trainer)
+    stored["backend_realisation"] = realisation("mujoco")
     check_compatible(stored, config, trainer)
     # ... and not with another one
     with pytest.raises(ValueError, match="started with preset 'smoke'"):
@@ -149,12 +154,16 @@ def test_an_old_flat_preset_missing_a_newer_methods_fields_keeps_what_it_has():
 
 
 def test_table_reads_a_runs_directory_of_the_old_format(tmp_path, capsys):
-    run = tmp_path / "runs" / "single" / "mujoco" / "gt-flat" / "seed0"
-    run.mkdir(parents=True)
-    (run / "config.json").write_text(OLD_CONFIG.read_text())
-    (run / "status.json").write_text(json.dumps({"state": "done"}))
-    (run / "metrics.json").write_text(json.dumps({"episodes": 20, "error_cm": 9.5, "success_rate": 5.0,
-                                                  "physics_faults": 0, "train_wall_s": 1.0, "total_wall_s": 2.0}))
+    """An old-format run is read; on MuJoCo it was made by the backend's first realisation, so it is
+    listed as outdated and not averaged; on an engine still at its first realisation it counts."""
+    for backend, error_cm in (("mujoco", 9.5), ("pybullet", 8.25)):
+        run = tmp_path / "runs" / "single" / backend / "gt-flat" / "seed0"
+        run.mkdir(parents=True)
+        (run / "config.json").write_text(json.dumps({**json.loads(OLD_CONFIG.read_text()), "backend": backend}))
+        (run / "status.json").write_text(json.dumps({"state": "done"}))
+        (run / "metrics.json").write_text(json.dumps({"episodes": 20, "error_cm": error_cm, "success_rate": 5.0,
+                                                      "physics_faults": 0, "train_wall_s": 1.0, "total_wall_s": 2.0}))
     assert main(["table", "--runs-dir", str(tmp_path / "runs"), "--preset", "smoke"]) == 0
     out = capsys.readouterr().out
-    assert "gt-flat" in out and "9.50" in out
+    assert "gt-flat" in out and "8.25" in out and "9.50" not in out
+    assert "gt-flat single mujoco: missing seed 0 (none finished); seed0 outdated: made by realisation 1" in out

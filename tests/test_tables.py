@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from backends.registry import REALISATIONS
 from ifig_bench.analysis import cross_engine
 from ifig_bench.analysis.results import collect_runs, collect_transfers
 from ifig_bench.analysis.tables import build_report, read_csv_sections, render, table_1
@@ -36,6 +37,7 @@ def write_run(runs_dir, task, backend, method, seed, error_cm=None, success_rate
               preset="quick", episodes=100, train_s=None, eval_s=2.0):
     folder = runs_dir / task / backend / method / f"seed{seed}"
     atomic_write_json(folder / "config.json", {"task": task, "backend": backend, "method": method, "seed": seed,
+                                               "backend_realisation": REALISATIONS[backend],
                                                "preset": {"name": preset, "eval_episodes": episodes}})
     atomic_write_json(folder / "status.json", {"state": state, "phase": None, "completed_phases": [], "error": error})
     train_s = 10.0 + seed if train_s is None else train_s
@@ -227,10 +229,12 @@ def test_timings(runs_dir):
     assert list(per_phase.loc[per_phase["method"] == "gt-flat", "phase"]) == ["train", "evaluate"]
 
 
-def write_transfer(runs_dir, method, source, target, seed, error_cm, success_rate):
+def write_transfer(runs_dir, method, source, target, seed, error_cm, success_rate, realisations=None):
+    realisations = realisations or (REALISATIONS[source], REALISATIONS[target])
     atomic_write_json(runs_dir / "single" / source / method / f"seed{seed}" / "transfer" / target / "metrics.json", {
         "task": "single", "method": method, "seed": seed, "preset": "quick", "episodes": 100, "error_cm": error_cm,
-        "success_rate": success_rate, "physics_faults": 0, "trained_on": source, "evaluated_on": target})
+        "success_rate": success_rate, "physics_faults": 0, "trained_on": source, "evaluated_on": target,
+        "trained_on_realisation": realisations[0], "evaluated_on_realisation": realisations[1]})
 
 
 def test_transfer_matrix(runs_dir, summary):
@@ -244,6 +248,19 @@ def test_transfer_matrix(runs_dir, summary):
     diagonal = row(matrix, trained_on="mujoco", evaluated_on="mujoco")
     assert diagonal["source"] == "run" and diagonal["error_cm"] == pytest.approx(11.0)
     assert row(matrix, trained_on="pybullet", evaluated_on="pybullet")["error_cm"] == pytest.approx(11.5)
+
+
+def test_a_transfer_to_or_from_an_older_engine_realisation_is_listed_not_used(runs_dir, summary):
+    write_transfer(runs_dir, "gt-flat", "mujoco", "pybullet", 0, 13.0, 5.0)
+    write_transfer(runs_dir, "gt-flat", "mujoco", "pybullet", 1, 15.0, 15.0,
+                   realisations=(REALISATIONS["mujoco"] - 1, REALISATIONS["pybullet"]))
+    write_transfer(runs_dir, "gt-flat", "pybullet", "mujoco", 0, 12.0, 5.0,
+                   realisations=(REALISATIONS["pybullet"], REALISATIONS["mujoco"] - 1))
+    failed = []
+    transfers = collect_transfers(runs_dir, failed=failed)
+    assert transfers[["trained_on", "seed"]].values.tolist() == [["mujoco", 0]]
+    assert len(failed) == 2 and all("outdated: made by realisation" in line for line in failed)
+    assert "transfer of gt-flat single mujoco seed1 to pybullet outdated" in failed[0] + failed[1]
 
 
 def test_header_lists_budget_missing_seeds_and_failed_runs(runs_dir):
@@ -416,3 +433,20 @@ def test_table_shows_the_controllers_alone_on_their_fixed_goals(tmp_path):
     only_still = tmp_path / "still_only"
     write_run(only_still, "single", "mujoco", "still", 0, 10.9, 0.0)
     assert not any("Controllers" in s.title for s in build_report(only_still, "quick")[0].sections)
+
+
+def test_a_run_of_an_older_engine_realisation_is_listed_and_never_averaged(runs_dir):
+    """backends/registry.py REALISATIONS: a finished MuJoCo run made before the backend's current
+    realisation keeps its files but is not averaged with the runs of today's engine."""
+    for seed in (0, 1):  # two seeds of one method, outdated alike: named once
+        folder = write_run(runs_dir, "single", "mujoco", "pixel-flat", seed, 1.0, 99.0)
+        config = read_json(folder / "config.json")
+        atomic_write_json(folder / "config.json", {**config, "backend_realisation": REALISATIONS["mujoco"] - 1})
+    runs = collect_runs(runs_dir)
+    assert set(runs.loc[runs["method"] == "pixel-flat", "state"]) == {"outdated"}
+    assert "pixel-flat" not in set(cross_engine.summarise(runs)["method"])
+    (report,) = build_report(runs_dir)
+    header = "\n".join(report.header)
+    assert (f"pixel-flat single mujoco: missing seeds 0,1 (none finished); seeds 0,1 outdated: made by realisation "
+            f"{REALISATIONS['mujoco'] - 1} of the mujoco backend") in header
+    assert "2 outdated" in header

@@ -14,6 +14,7 @@ from pathlib import Path
 import gymnasium as gym
 import pytest
 
+from backends.registry import REALISATIONS
 from ifig_bench.analysis.results import collect_transfers
 from ifig_bench.cli import main
 from ifig_bench.env import ENV_ID
@@ -30,7 +31,8 @@ EPISODES = 2
 METHODS = ("gt-flat", "still")
 #: transfer/<engine>/metrics.json holds exactly these keys (the `table` command reads them).
 METRIC_KEYS = {"task", "method", "seed", "preset", "episodes", "error_cm", "success_rate", "physics_faults",
-               "trained_on", "evaluated_on", "eval_set_size", "wall_s"}
+               "trained_on", "evaluated_on", "trained_on_realisation", "evaluated_on_realisation", "eval_set_size",
+               "wall_s"}
 
 
 def _cli(argv: list[str]) -> str:
@@ -75,6 +77,8 @@ def test_transfer_writes_metrics_timing_and_the_same_episodes(runs, first_transf
     assert set(metrics) == METRIC_KEYS
     assert (metrics["task"], metrics["method"], metrics["seed"], metrics["preset"]) == ("single", method, 0, "smoke")
     assert (metrics["trained_on"], metrics["evaluated_on"]) == ("mujoco", "pybullet")
+    assert (metrics["trained_on_realisation"], metrics["evaluated_on_realisation"]) == (
+        REALISATIONS["mujoco"], REALISATIONS["pybullet"])
     assert metrics["episodes"] == EPISODES and metrics["eval_set_size"] == 100
     assert math.isfinite(metrics["error_cm"]) and 0 <= metrics["success_rate"] <= 100
     assert metrics["physics_faults"] == 0 and metrics["wall_s"] > 0

@@ -12,6 +12,7 @@ from pathlib import Path
 import gymnasium as gym
 import pytest
 
+from backends.registry import REALISATIONS
 from ifig_bench.cli import main
 from ifig_bench.env import ENV_ID
 from ifig_bench.experiment.presets import get_preset
@@ -55,9 +56,19 @@ def test_an_unreadable_run_file_is_named_with_what_to_do(capsys, tmp_path, finis
     assert f"remove the run folder '{folder}' and run it again" in err
 
 
+def _committed_runs_as_current(runs: Path) -> None:
+    """Copy the committed `quick` runs (single task) to ``runs``, each stamped with its backend's
+    current realisation: they are real run files to break here; whether an engine has changed
+    since they were made (tests/test_registry.py, tests/test_tables.py) is not what these test."""
+    shutil.copytree(QUICK_RUNS / "single", runs / "single")
+    for config in runs.glob("single/*/*/seed*/config.json"):
+        stored = json.loads(config.read_text())
+        config.write_text(json.dumps({**stored, "backend_realisation": REALISATIONS[stored["backend"]]}))
+
+
 def test_table_reports_every_readable_run_and_lists_the_unreadable_ones_as_failed(capsys, tmp_path):
     runs = tmp_path / "runs"
-    shutil.copytree(QUICK_RUNS / "single", runs / "single")
+    _committed_runs_as_current(runs)
     broken = {"gt-flat": "metrics.json", "random": "config.json", "still": "status.json"}
     for method, name in broken.items():
         _cut(runs / "single" / "mujoco" / method / "seed0" / name, "truncated")
@@ -76,7 +87,7 @@ def test_table_lists_an_unreadable_transfer_among_the_failed_and_reports_the_res
     """A transfer's metrics.json cut short: table still reports every run and the readable
     transfer, and names the unreadable file among the failed."""
     runs = tmp_path / "runs"
-    shutil.copytree(QUICK_RUNS / "single", runs / "single")
+    _committed_runs_as_current(runs)
     seed0 = runs / "single" / "mujoco" / "{}" / "seed0"
     # Still needs no training: its transfer to PyBullet is PyBullet's own run (tests/test_transfer.py)
     direct = json.loads((runs / "single" / "pybullet" / "still" / "seed0" / "metrics.json").read_text())

@@ -324,7 +324,7 @@ def grid_gaps(runs: pd.DataFrame, task_order=("single", "multi")) -> list[str]:
     engines = sorted(runs["backend"].unique())
     methods = order_methods(runs["method"])
     states = {"failed": "failed", "running": "unfinished (running or killed)", "new": "not started",
-              "stopped": "stopped (resumable with --resume)"}
+              "stopped": "stopped (resumable with --resume)", "outdated": "outdated"}
     for task, engine in itertools.product(tasks, engines):
         cell_runs = runs[(runs["task"] == task) & (runs["backend"] == engine)]
         if cell_runs.empty:
@@ -339,9 +339,13 @@ def grid_gaps(runs: pd.DataFrame, task_order=("single", "multi")) -> list[str]:
             missing = expected - have
             line = (f"{method} {task} {engine}: missing seed{'s' if len(missing) > 1 else ''} {_seed_list(missing)} "
                     f"({'finished: ' + _seed_list(have) if have else 'none finished'})")
-            for run in cell[cell["state"] != "done"].sort_values("seed").itertuples():
-                error = f": {run.error}" if isinstance(run.error, str) and run.error else ""
-                line += f"; seed{run.seed} {states.get(run.state, run.state)}{error}"
+            unfinished = cell[cell["state"] != "done"].sort_values("seed")
+            errors = unfinished["error"].where(unfinished["error"].apply(isinstance, args=(str,)), "")
+            # runs with the same state and error are named once (an outdated engine's seeds, say)
+            for (state, error), group in unfinished.groupby([unfinished["state"], errors], sort=False):
+                seeds = group["seed"].astype(int).tolist()
+                label = f"seed{seeds[0]}" if len(seeds) == 1 else f"seeds {_seed_list(seeds)}"
+                line += f"; {label} {states.get(state, state)}{': ' + error if error else ''}"
             lines.append(line)
     return lines
 

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from backends.registry import FIRST_REALISATION, REALISATIONS, stored_realisation
 from ifig_bench.evaluation import family_scores
 from ifig_bench.experiment.fingerprint import fingerprint_of_config
 from ifig_bench.experiment.run_dir import (
@@ -54,7 +55,8 @@ def collect_runs(runs_dir, preset: str | None = None) -> pd.DataFrame:
 
     ``state`` is ``done`` (metrics present), ``failed`` (also: a run file unreadable),
     ``stopped`` (by SIGTERM or Ctrl-C; resumable), ``running`` (unfinished: killed or in
-    progress) or ``new``; metric columns are NaN unless done. ``error`` is the status's error
+    progress), ``new`` or ``outdated`` (made by an older realisation of its backend: finished or
+    not, never averaged); metric columns are NaN unless done. ``error`` is the status's error
     message (or why a file is unreadable), if any. ``preset`` filters by the preset name stored in config.json.
     """
     rows = []
@@ -77,6 +79,11 @@ def collect_runs(runs_dir, preset: str | None = None) -> pd.DataFrame:
         state = status.get("state", "new")
         if state == "done" and metrics is None:
             state = "running"
+        made_by, current = stored_realisation(config), REALISATIONS.get(config.get("backend", backend))
+        if current is not None and made_by != current:  # old results are replaced, never mixed in
+            state = OUTDATED
+            status = {"error": f"made by realisation {made_by} of the {config.get('backend', backend)} backend "
+                               f"(the code is at {current}: backends/registry.py, REALISATIONS)"}
         row = {"task": config.get("task", task), "backend": config.get("backend", backend),
                "method": config.get("method", method), "seed": config.get("seed", _seed_of(folder)),
                "state": state, "preset": run_preset, "fingerprint": fingerprint_of_config(config),
@@ -92,6 +99,11 @@ def collect_runs(runs_dir, preset: str | None = None) -> pd.DataFrame:
     for column in ("error_cm", "success_rate", "train_wall_s", "total_wall_s", *FAMILY_COLUMNS):
         frame[column] = frame[column].astype(float)
     return frame
+
+
+#: The state of a run made by an older realisation of its backend (backends/registry.py): listed
+#: with the missing runs, never averaged.
+OUTDATED = "outdated"
 
 
 def _read_run_file(folder: Path, name: str, default):
@@ -223,6 +235,17 @@ def collect_transfers(runs_dir, preset: str | None = None, failed: list[str] | N
                                   f"{folder.name} to {metrics_path.parent.name} failed: {exc}")
                 continue
             if preset is not None and m.get("preset") != preset:
+                continue
+            outdated = [(role, m[role], made_by) for role, made_by in (
+                ("trained_on", m.get("trained_on_realisation", FIRST_REALISATION)),
+                ("evaluated_on", m.get("evaluated_on_realisation", FIRST_REALISATION)))
+                if REALISATIONS.get(m[role], made_by) != made_by]
+            if outdated:  # old results are replaced, never mixed in
+                if failed is not None:
+                    failed.append(f"transfer of {m['method']} {m['task']} {m['trained_on']} seed{m['seed']} to "
+                                  f"{m['evaluated_on']} outdated: " + "; ".join(
+                                      f"made by realisation {made_by} of the {engine} backend (the code is at "
+                                      f"{REALISATIONS[engine]})" for _, engine, made_by in outdated))
                 continue
             rows.append({"task": m["task"], "trained_on": m["trained_on"], "evaluated_on": m["evaluated_on"],
                          "method": m["method"], "seed": m["seed"], "preset": m.get("preset"),

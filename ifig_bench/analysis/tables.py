@@ -42,6 +42,10 @@ TASK_ORDER = ("single", "multi")
 FORMATS = ("md", "csv", "latex")
 
 
+#: A run's states (ifig_bench.analysis.results.collect_runs), in the order the header counts them.
+RUN_STATES = ("done", "failed", "stopped", "running", "new", "outdated")
+
+
 def _ordered(names, order=ROW_ORDER) -> list[str]:
     names = list(dict.fromkeys(names))
     return [n for n in order if n in names] + sorted(n for n in names if n not in order)
@@ -354,8 +358,7 @@ def _header(runs: pd.DataFrame, preset: str, runs_dir, failed_transfers: list[st
              f"evaluation episodes: {', '.join(map(str, episodes)) or 'none'}"
              + (" (mixed: runs with different counts)" if len(episodes) > 1 else ""),
              f"training env steps per method: {budget or 'none'}",
-             "runs: " + ", ".join(f"{counts.get(s, 0)} {s}" for s in ("done", "failed", "stopped", "running", "new")
-                                  if counts.get(s, 0))]
+             "runs: " + ", ".join(f"{counts.get(s, 0)} {s}" for s in RUN_STATES if counts.get(s, 0))]
     gaps = cross_engine.grid_gaps(runs, TASK_ORDER) + list(failed_transfers)
     if gaps:
         lines.append("missing, failed or unfinished (not averaged):")

@@ -23,6 +23,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 import ifig_bench
+from backends.registry import realisation, stored_realisation
 from ifig_bench.env import ENV_ID
 from ifig_bench.evaluation import EpisodeRecord, EvaluationResult, run_episode
 from ifig_bench.experiment.estimates import Estimate, estimate_run, load_rates
@@ -160,6 +161,7 @@ def resolved_config(config: RunConfig, trainer, describe: dict | None) -> dict:
     return {
         "task": config.task, "backend": config.backend, "method": config.method, "seed": config.seed,
         "fingerprint": configuration_fingerprint(config.method, hyperparameters, budget_entry(config.method, preset)),
+        "backend_realisation": realisation(config.backend),
         "preset": preset, "hyperparameters": hyperparameters,
         "versions": library_versions(), "backend_describe": describe, "command": sys.argv,
     }
@@ -175,8 +177,8 @@ def _as_json(value):
 
 def check_compatible(stored: dict, config: RunConfig, trainer) -> None:
     """A stored run may be resumed (or skipped as done) only with the same preset (its shared
-    fields and the method's budget) and method settings. A stored preset of the older flat
-    format is read as today's (``upgrade_preset_dict``)."""
+    fields and the method's budget), method settings and backend realisation (backends/registry.py).
+    A stored preset of the older flat format is read as today's (``upgrade_preset_dict``)."""
     root = config.run_dir.root
     wanted = config.preset.to_dict()
     have = upgrade_preset_dict(stored.get("preset", {}))
@@ -197,6 +199,11 @@ def check_compatible(stored: dict, config: RunConfig, trainer) -> None:
             f"or choose another --runs-dir")
     if not same_hyperparameters(stored, trainer):
         raise ValueError(f"{root} was started with other {config.method} hyperparameters; choose another --runs-dir")
+    made_by, current = stored_realisation(stored), realisation(config.backend)
+    if made_by != current:
+        raise ValueError(f"{root} was made by realisation {made_by} of the {config.backend} backend and this code is "
+                         f"realisation {current} (backends/registry.py, REALISATIONS): its results would mix two "
+                         f"engines; move the folder away, or choose another --runs-dir")
 
 
 def same_hyperparameters(stored: dict, trainer) -> bool:

@@ -31,6 +31,7 @@ import tempfile
 from pathlib import Path
 
 import ifig_bench
+from backends.registry import realisation
 from ifig_bench.experiment.run_dir import CHECKPOINTS_DIR, RunDir, iter_run_dirs
 from ifig_bench.files import UnreadableFile, atomic_write_json, read_json
 from tasks import spec
@@ -48,6 +49,7 @@ def phase_key(trainer, config, phase: str) -> dict | None:
     if part is None:
         return None
     key = {"phase_key": part, "task": config.task, "backend": config.backend, "seed": int(config.seed),
+           "backend_realisation": realisation(config.backend),
            "ifig_bench": ifig_bench.__version__, "task_spec": spec.SPEC_VERSION}
     return json.loads(json.dumps(key))  # as stored: tuples become lists
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
-from backends.registry import available_backends
+from backends.registry import FIRST_REALISATION, available_backends, realisation, stored_realisation
 from ifig_bench.experiment.presets import preset_from_dict, upgrade_preset_dict
 from ifig_bench.experiment.run_dir import CONFIG_FILE, EVALUATION_FILE, METRICS_FILE
 from ifig_bench.files import atomic_write_json, read_csv, read_json
@@ -38,7 +38,8 @@ IMAGE_AGREEMENT_LAYOUTS = 10
 
 #: The keys of transfer/<B>/metrics.json, in order (results.collect_transfers reads them).
 METRIC_KEYS = ("task", "method", "seed", "preset", "episodes", "error_cm", "success_rate", "physics_faults",
-               "trained_on", "evaluated_on", "eval_set_size", "wall_s")
+               "trained_on", "evaluated_on", "trained_on_realisation", "evaluated_on_realisation",
+               "eval_set_size", "wall_s")
 
 
 def transfer_dir(run_root: Path, to_backend: str) -> Path:
@@ -115,13 +116,20 @@ def transfer_one(source, to_backend: str, *, eval_episodes: int | None = None, p
     if not same_hyperparameters(stored, trainer):
         raise ValueError(f"{rd.root} was trained with other {config.method} hyperparameters than this code's: "
                          f"its policy cannot be rebuilt as it was trained")
+    trained_on_realisation = stored_realisation(stored)
+    if trained_on_realisation != realisation(config.backend):
+        raise ValueError(f"{rd.root} was trained on realisation {trained_on_realisation} of the {config.backend} "
+                         f"backend and this code is realisation {realisation(config.backend)} "
+                         f"(backends/registry.py, REALISATIONS): train it again first")
 
     out = transfer_dir(rd.root, to_backend)
     label = f"{config.label()} -> {to_backend}"
     metrics_path = out / METRICS_FILE
     finished = read_json(metrics_path)
     if finished is not None:
-        if finished.get("episodes") == config.preset.eval_episodes:
+        # a transfer made before the target engine changed is made again, not kept
+        same_engine = finished.get("evaluated_on_realisation", FIRST_REALISATION) == realisation(to_backend)
+        if finished.get("episodes") == config.preset.eval_episodes and same_engine:
             echo(f"[skip] {label}: transferred earlier ({out})")
             return finished
         metrics_path.unlink()  # about to change: the folder is unfinished until metrics.json is back
@@ -137,6 +145,7 @@ def transfer_one(source, to_backend: str, *, eval_episodes: int | None = None, p
                "episodes": summary["episodes"], "error_cm": summary["error_cm"],
                "success_rate": summary["success_rate"],
                "physics_faults": summary["physics_faults"], "trained_on": config.backend, "evaluated_on": to_backend,
+               "trained_on_realisation": trained_on_realisation, "evaluated_on_realisation": realisation(to_backend),
                "eval_set_size": spec.EVAL_SET_SIZE, "wall_s": timing["wall_s"]}
     atomic_write_json(metrics_path, metrics)
     echo(f"[done] {label}: error {result.error_cm:.2f} cm, success {result.success_rate:.1f} % "
