@@ -24,11 +24,11 @@ CURVES = {"pixel-flat": ("pixel_flat", "env_step"), "gt-flat": ("gt_flat", "env_
 
 def write_run(runs_dir: Path, task: str, backend: str, method: str, seed: int, *, preset: str = "quick",
               state: str = "done", error_cm: float = 10.0, success_rate: float = 5.0, steps=(), returns=(),
-              picture_colour=None) -> Path:
+              picture_colour=None, realisation=None) -> Path:
     """A run directory as the runner leaves it; ``steps``/``returns`` fill its learning curve."""
     root = runs_dir / task / backend / method / f"seed{seed}"
     atomic_write_json(root / "config.json", {"task": task, "backend": backend, "method": method, "seed": seed,
-                                             "backend_realisation": REALISATIONS[backend],
+                                             "backend_realisation": realisation or REALISATIONS[backend],
                                              "preset": {"name": preset, "eval_episodes": 100}})
     atomic_write_json(root / "status.json", {"state": state})
     atomic_write_json(root / "timings.json", {})
@@ -114,6 +114,16 @@ def test_gathered_curves_average_seeds_and_note_unfinished_and_empty_runs(tmp_pa
     assert "unfinished" in by_key[("pybullet", "ifig")].label
     assert any("pybullet/ifig/seed0: running" in n for n in notes)
     assert any("pybullet/gt-flat/seed0: no learning curve" in n for n in notes)
+
+
+def test_a_run_of_an_older_engine_realisation_is_not_drawn(tmp_path):
+    write_run(tmp_path, "single", "mujoco", "gt-hier", 0, steps=[10, 20], returns=[-10.0, -20.0])
+    write_run(tmp_path, "single", "mujoco", "gt-hier", 1, steps=[10, 20], returns=[-90.0, -90.0],
+              realisation=REALISATIONS["mujoco"] - 1)
+    lines, notes = plots.gather_learning_curves(collect_runs(tmp_path))
+    (hier,) = lines
+    assert hier.seeds == [0] and hier.summary["mean"].iloc[0] == pytest.approx(10.0)
+    assert any("mujoco/gt-hier/seed1: outdated, not drawn (made by realisation" in n for n in notes)
 
 
 def test_table1_summary_uses_finished_runs_only(tmp_path):

@@ -36,7 +36,13 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from backends.registry import available_backends  # noqa: E402
-from ifig_bench.analysis.results import base_method, collect_existing_runs, read_curve, separate_configurations  # noqa: E402
+from ifig_bench.analysis.results import (  # noqa: E402
+    OUTDATED,
+    base_method,
+    collect_existing_runs,
+    read_curve,
+    separate_configurations,
+)
 from ifig_bench.experiment.presets import PRESETS  # noqa: E402
 from ifig_bench.experiment.run_dir import FIGURES_DIR  # noqa: E402
 from ifig_bench.files import atomic_write_via  # noqa: E402
@@ -137,6 +143,9 @@ def gather_learning_curves(task_runs: pd.DataFrame) -> tuple[list[MethodCurve], 
     for (backend, method), group in trained.groupby(["backend", "method"]):
         curves, seeds, unfinished = [], [], []
         for run in group.sort_values("seed").itertuples():
+            if run.state == OUTDATED:  # made by an older engine realisation: never drawn with today's
+                notes.append(f"{run.task}/{backend}/{method}/seed{run.seed}: outdated, not drawn ({run.error})")
+                continue
             curve = learning_curve(run.path, method)
             if curve.empty:
                 notes.append(
