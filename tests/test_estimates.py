@@ -104,15 +104,24 @@ def test_leave_one_out_predicts_each_run_from_the_others(tmp_path):
     assert len(rows) == 2 and all(r["ratio"] == pytest.approx(1.0, rel=0.02) for r in rows)  # identical runs
 
 
+def _a_run_with_a_copied_controller() -> Path:
+    """A committed GT Hier or GT Hier + goal run whose controller phase was copied from its
+    sibling of the same seed (whichever of the two trained it first)."""
+    for run in sorted(QUICK_RUNS.glob("*/mujoco/gt-hier*/seed*")):
+        if "reused_from" in _timings(run).get("controller", {}):
+            return run
+    raise AssertionError("no committed MuJoCo GT Hier run copied its controller")
+
+
 def test_a_copied_phase_is_measured_for_the_method_that_copied_it(tmp_path):
-    """Every committed GT Hier run copied its controller from GT Hier + goal's run of its seed
+    """A GT Hier run and a GT Hier + goal run of one seed share their controller
     (experiment/shared_phases.py): the copy carries the source's timing, the same computation,
-    so GT Hier's controller rate is the source's, not unknown."""
-    copied = json.loads((GT_HIER / "timings.json").read_text())["controller"]
-    assert "reused_from" in copied
-    _copy(GT_HIER, tmp_path)
+    so the copying method's controller rate is the source's, not unknown."""
+    run = _a_run_with_a_copied_controller()
+    copied = _timings(run)["controller"]
+    _copy(run, tmp_path)
     rates = measure_rates(tmp_path)
-    controller = rates.phase_s["gt-hier"]["controller"]
+    controller = rates.phase_s[run.parts[-2]]["controller"]
     engine_s = copied.get("physics_s", 0) + copied.get("render_s", 0)
     assert controller["unit"] == "update"
     assert controller["seconds"] == pytest.approx((copied["wall_s"] - engine_s) / 58_000)  # quick: 60k - 2k starts

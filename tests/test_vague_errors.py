@@ -98,6 +98,7 @@ def test_table_lists_an_unreadable_transfer_among_the_failed_and_reports_the_res
         folder.mkdir(parents=True)
         (folder / "metrics.json").write_text(json.dumps(
             {**{k: direct[k] for k in keys}, "method": method, "trained_on": "mujoco", "evaluated_on": "pybullet",
+             "trained_on_realisation": REALISATIONS["mujoco"], "evaluated_on_realisation": REALISATIONS["pybullet"],
              "wall_s": 1.0}, indent=1))
     broken = Path(str(seed0).format("random")) / "transfer" / "pybullet" / "metrics.json"
     _cut(broken, how)
