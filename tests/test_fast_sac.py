@@ -235,3 +235,48 @@ def test_foreach_adam_is_bit_identical_on_cpu():
             opt.step()
         results.append([p.detach().clone() for p in net.parameters()])
     assert all(torch.equal(a, b) for a, b in zip(*results))
+
+
+
+def _bf16_matmul_rounds() -> bool:
+    """Whether torch's "bf16" float32-matmul mode really rounds inputs here (CPUs with AMX do;
+    this project's, AVX512-BF16 only, keep float32-grade products: fast_sac.py)."""
+    a, b = torch.randn(256, 400, dtype=torch.float64), torch.randn(400, 300, dtype=torch.float64)
+    exact = a @ b
+    torch.backends.mkldnn.matmul.fp32_precision = "bf16"
+    try:
+        product = (a.float() @ b.float()).double()
+    finally:
+        torch.backends.mkldnn.matmul.fp32_precision = "none"
+    return float((product - exact).abs().max() / exact.abs().max()) > 1e-5
+
+
+def test_matmul_precision_rejects_an_unknown_value():
+    with pytest.raises(ValueError, match="'fp8'.*allowed: ieee, bf16"):
+        FastSAC("MlpPolicy", PointEnv(), matmul_precision="fp8", device="cpu")
+
+
+def _train_with(precision: str) -> FastSAC:
+    torch.manual_seed(0)
+    model = FastSAC("MlpPolicy", PointEnv(), learning_starts=30, batch_size=128, buffer_size=1000, seed=3,
+                    policy_kwargs={"net_arch": [400, 300]}, device="cpu", matmul_precision=precision)
+    model.learn(90)
+    return model
+
+
+def test_bf16_matmul_precision_trains_as_float32_and_saves_as_sb3(tmp_path):
+    before = torch.backends.mkldnn.matmul.fp32_precision
+    exact, fast = _train_with("ieee"), _train_with("bf16")
+    assert torch.backends.mkldnn.matmul.fp32_precision == before  # the process-wide setting is restored
+    tolerance = 0.05 if _bf16_matmul_rounds() else 1e-4  # float32-grade sums where inputs are not rounded
+    assert np.allclose(exact.replay_buffer.actions, fast.replay_buffer.actions, atol=tolerance)
+    pairs = list(zip(exact.policy.parameters(), fast.policy.parameters()))
+    for p, q in pairs:
+        assert torch.isfinite(q).all() and torch.allclose(p, q, atol=tolerance)
+    if torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported():
+        assert any(not torch.equal(p, q) for p, q in pairs), "the oneDNN route was not taken"
+    fast.save(tmp_path / "fast.zip")
+    assert FastSAC.load(tmp_path / "fast.zip", device="cpu").matmul_precision == "bf16"
+    assert SAC.load(tmp_path / "fast.zip", device="cpu").policy is not None  # still SB3's checkpoint
+    assert FastSAC.load(tmp_path / "fast.zip", device="cpu", custom_objects={"matmul_precision": "ieee"}
+                        ).matmul_precision == "ieee"

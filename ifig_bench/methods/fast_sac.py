@@ -37,6 +37,13 @@ are. What is hand-written, and why (SB3 has no option for any of it):
 
 Anything outside the fast path (gSDE, batch norm, dropout, instance norm, a policy without
 squashing) falls back to SB3's own code.
+
+One option changes the numbers, and is off unless asked for: ``FastSAC(matmul_precision="bf16")``
+runs the float32 matrix products of its gradient updates through oneDNN with bfloat16 inputs and
+float32 accumulation (torch's ``torch.backends.mkldnn.matmul.fp32_precision``; weights, optimiser
+state, losses and every other operation stay float32), the CPU's counterpart of TF32 on a GPU.
+It pays where the products are large (IFIG's 400-300 controller at batch 256: docs/results/speed.md)
+and needs a CPU with AVX512-BF16 or AMX to gain anything; acting stays exact. No SB3 option does it.
 """
 
 from __future__ import annotations
@@ -56,6 +63,27 @@ from torch.distributions import Distribution
 #: Modules whose output depends on ``train()``/``eval()``; a policy with none of them may skip the toggles.
 _MODE_SENSITIVE = (nn.modules.batchnorm._BatchNorm, nn.modules.dropout._DropoutNd,
                    nn.modules.instancenorm._InstanceNorm)
+
+
+#: FastSAC(matmul_precision=...): "ieee", exact float32 (SB3's numbers), or "bf16" (module docstring).
+MATMUL_PRECISIONS = ("ieee", "bf16")
+
+
+class _MatmulPrecision:
+    """torch's oneDNN float32 matmul precision set to ``precision`` inside the block, restored after
+    (it is a process-wide setting); "ieee" leaves torch's setting as it is (exact by default)."""
+
+    def __init__(self, precision: str):
+        self.precision = precision
+
+    def __enter__(self):
+        self.previous = th.backends.mkldnn.matmul.fp32_precision
+        if self.precision != "ieee":
+            th.backends.mkldnn.matmul.fp32_precision = self.precision
+
+    def __exit__(self, *exc):
+        th.backends.mkldnn.matmul.fp32_precision = self.previous
+        return False
 
 
 class _NoArgumentChecks:
@@ -82,6 +110,15 @@ class FastSAC(SAC):
     """SB3 SAC, same algorithm and numbers, less Python per update and per action (module docstring)."""
 
     _fast: bool | None = None
+    #: the float32 matmul precision of the gradient updates (MATMUL_PRECISIONS); a checkpoint saved
+    #: without it (SB3's, or ours before it existed) loads as "ieee"
+    matmul_precision: str = "ieee"
+
+    def __init__(self, *args, matmul_precision: str = "ieee", **kwargs):
+        if matmul_precision not in MATMUL_PRECISIONS:
+            raise ValueError(f"unknown matmul_precision {matmul_precision!r}; allowed: {', '.join(MATMUL_PRECISIONS)}")
+        self.matmul_precision = matmul_precision
+        super().__init__(*args, **kwargs)
 
     def _fast_path(self) -> bool:
         """Whether this model's configuration is the one :meth:`train` reproduces exactly."""
@@ -141,8 +178,9 @@ class FastSAC(SAC):
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         if not self._fast_path():
-            return super().train(gradient_steps, batch_size)
-        with _NoArgumentChecks():
+            with _MatmulPrecision(self.matmul_precision):
+                return super().train(gradient_steps, batch_size)
+        with _NoArgumentChecks(), _MatmulPrecision(self.matmul_precision):
             self._train(gradient_steps, batch_size)
 
     def _train(self, gradient_steps: int, batch_size: int) -> None:
