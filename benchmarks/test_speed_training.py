@@ -25,7 +25,7 @@ from stable_baselines3 import SAC, HerReplayBuffer
 from ifig_bench.experiment.presets import PRESETS
 from ifig_bench.experiment.run_dir import CurveLog
 from ifig_bench.experiment.runner import make_env
-from ifig_bench.methods.fast_sac import FastHerReplayBuffer, FastSAC
+from ifig_bench.methods.fast_sac import FastHerReplayBuffer, FastSAC, fast_float32_matmul
 from ifig_bench.methods.sac import NonFiniteGuard, step_logger, utd_schedule
 
 TASK = "single"
@@ -46,17 +46,18 @@ class _NoBar:
 
 
 def _sac(impl: str, policy: str, env, *, utd: float, her: bool, config, gamma: float, net, buffer_size: int,
-         policy_kwargs=None, learning_rate=None, batch_size=None, our_buffer=None):
+         policy_kwargs=None, learning_rate=None, batch_size=None, our_buffer=None, matmul_precision="ieee"):
     """``our_buffer``: (class, extra kwargs) of the method's own relabelling buffer for "ours"
-    (IFIG: Skew-Fit's); stock SB3 gets HerReplayBuffer's "future" relabelling, its only kind."""
+    (IFIG: Skew-Fit's); stock SB3 gets HerReplayBuffer's "future" relabelling, its only kind.
+    ``matmul_precision``: the phase's own (FastSAC's; IFIG's controller: fast_float32_matmul())."""
     cls = FastSAC if impl == "ours" else SAC
     train_freq, gradient_steps = utd_schedule(utd)
-    extra = {}
+    extra = {"matmul_precision": matmul_precision} if impl == "ours" else {}
     if her:
         her_kwargs = {"n_sampled_goal": config.her_goals_per_transition, "goal_selection_strategy": "future"}
         buffer, own = our_buffer or (FastHerReplayBuffer, {})
-        extra = {"replay_buffer_class": buffer if impl == "ours" else HerReplayBuffer,
-                 "replay_buffer_kwargs": {**her_kwargs, **own} if impl == "ours" else her_kwargs}
+        extra |= {"replay_buffer_class": buffer if impl == "ours" else HerReplayBuffer,
+                  "replay_buffer_kwargs": {**her_kwargs, **own} if impl == "ours" else her_kwargs}
     return cls(policy, env, learning_rate=learning_rate or config.learning_rate, buffer_size=buffer_size,
                learning_starts=LEARNING_STARTS, batch_size=batch_size or config.batch_size, tau=config.tau,
                gamma=gamma,
@@ -110,7 +111,8 @@ def _ifig_skewfit(impl, tmp_path):
                  net=c.controller_net, buffer_size=b.steps + 1, learning_rate=c.controller_learning_rate,
                  batch_size=c.controller_batch_size,
                  our_buffer=(SkewFitReplayBuffer, {"rollout_fraction": c.relabel_rollout_fraction,
-                                                   "prior_fraction": c.relabel_prior_fraction}))
+                                                   "prior_fraction": c.relabel_prior_fraction}),
+                 matmul_precision=fast_float32_matmul())
     return model, env, NonFiniteGuard(path_logger(env, CurveLog(tmp_path / "controller.csv", "env_step"), _NoBar()))
 
 
@@ -155,7 +157,8 @@ def test_training_loop(benchmark, method, impl, tmp_path):
         benchmark.extra_info.update({
             "subject": "training", "operation": "train_loop", "method": method, "phase": phase, "impl": impl,
             "env_steps_per_call": STEPS, "updates_per_call": STEPS * utd, "batch_size": model.batch_size,
-            "torch_threads": torch.get_num_threads(), "engine": "mujoco"})
+            "torch_threads": torch.get_num_threads(), "engine": "mujoco",
+            "matmul_precision": getattr(model, "matmul_precision", "ieee")})
         benchmark.pedantic(lambda: model.learn(STEPS, reset_num_timesteps=False,
                                                callback=callback if impl == "ours" else None),
                            rounds=ROUNDS, warmup_rounds=0)

@@ -280,3 +280,11 @@ def test_bf16_matmul_precision_trains_as_float32_and_saves_as_sb3(tmp_path):
     assert SAC.load(tmp_path / "fast.zip", device="cpu").policy is not None  # still SB3's checkpoint
     assert FastSAC.load(tmp_path / "fast.zip", device="cpu", custom_objects={"matmul_precision": "ieee"}
                         ).matmul_precision == "ieee"
+
+
+def test_fast_float32_matmul_is_exact_grade_wherever_it_is_chosen():
+    from ifig_bench.methods.fast_sac import fast_float32_matmul
+
+    choice = fast_float32_matmul()
+    assert choice in ("ieee", "bf16")
+    assert (choice == "bf16") == (torch.ops.mkldnn._is_mkldnn_bf16_supported() and not _bf16_matmul_rounds())

@@ -24,7 +24,15 @@ from ifig_bench.methods.skewfit import (
     reencode_replay_buffer,
     skew_weights,
 )
-from ifig_bench.methods.vae import BetaVAE, NonFiniteLoss, VAEConfig, latent_bounds, reconstruction_error, train_vae
+from ifig_bench.methods.vae import (
+    BetaVAE,
+    NonFiniteLoss,
+    SpatialSoftmax,
+    VAEConfig,
+    latent_bounds,
+    reconstruction_error,
+    train_vae,
+)
 from tasks.instructions import encoding_dim
 
 
@@ -71,6 +79,42 @@ def test_vae_training_reduces_reconstruction(frames, tmp_path):
     loaded, extra = BetaVAE.load(tmp_path / "vae.pt")
     assert extra == {"low": [0.0]}
     np.testing.assert_allclose(loaded.encode(frames[:4]), vae.encode(frames[:4]), atol=1e-6)
+
+
+def test_spatial_softmax_finds_a_bright_spot():
+    layer = SpatialSoftmax(2, 15, 15)
+    with torch.no_grad():
+        layer.log_temperature.fill_(3.0)  # a sharp softmax
+    maps = torch.zeros(1, 2, 15, 15)
+    maps[0, 0, 2, 12] = 5.0  # row 2 (y), column 12 (x)
+    maps[0, 1, 7, 7] = 5.0  # the centre
+    points = layer(maps).reshape(2, 2)
+    grid = torch.linspace(-1, 1, 15)
+    assert torch.allclose(points[0], torch.tensor([grid[12], grid[2]]), atol=1e-3)
+    assert torch.allclose(points[1], torch.zeros(2), atol=1e-3)
+
+
+def test_keypoint_readout_trains_saves_and_loads(frames, tmp_path):
+    with pytest.raises(ValueError, match="'pixels'.*allowed: paper, keypoints"):
+        VAEConfig(encoder_readout="pixels")
+    torch.manual_seed(0)
+    vae = BetaVAE(VAEConfig(latent_dim=16, encoder_readout="keypoints"))
+    assert vae.encode(frames[:3]).shape == (3, 16) and vae.decode(vae.encode(frames[:3])).shape == (3, 48, 48, 3)
+    before = reconstruction_error(vae, frames)
+    temperatures = vae.keypoints.log_temperature.detach().clone()
+    train_vae(vae, frames, 80, np.random.default_rng(0))
+    assert reconstruction_error(vae, frames) < 0.6 * before
+    assert not torch.equal(temperatures, vae.keypoints.log_temperature)  # the readout is trained
+    vae.save(tmp_path / "vae.pt")
+    loaded, _ = BetaVAE.load(tmp_path / "vae.pt")
+    assert loaded.config.encoder_readout == "keypoints"
+    np.testing.assert_allclose(loaded.encode(frames[:4]), vae.encode(frames[:4]), atol=1e-6)
+    # a VAE saved before the field existed loads with the paper's readout
+    payload = torch.load(tmp_path / "vae.pt", weights_only=False)
+    old = BetaVAE(VAEConfig())
+    torch.save({"config": {k: v for k, v in payload["config"].items() if k != "encoder_readout"} | {"latent_dim": 6},
+                "state_dict": old.state_dict(), "extra": {}}, tmp_path / "old.pt")
+    assert BetaVAE.load(tmp_path / "old.pt")[0].config.encoder_readout == "paper"
 
 
 def test_vae_nonfinite_loss_stops_with_clear_error(frames):

@@ -108,3 +108,13 @@ def test_a_hyperparameter_added_later_keeps_old_fingerprints_at_its_old_value():
     # the rule belongs to the method it was added to
     assert configuration_fingerprint("gt-flat", hyper, budget) != configuration_fingerprint("gt-flat", before, budget)
     assert hyper["vae"]["object_weight"] == 1.0  # the caller's dict is not changed
+
+
+def test_the_committed_ifig_runs_keep_their_fingerprint_with_the_encoder_readout_field():
+    hyper = get_method("ifig").trainer().hyperparameters()
+    assert hyper["vae"]["encoder_readout"] == "paper"
+    budget = {"steps": 10}
+    before = {**hyper, "vae": {k: v for k, v in hyper["vae"].items() if k != "encoder_readout"}}
+    assert configuration_fingerprint("ifig", hyper, budget) == configuration_fingerprint("ifig", before, budget)
+    keypoints = {**hyper, "vae": {**hyper["vae"], "encoder_readout": "keypoints"}}
+    assert configuration_fingerprint("ifig", keypoints, budget) != configuration_fingerprint("ifig", hyper, budget)

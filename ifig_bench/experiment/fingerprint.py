@@ -31,7 +31,8 @@ FINGERPRINT_LENGTH = 12
 #: Method -> hyperparameters added after its runs were made: the path into ``hyperparameters``
 #: and the value that means "as before it existed".
 ADDED_LATER: dict[str, dict[tuple[str, ...], object]] = {
-    "ifig": {("vae", "object_weight"): 1.0},  # session 14 (VAEConfig.object_weight)
+    "ifig": {("vae", "object_weight"): 1.0,  # session 14 (VAEConfig.object_weight)
+             ("vae", "encoder_readout"): "paper"},  # session 17 (VAEConfig.encoder_readout)
 }
 
 

@@ -66,13 +66,18 @@ def library_versions() -> dict:
 
     import torch
 
+    from ifig_bench.methods.fast_sac import fast_float32_matmul
+
     out = {"python": platform.python_version(), "platform": platform.platform(), "ifig_bench": ifig_bench.__version__,
            "task_spec": spec.SPEC_VERSION,
            # the vector instructions torch's kernels use here: the same seed, code and libraries on
            # CPUs of different capability give float sums that differ in the last bits, and an RL
            # run amplifies them (session 11: GT Hier + goal seed 0 scored 5.34 cm and, rerun on an
            # AVX512 machine, 8.67), so two runs are only bit-comparable on the same capability
-           "torch_cpu_capability": torch.backends.cpu.get_cpu_capability()}
+           "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
+           # the float32 matmul route of the phases that ask for the fastest exact one (IFIG's
+           # controller): "bf16" = oneDNN's kernels where they keep float32-grade products (fast_sac.py)
+           "fast_float32_matmul": fast_float32_matmul()}
     for package in ("numpy", "torch", "stable-baselines3", "gymnasium", "scipy", "mujoco", "pybullet", "robosuite"):
         try:
             out[package] = md.version(package)

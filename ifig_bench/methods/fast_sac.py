@@ -48,6 +48,7 @@ and needs a CPU with AVX512-BF16 or AMX to gain anything; acting stays exact. No
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import numpy as np
@@ -84,6 +85,24 @@ class _MatmulPrecision:
     def __exit__(self, *exc):
         th.backends.mkldnn.matmul.fp32_precision = self.previous
         return False
+
+
+@functools.cache
+def fast_float32_matmul() -> str:
+    """The ``matmul_precision`` that multiplies float32 matrices fastest here without rounding them:
+    "bf16" where torch's bf16 mode still gives float32-grade products (oneDNN's kernels on a CPU
+    with AVX512-BF16 and no AMX, as this project's: a 256 x 400 by 400 x 300 product 1.9x faster
+    than MKL's, 7e-7 relative error against float64 where MKL's has 5e-7), else "ieee" (a CPU
+    where the mode really rounds the inputs to bfloat16, ~4e-3, or has no oneDNN)."""
+    if not (th.backends.mkldnn.is_available() and th.ops.mkldnn._is_mkldnn_bf16_supported()):
+        return "ieee"
+    generator = th.Generator().manual_seed(0)
+    a = th.randn(256, 400, dtype=th.float64, generator=generator)
+    b = th.randn(400, 300, dtype=th.float64, generator=generator)
+    with _MatmulPrecision("bf16"):
+        product = (a.float() @ b.float()).double()
+    exact = a @ b
+    return "bf16" if float((product - exact).abs().max() / exact.abs().max()) < 1e-5 else "ieee"
 
 
 class _NoArgumentChecks:

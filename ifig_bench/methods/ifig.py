@@ -39,7 +39,7 @@ from stable_baselines3 import SAC
 
 from ifig_bench.files import atomic_write_json, atomic_write_via, read_json
 from ifig_bench.methods.budgets import IFIGBudget
-from ifig_bench.methods.fast_sac import FastSAC
+from ifig_bench.methods.fast_sac import FastSAC, fast_float32_matmul
 from ifig_bench.methods.goal_choosing import (
     CONTROLLER_PATH_LENGTH,
     GOALS_PER_EPISODE,
@@ -537,9 +537,11 @@ class IFIGTrainer:
                                       "rollout_fraction": c.relabel_rollout_fraction,
                                       "prior_fraction": c.relabel_prior_fraction},
                 policy_kwargs={"net_arch": list(c.controller_net)}, seed=ctx.seed, device="cpu", verbose=0,
+                matmul_precision=fast_float32_matmul(),
             )
         else:
             model = FastSAC.load(folder / "controller.zip", env=wrapper, device="cpu")
+            model.matmul_precision = fast_float32_matmul()  # this machine's, whatever saved the checkpoint
             # with the env's state, the HER trajectory under way goes on; without, it is cut
             model.load_replay_buffer(folder / "replay_buffer.pkl", truncate_last_traj=restored is None)
             wrapper.transitions = [tuple(t) for t in saved["transitions"].tolist()]

@@ -50,12 +50,25 @@ class VAEConfig:
     #: reward barely sees a push (docs/methods.md, "IFIG's reward: what a push is worth"). 1: no
     #: extra weight.
     object_weight: float = 1.0
+    #: What the latent heads read (ENCODER_READOUTS): "paper", the flattened 3x3x64 features of
+    #: the last conv (TASK_SPEC); "keypoints" adds, per channel of the first conv's 15x15 map, the
+    #: expected image position under a softmax over the map (a spatial softmax, as in deep spatial
+    #: autoencoders, Finn et al. 2016): 32 numbers that move with a small object by construction,
+    #: where a puck's 6 pixels reach the 3x3 map only blurred (docs/methods.md, "IFIG's encoder").
+    encoder_readout: str = "paper"
 
     def __post_init__(self):
         for name in ("foreground_weight", "object_weight"):
             value = getattr(self, name)
             if not value >= 1.0:
                 raise ValueError(f"{name} = {value!r}; expected at least 1 (1: no extra weight)")
+        if self.encoder_readout not in ENCODER_READOUTS:
+            raise ValueError(f"unknown encoder_readout {self.encoder_readout!r}; "
+                             f"allowed: {', '.join(ENCODER_READOUTS)}")
+
+
+#: VAEConfig.encoder_readout's values.
+ENCODER_READOUTS = ("paper", "keypoints")
 
 
 #: A pixel is foreground where some channel differs from the background by more than this (images in [0, 1]).
@@ -78,6 +91,23 @@ def object_pixels(x: torch.Tensor) -> torch.Tensor:
     return torch.as_tensor(found).unsqueeze(1)
 
 
+class SpatialSoftmax(nn.Module):
+    """(N, C, H, W) feature maps -> (N, 2C): per channel the expected (x, y) in [-1, 1] under a
+    softmax over the map's H x W cells (a learnt temperature per channel). Hand-written: torch
+    has no such layer."""
+
+    def __init__(self, channels: int, height: int, width: int):
+        super().__init__()
+        ys, xs = torch.meshgrid(torch.linspace(-1, 1, height), torch.linspace(-1, 1, width), indexing="ij")
+        self.register_buffer("grid", torch.stack([xs.flatten(), ys.flatten()], dim=1))  # (HW, 2)
+        self.log_temperature = nn.Parameter(torch.zeros(channels))
+
+    def forward(self, maps: torch.Tensor) -> torch.Tensor:
+        n, c = maps.shape[:2]
+        weights = torch.softmax(maps.flatten(2) * self.log_temperature.exp()[:, None], dim=2)  # (N, C, HW)
+        return (weights @ self.grid).reshape(n, 2 * c)
+
+
 class BetaVAE(nn.Module):
     def __init__(self, config: VAEConfig = VAEConfig()):
         super().__init__()
@@ -88,9 +118,12 @@ class BetaVAE(nn.Module):
             nn.Conv2d(32, 64, 3, stride=2), nn.ReLU(),  # 7 -> 3
             nn.Flatten(),
         )
-        features = 64 * 3 * 3
-        self.fc_mean = nn.Linear(features, config.latent_dim)
-        self.fc_logvar = nn.Linear(features, config.latent_dim)
+        features = read = 64 * 3 * 3
+        if config.encoder_readout == "keypoints":  # the first conv's 15x15 map, before its ReLU
+            self.keypoints = SpatialSoftmax(16, 15, 15)
+            read += 2 * 16
+        self.fc_mean = nn.Linear(read, config.latent_dim)
+        self.fc_logvar = nn.Linear(read, config.latent_dim)
         self.fc_decode = nn.Linear(config.latent_dim, features)
         self.decoder = nn.Sequential(
             nn.ReLU(), nn.Unflatten(1, (64, 3, 3)),
@@ -120,7 +153,11 @@ class BetaVAE(nn.Module):
         return x.permute(0, 3, 1, 2).float() / 255.0
 
     def encode_tensor(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        h = self.encoder(x)
+        if self.config.encoder_readout == "keypoints":
+            first = self.encoder[0](x)
+            h = torch.cat([self.encoder[2:](self.encoder[1](first)), self.keypoints(first)], dim=1)
+        else:
+            h = self.encoder(x)
         return self.fc_mean(h), self.fc_logvar(h).clamp(-10.0, 10.0)
 
     def decode_tensor(self, z: torch.Tensor) -> torch.Tensor:

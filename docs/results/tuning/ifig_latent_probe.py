@@ -171,6 +171,8 @@ def main() -> None:
                         help="training frames per layout (held-out frames keep 25)")
     parser.add_argument("--object-weight", type=float, default=1.0,
                         help="extra weight of the pixels that show a puck or the landmark (VAEConfig.object_weight)")
+    parser.add_argument("--encoder-readout", default="paper",
+                        help="what the latent heads read (VAEConfig.encoder_readout): paper or keypoints")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -217,11 +219,13 @@ def main() -> None:
                     key += f",foreground_weight={weight}" + (",symmetric" if args.symmetric else "")
                 if args.object_weight != 1.0:
                     key += f",object_weight={args.object_weight}"
+                if args.encoder_readout != "paper":
+                    key += f",encoder_readout={args.encoder_readout}"
                 if key in results and "latent_shift" in results[key]:
                     continue
                 torch.manual_seed(args.seed)
                 config = replace(VAEConfig(), beta=beta, latent_dim=latent, foreground_weight=weight,
-                                 object_weight=args.object_weight)
+                                 object_weight=args.object_weight, encoder_readout=args.encoder_readout)
                 vae = (SymmetricForegroundVAE if args.symmetric and weight != 1.0 else BetaVAE)(config)
                 vae.set_background(images)
                 t0 = time.time()
