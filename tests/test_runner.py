@@ -76,7 +76,9 @@ def test_ifig_smoke_run_learns_and_writes_a_complete_run(backend, tmp_path):
     probe = _rows(root / "curves" / "controller_probe.csv")
     assert [int(r["round"]) for r in probe] == [0, 1, 2]
     ratio = [float(r["final_latent_distance"]) / float(r["initial_latent_distance"]) for r in probe]
-    assert ratio[-1] < ratio[0] - 0.03, ratio
+    # every trained round below the untrained one, on average by 0.03 (a smoke budget: the last
+    # round alone moves by about as much between float32 routes, e.g. 0.776 -> 0.735, 0.746)
+    assert max(ratio[1:]) < ratio[0] and np.mean(ratio[1:]) < ratio[0] - 0.03, ratio
     paths = _rows(root / "curves" / "controller.csv")
     assert [int(r["path"]) for r in paths] == list(range(1, 1000 // 25 + 1))
 
