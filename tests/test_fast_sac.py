@@ -14,7 +14,7 @@ from gymnasium import spaces
 from stable_baselines3 import SAC, HerReplayBuffer
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from ifig_bench.methods.fast_sac import FastHerReplayBuffer, FastSAC
+from ifig_bench.methods.fast_sac import FastHerReplayBuffer, FastSAC, bf16_mode_rounds
 
 
 @pytest.fixture(autouse=True)
@@ -238,19 +238,6 @@ def test_foreach_adam_is_bit_identical_on_cpu():
 
 
 
-def _bf16_matmul_rounds() -> bool:
-    """Whether torch's "bf16" float32-matmul mode really rounds inputs here (CPUs with AMX do;
-    this project's, AVX512-BF16 only, keep float32-grade products: fast_sac.py)."""
-    a, b = torch.randn(256, 400, dtype=torch.float64), torch.randn(400, 300, dtype=torch.float64)
-    exact = a @ b
-    torch.backends.mkldnn.matmul.fp32_precision = "bf16"
-    try:
-        product = (a.float() @ b.float()).double()
-    finally:
-        torch.backends.mkldnn.matmul.fp32_precision = "none"
-    return float((product - exact).abs().max() / exact.abs().max()) > 1e-5
-
-
 def test_matmul_precision_rejects_an_unknown_value():
     with pytest.raises(ValueError, match="'fp8'.*allowed: ieee, bf16"):
         FastSAC("MlpPolicy", PointEnv(), matmul_precision="fp8", device="cpu")
@@ -268,7 +255,7 @@ def test_bf16_matmul_precision_trains_as_float32_and_saves_as_sb3(tmp_path):
     before = torch.backends.mkldnn.matmul.fp32_precision
     exact, fast = _train_with("ieee"), _train_with("bf16")
     assert torch.backends.mkldnn.matmul.fp32_precision == before  # the process-wide setting is restored
-    tolerance = 0.05 if _bf16_matmul_rounds() else 1e-4  # float32-grade sums where inputs are not rounded
+    tolerance = 0.05 if bf16_mode_rounds() else 1e-4  # float32-grade sums where inputs are not rounded
     assert np.allclose(exact.replay_buffer.actions, fast.replay_buffer.actions, atol=tolerance)
     pairs = list(zip(exact.policy.parameters(), fast.policy.parameters()))
     for p, q in pairs:
@@ -287,4 +274,4 @@ def test_fast_float32_matmul_is_exact_grade_wherever_it_is_chosen():
 
     choice = fast_float32_matmul()
     assert choice in ("ieee", "bf16")
-    assert (choice == "bf16") == (torch.ops.mkldnn._is_mkldnn_bf16_supported() and not _bf16_matmul_rounds())
+    assert (choice == "bf16") == (torch.ops.mkldnn._is_mkldnn_bf16_supported() and not bf16_mode_rounds())

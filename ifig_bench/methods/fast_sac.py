@@ -39,11 +39,12 @@ Anything outside the fast path (gSDE, batch norm, dropout, instance norm, a poli
 squashing) falls back to SB3's own code.
 
 One option changes the numbers, and is off unless asked for: ``FastSAC(matmul_precision="bf16")``
-runs the float32 matrix products of its gradient updates through oneDNN with bfloat16 inputs and
-float32 accumulation (torch's ``torch.backends.mkldnn.matmul.fp32_precision``; weights, optimiser
-state, losses and every other operation stay float32), the CPU's counterpart of TF32 on a GPU.
-It pays where the products are large (IFIG's 400-300 controller at batch 256: docs/results/speed.md)
-and needs a CPU with AVX512-BF16 or AMX to gain anything; acting stays exact. No SB3 option does it.
+runs the float32 matrix products of its gradient updates under torch's bf16 matmul mode
+(``torch.backends.mkldnn.matmul.fp32_precision``), which sends them to oneDNN: on a CPU with
+AVX512-BF16 and no AMX (this project's) the products stay float32-grade and are about 2x faster
+than MKL's; with AMX the inputs are rounded to bfloat16 (:func:`fast_float32_matmul` tells which).
+It pays where the products are large (IFIG's 400-300 controller at batch 256: docs/results/speed.md);
+acting stays exact. No SB3 option does it.
 """
 
 from __future__ import annotations
@@ -96,13 +97,19 @@ def fast_float32_matmul() -> str:
     where the mode really rounds the inputs to bfloat16, ~4e-3, or has no oneDNN)."""
     if not (th.backends.mkldnn.is_available() and th.ops.mkldnn._is_mkldnn_bf16_supported()):
         return "ieee"
+    return "ieee" if bf16_mode_rounds() else "bf16"
+
+
+def bf16_mode_rounds() -> bool:
+    """Whether torch's bf16 float32-matmul mode rounds the inputs here (relative error against
+    float64 above 1e-5 on a 256 x 400 by 400 x 300 product)."""
     generator = th.Generator().manual_seed(0)
     a = th.randn(256, 400, dtype=th.float64, generator=generator)
     b = th.randn(400, 300, dtype=th.float64, generator=generator)
     with _MatmulPrecision("bf16"):
         product = (a.float() @ b.float()).double()
     exact = a @ b
-    return "bf16" if float((product - exact).abs().max() / exact.abs().max()) < 1e-5 else "ieee"
+    return float((product - exact).abs().max() / exact.abs().max()) > 1e-5
 
 
 class _NoArgumentChecks:
