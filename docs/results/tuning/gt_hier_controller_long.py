@@ -3,12 +3,16 @@ to push pucks with more experience, and at what budget? MuJoCo; the controller i
 every chunk on gt_hier.controller_goal_set (the fixed goals `metrics.json` reports: final distance
 of the moved object, hand goals and puck goals apart; a measurement, no choice is made on it).
 
-    python docs/results/tuning/gt_hier_controller_long.py TASK STEPS SEED [CHUNK]
+    python docs/results/tuning/gt_hier_controller_long.py TASK STEPS SEED [CHUNK] [SAVE_DIR]
 
 Trains as GTHierTrainer._phase_controller does (StateGoalEnv, FastSAC + HER "future", the
 GTHierConfig values, quick's learning starts and update-to-data ratio), with a replay buffer as
 large as STEPS. Writes docs/results/tuning/gt_hier_controller_<task>_<steps>_s<seed>.json after every
-CHUNK steps (default 30,000), so a killed run keeps what it had finished.
+CHUNK steps (default 30,000), so a killed run keeps what it had finished. After every chunk it also
+scores the controller under the oracle high level on validation episodes (gt_hier_high_level.py,
+form "oracle": reset seeds 500000+, never the fixed evaluation set; what a perfect high level
+could get from this controller, next to Still's score on the same episodes), and with SAVE_DIR
+saves the controller there (controller_<steps>.zip; not committed: large).
 """
 
 import json
@@ -18,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from gt_hier_high_level import oracle_policy, validate  # this folder: the validation episodes
 
 from ifig_bench.experiment.presets import get_preset
 from ifig_bench.experiment.runner import make_env
@@ -36,6 +41,7 @@ from ifig_bench.methods.sac import utd_schedule
 def main():
     task, steps, seed = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
     chunk = int(sys.argv[4]) if len(sys.argv) > 4 else 30_000
+    save_dir = Path(sys.argv[5]) if len(sys.argv) > 5 else None
     torch.set_num_threads(1)
     torch.manual_seed(seed)
     c, quick = GTHierConfig(), get_preset("quick").budget("gt-hier").controller
@@ -54,15 +60,23 @@ def main():
     path = Path(__file__).parent / f"gt_hier_controller_{task}_{steps}_s{seed}.json"
     out = {"task": task, "steps": steps, "seed": seed, "config": c.to_dict(),
            "learning_starts": quick.learning_starts, "utd": quick.utd,
-           "measured_on": f"gt_hier.controller_goal_set({task!r}): {len(goals)} goals", "checkpoints": []}
+           "measured_on": f"gt_hier.controller_goal_set({task!r}): {len(goals)} goals",
+           "oracle_validation": "gt_hier_high_level.py form oracle: reset seeds 500000+, 60 episodes",
+           "still_validation": validate(task, lambda obs, info, reset=False: None if reset
+                                        else np.zeros(2, np.float32)),
+           "checkpoints": []}
     start = time.time()
     while model.num_timesteps < steps:
         model.learn(min(chunk, steps - model.num_timesteps), reset_num_timesteps=False)
-        figures = evaluate_controller(GoalReachingController(model, achieved=achieved), evaluation_env, goals,
-                                      c.path_length)
+        controller = GoalReachingController(model, achieved=achieved)
+        figures = evaluate_controller(controller, evaluation_env, goals, c.path_length)
         row = {"env_steps": model.num_timesteps, "wall_s": round(time.time() - start),
                **{kind: {k: round(v, 2) if isinstance(v, float) else v for k, v in f.items()}
-                  for kind, f in figures.items()}}
+                  for kind, f in figures.items()},
+               "oracle": validate(task, oracle_policy(task, controller, c))}
+        if save_dir is not None:
+            save_dir.mkdir(parents=True, exist_ok=True)
+            model.save(save_dir / f"controller_{model.num_timesteps}.zip")
         out["checkpoints"].append(row)
         path.write_text(json.dumps(out, indent=1))
         print(json.dumps(row), flush=True)

@@ -112,6 +112,22 @@ def oracle_goal(task, state, info, max_step):
     return normalise(moved_goal(state, task, entity, move))
 
 
+def oracle_policy(task, controller, cfg):
+    """validate()'s ``act`` for the "oracle" form: every path_length steps an :func:`oracle_goal`."""
+    step = {"k": 0}
+
+    def act(obs, info, reset=False):
+        if reset:
+            step["k"] = 0
+            return None
+        if step["k"] % cfg.path_length == 0:
+            step["g"] = oracle_goal(task, np.asarray(obs["state"], np.float64), info, cfg.high_goal_step)
+        step["k"] += 1
+        return controller(ground_truth(obs), step["g"])
+
+    return act
+
+
 def validate(task, act, n=VALIDATION_EPISODES, include_image=False):
     env, episodes = make_env(task, "mujoco", include_image), []
     for k in range(n):
@@ -153,18 +169,7 @@ def main():
 
         out["checkpoints"].append(validate(task, act))
     elif form == "oracle":
-        step = {"k": 0}
-
-        def act(obs, info, reset=False):
-            if reset:
-                step["k"] = 0
-                return None
-            if step["k"] % cfg.path_length == 0:
-                step["g"] = oracle_goal(task, np.asarray(obs["state"], np.float64), info, cfg.high_goal_step)
-            step["k"] += 1
-            return controller(ground_truth(obs), step["g"])
-
-        out["checkpoints"].append(validate(task, act))
+        out["checkpoints"].append(validate(task, oracle_policy(task, controller, cfg)))
     else:
         if form == "target":
             goal_map = TargetGoals(task, extra.get("reach", 0.3), cfg.high_goal_step, extra.get("anchor", "start"))
