@@ -53,11 +53,18 @@ def test_fingerprint_follows_settings_not_seed_engine_or_task():
     assert computed == fingerprint_of_config({**config, "seed": 0, "backend": "pybullet", "task": "multi"})
     assert fingerprint_of_config({**config, "fingerprint": "abc"}) == "abc"
     assert fingerprint_of_config({}) is None
+    # a method with a budget of its own on one task ("gt-hier:multi") has another fingerprint there
+    quick = get_preset("quick").to_dict()
+    hier = {"backend": "mujoco", "method": "gt-hier", "seed": 0, "preset": quick,
+            "hyperparameters": get_method("gt-hier").trainer().hyperparameters()}
+    single, multi = (fingerprint_of_config({**hier, "task": t}) for t in ("single", "multi"))
+    assert single != multi
+    assert single == configuration_fingerprint("gt-hier", hier["hyperparameters"], quick["budgets"]["gt-hier"])
 
 
-def _run(root, method, seed, error, fingerprint, backend="mujoco"):
-    folder = root / "single" / backend / method / f"seed{seed}"
-    atomic_write_json(folder / "config.json", {"task": "single", "backend": backend, "method": method, "seed": seed,
+def _run(root, method, seed, error, fingerprint, backend="mujoco", task="single"):
+    folder = root / task / backend / method / f"seed{seed}"
+    atomic_write_json(folder / "config.json", {"task": task, "backend": backend, "method": method, "seed": seed,
                                                "fingerprint": fingerprint, "backend_realisation": REALISATIONS[backend],
                                                "preset": {"name": "quick", "eval_episodes": 100}})
     atomic_write_json(folder / "status.json", {"state": "done"})
@@ -76,12 +83,27 @@ def test_table_never_averages_runs_of_different_configurations(tmp_path):
     _run(root, "still", 0, 11.0, "cccccc333333")
     runs, notes = separate_configurations(collect_runs(root))
     assert sorted(runs["method"]) == ["gt-flat@aaaaaa", "gt-flat@aaaaaa", "gt-flat@bbbbbb", "still"]
-    assert len(notes) == 1 and "gt-flat: runs of 2 configurations" in notes[0]
+    assert len(notes) == 1 and "gt-flat (single): runs of 2 configurations" in notes[0]
     text = render(build_report(root), "md")
     assert "gt-flat@aaaaaa" in text and "gt-flat@bbbbbb" in text
     assert "11.00 +- 1.41" in text  # seeds 0 and 1 averaged together; seed 2 is its own row
     assert "14.00" not in text  # never the mean of all three
     assert "Per instruction family" in text and "5.50 +- 0.71 cm / 50.0 +- 0.0 %" in text
+
+
+def test_configurations_are_kept_apart_per_task(tmp_path):
+    """A method whose preset budget differs on one task ("gt-hier:multi") has one fingerprint per
+    task: its rows keep their name; only a task with two configurations splits them."""
+    root = tmp_path / "runs"
+    _run(root, "gt-hier", 0, 9.0, "aaaaaa111111")
+    _run(root, "gt-hier", 0, 7.0, "bbbbbb222222", task="multi")
+    runs, notes = separate_configurations(collect_runs(root))
+    assert sorted(runs["method"]) == ["gt-hier", "gt-hier"] and notes == []
+    _run(root, "gt-hier", 1, 8.0, "cccccc333333", task="multi")  # the multi task's older configuration
+    runs, notes = separate_configurations(collect_runs(root))
+    assert sorted(runs["method"]) == ["gt-hier", "gt-hier@bbbbbb", "gt-hier@cccccc"]
+    assert runs.loc[runs["task"] == "single", "method"].tolist() == ["gt-hier"]
+    assert len(notes) == 1 and notes[0].startswith("gt-hier (multi): runs of 2 configurations")
 
 
 @pytest.mark.parametrize("method", ["gt-flat", "gt-flat-goal", "gt-hier"])

@@ -113,6 +113,30 @@ def test_presets_give_each_sac_phase_one_budget_type_and_the_baselines_ifigs_env
                                                           "budgets"]
 
 
+def test_a_task_entry_gives_a_method_another_budget_on_that_task_only():
+    quick = get_preset("quick")
+    hier, multi = quick.budget("gt-hier"), quick.budget("gt-hier", "multi")
+    assert quick.budget("gt-hier", "single") == hier and multi != hier
+    assert multi.controller.steps > hier.controller.steps and multi.high == hier.high
+    # GT Hier + goal: its own entry on the multi task, with the same controller (one shared phase)
+    assert quick.budget("gt-hier-goal", "multi").controller == multi.controller
+    assert quick.budget("gt-hier-goal", "multi").high == quick.budget("gt-hier-goal").high
+    # a variant without a budget of its own spends its base method's, on every task
+    assert quick.budget("gt-flat-goal", "multi") == quick.budget("gt-flat")
+    assert get_method("gt-hier").budget_key_in(quick.budgets, "multi") == "gt-hier:multi"
+    assert get_method("gt-flat-goal").budget_key_in(quick.budgets, "multi") == "gt-flat"
+    # a multi-task run started with the older 60k controller is not resumed with the longer one
+    old = replace(quick, budgets={k: v for k, v in quick.budgets.items() if ":" not in k})
+    config = RunConfig("multi", "mujoco", "gt-hier", 0, quick, Path("/nonexistent"))
+    trainer = get_method("gt-hier").trainer()
+    stored = {"preset": json.loads(json.dumps(old.to_dict())),
+              "hyperparameters": json.loads(json.dumps(trainer.hyperparameters())),
+              "backend_realisation": realisation("mujoco")}
+    with pytest.raises(ValueError, match="budget of gt-hier:multi"):
+        check_compatible(stored, config, trainer)
+    check_compatible(stored, replace(config, task="single"), trainer)  # the single task's budget is unchanged
+
+
 def test_a_preset_survives_its_config_json_round_trip():
     for preset in PRESETS.values():
         assert preset_from_dict(json.loads(json.dumps(preset.to_dict()))) == preset

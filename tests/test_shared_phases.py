@@ -19,8 +19,9 @@ from ifig_bench.methods.gt_hier import GTHierConfig, GTHierTrainer
 QUICK = get_preset("quick")
 
 
-def _config(runs: Path, method: str, seed: int = 0, preset=QUICK, backend: str = "mujoco") -> RunConfig:
-    return RunConfig("single", backend, method, seed, preset, runs)
+def _config(runs: Path, method: str, seed: int = 0, preset=QUICK, backend: str = "mujoco",
+            task: str = "single") -> RunConfig:
+    return RunConfig(task, backend, method, seed, preset, runs)
 
 
 def _finished_phase(config: RunConfig, phase: str, trainer=None, *, completed: bool = True, keyed: bool = True):
@@ -47,6 +48,10 @@ def test_gt_hier_and_gt_hier_goal_share_the_controller_phase_only():
     assert phase_key(hier, _config(runs, "gt-hier"), "controller") == \
         phase_key(goal, _config(runs, "gt-hier-goal"), "controller")
     assert phase_key(hier, _config(runs, "gt-hier"), "high") is None
+    # on the multi task too, where both spend the longer controller budget ("gt-hier:multi")
+    multi = phase_key(hier, _config(runs, "gt-hier", task="multi"), "controller")
+    assert multi == phase_key(goal, _config(runs, "gt-hier-goal", task="multi"), "controller")
+    assert multi["phase_key"]["budget"]["steps"] == QUICK.budget("gt-hier", "multi").controller.steps
     assert phase_key(get_method("gt-flat").trainer(), _config(runs, "gt-flat"), "train") is None
 
 

@@ -132,19 +132,21 @@ def base_method(name: str) -> str:
 
 
 def separate_configurations(runs: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
-    """Runs of one method made with different configurations (fingerprints) are never averaged:
-    where a method has several, each configuration becomes its own row, ``<method>@<fingerprint
-    prefix>``. Returns the relabelled runs and one line per split method saying so. Runs of one
-    configuration keep their method's name."""
+    """Runs of one method on one task made with different configurations (fingerprints) are never
+    averaged: where a method has several on a task, each configuration becomes its own row there,
+    ``<method>@<fingerprint prefix>``. Per task, because a preset may give a method another budget
+    on one task (``"gt-hier:multi"``, presets.py), and so another fingerprint, without its runs on
+    the other task being a second configuration of it. Returns the relabelled runs and one line per
+    split (task, method) saying so. Runs of one configuration keep their method's name."""
     runs = runs.copy()
     notes = []
-    for method, group in runs.groupby("method", sort=True):
+    for (task, method), group in runs.groupby(["task", "method"], sort=True):
         prints = group["fingerprint"].dropna()  # none: a run whose config.json is unreadable (listed as failed)
         if prints.nunique() <= 1:
             continue
         counts = prints.value_counts()
         runs.loc[prints.index, "method"] = [f"{method}{CONFIGURATION_SEPARATOR}{str(p)[:6]}" for p in prints]
-        notes.append(f"{method}: runs of {len(counts)} configurations are kept apart, never averaged "
+        notes.append(f"{method} ({task}): runs of {len(counts)} configurations are kept apart, never averaged "
                      f"(fingerprint: runs) " + ", ".join(f"{str(p)[:6]}: {n}" for p, n in counts.items()))
     return runs, notes
 

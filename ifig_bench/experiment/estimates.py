@@ -80,11 +80,12 @@ def work_units(phase: dict) -> tuple[str, float]:
     return ("update", updates) if updates > 0 else ("env_step", float(phase["env_steps"]))
 
 
-def run_phases(method: str, preset, eval_episodes: int | None = None) -> list[dict]:
-    """The method's planned phases under ``preset`` and its evaluation (a phase ``evaluate`` whose
-    env steps are the episodes' upper bound scaled by the method's ``eval_step_fraction``)."""
+def run_phases(method: str, preset, eval_episodes: int | None = None, task: str | None = None) -> list[dict]:
+    """The method's planned phases under ``preset`` (its budget on ``task``) and its evaluation (a
+    phase ``evaluate`` whose env steps are the episodes' upper bound scaled by the method's
+    ``eval_step_fraction``)."""
     record = get_method(method)
-    phases = list(record.trainer().plan(preset.budget(method)))
+    phases = list(record.trainer().plan(preset.budget(method, task)))
     episodes = preset.eval_episodes if eval_episodes is None else eval_episodes
     phases.append({"phase": EVALUATE, "env_steps": episodes * spec.MAX_EPISODE_STEPS * record.eval_step_fraction,
                    "updates": {}})
@@ -115,7 +116,7 @@ def measure_rates(runs_dir, exclude=()) -> Rates:
         config, timings = found
         try:
             preset = preset_from_dict(config["preset"])
-            planned = {p["phase"]: p for p in run_phases(config["method"], preset)}
+            planned = {p["phase"]: p for p in run_phases(config["method"], preset, task=config.get("task"))}
             needs_images = get_method(config["method"]).trainer().needs_images
         except (KeyError, ValueError, TypeError):
             continue
@@ -184,7 +185,7 @@ class Estimate:
 
 
 def estimate_run(method: str, backend: str, preset, rates: Rates, env_rates: dict | None = None,
-                 eval_episodes: int | None = None, reused=()) -> Estimate:
+                 eval_episodes: int | None = None, reused=(), task: str | None = None) -> Estimate:
     """Seconds one run of ``method`` on ``backend`` under ``preset`` should take (module docstring).
     ``env_rates`` ({"image": steps/s, "state": steps/s}, ifig_bench.experiment.runner.measure_env_rates)
     prices env steps on an engine no finished run has measured. ``reused``: phases the run will copy
@@ -200,7 +201,7 @@ def estimate_run(method: str, backend: str, preset, rates: Rates, env_rates: dic
         env_step_s = 1.0 / env_rates[kind]
         out.unmeasured.append(f"{backend}'s env steps" + (" with the image" if needs_images else ""))
     episodes = preset.eval_episodes if eval_episodes is None else eval_episodes
-    for phase in run_phases(method, preset, eval_episodes):
+    for phase in run_phases(method, preset, eval_episodes, task):
         if phase["phase"] in reused:
             continue
         measured = rates.phase_s.get(method, {}).get(phase["phase"])
@@ -229,7 +230,8 @@ def leave_one_out(runs_dir) -> list[dict]:
             continue
         try:
             preset = preset_from_dict(config["preset"])
-            estimate = estimate_run(config["method"], config["backend"], preset, measure_rates(runs_dir, [folder]))
+            estimate = estimate_run(config["method"], config["backend"], preset, measure_rates(runs_dir, [folder]),
+                                    task=config.get("task"))
         except (KeyError, ValueError) as exc:  # a method or engine no other run measured
             rows.append({"run": str(folder), "method": config.get("method"), "backend": config.get("backend"),
                          "actual_s": actual, "estimate_s": None, "note": str(exc)})

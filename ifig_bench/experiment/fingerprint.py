@@ -56,10 +56,11 @@ def configuration_fingerprint(method: str, hyperparameters: dict, budget: dict |
     return hashlib.sha256(canonical.encode()).hexdigest()[:FINGERPRINT_LENGTH]
 
 
-def budget_entry(method: str, preset: dict) -> dict | None:
-    """The stored preset's budget for ``method`` (``Method.budget_key_in``), as JSON stores it."""
+def budget_entry(method: str, preset: dict, task: str | None = None) -> dict | None:
+    """The stored preset's budget for ``method`` on ``task`` (``Method.budget_key_in``), as JSON
+    stores it."""
     budgets = upgrade_preset_dict(preset).get("budgets", {})
-    key = METHODS[method].budget_key_in(budgets) if method in METHODS else method
+    key = METHODS[method].budget_key_in(budgets, task) if method in METHODS else method
     return budgets.get(key)
 
 
@@ -71,4 +72,4 @@ def fingerprint_of_config(config: dict) -> str | None:
     if "method" not in config:
         return None
     return configuration_fingerprint(config["method"], config.get("hyperparameters", {}),
-                                     budget_entry(config["method"], config.get("preset", {})))
+                                     budget_entry(config["method"], config.get("preset", {}), config.get("task")))

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
-from ifig_bench.methods import get_method
+from ifig_bench.methods import budget_owner, get_method, task_budget_key
 from ifig_bench.methods.budgets import GTHierBudget, IFIGBudget, SACBudget, budget_from_dict
 from tasks import spec
 
@@ -43,21 +43,27 @@ class Preset:
     def to_dict(self) -> dict:
         return asdict(self)
 
-    def budget(self, method: str):
-        """The budget of ``method`` (None for a reference row, which trains nothing)."""
+    def budget(self, method: str, task: str | None = None):
+        """The budget of ``method`` on ``task`` (its task entry where the preset has one, e.g.
+        ``"gt-hier:multi"``, else the method's own; None for a reference row, which trains nothing)."""
         record = get_method(method)
         if not record.trains:
             return None
+        key = record.budget_key_in(self.budgets, task)
         try:
-            return self.budgets[record.budget_key_in(self.budgets)]
+            return self.budgets[key]
         except KeyError:
-            raise ValueError(f"preset {self.name!r} has no budget for {record.budget_key_in(self.budgets)!r}") from None
+            raise ValueError(f"preset {self.name!r} has no budget for {key!r}") from None
 
 
 #: GT Hier's `quick` controller, one object for GT Hier and GT Hier + goal: the same phase budget
 #: is what lets them share the controller (shared_phases.py).
 QUICK_HIER_CONTROLLER = SACBudget(steps=60_000, learning_starts=2_000, utd=1, buffer_size=60_000,
                                   checkpoint_every=10_000)
+#: ... and on the multi task, where two pucks need more experience: under an oracle high level the
+#: 60k-step controller scores 6.53 cm on validation episodes, above Still's 6.45 (docs/methods.md).
+QUICK_HIER_MULTI_CONTROLLER = SACBudget(steps=150_000, learning_starts=2_000, utd=1, buffer_size=150_000,
+                                        checkpoint_every=10_000)
 
 PRESETS: dict[str, Preset] = {
     # Every phase runs and writes every file; the numbers are no result. The evaluation uses
@@ -99,6 +105,13 @@ PRESETS: dict[str, Preset] = {
         # GT Hier's budget, which then had 2,000)
         "gt-hier-goal": GTHierBudget(
             controller=QUICK_HIER_CONTROLLER,
+            high=SACBudget(steps=2_000, learning_starts=200, utd=4, checkpoint_every=500)),
+        # Both on the multi task: the longer controller (one phase for both again), the same high levels.
+        task_budget_key("gt-hier", "multi"): GTHierBudget(
+            controller=QUICK_HIER_MULTI_CONTROLLER,
+            high=SACBudget(steps=4_000, learning_starts=200, utd=4, checkpoint_every=500)),
+        task_budget_key("gt-hier-goal", "multi"): GTHierBudget(
+            controller=QUICK_HIER_MULTI_CONTROLLER,
             high=SACBudget(steps=2_000, learning_starts=200, utd=4, checkpoint_every=500)),
         "ifig": IFIGBudget(
             explore_steps=5_000, vae_updates=3_000,
@@ -190,7 +203,7 @@ def preset_from_dict(values: dict) -> Preset:
     budgets = {}
     for name, budget in values.get("budgets", {}).items():
         try:
-            budget_type = get_method(name).budget_type
+            budget_type = get_method(budget_owner(name)).budget_type
         except ValueError:
             continue
         if budget_type is not None:

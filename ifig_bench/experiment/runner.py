@@ -103,7 +103,7 @@ class PhaseContext:
     def __init__(self, config: RunConfig, phase: str, progress: bool, env_backend: str | None = None):
         self.config, self.phase, self.show_progress = config, phase, progress
         self.task, self.seed, self.preset = config.task, config.seed, config.preset
-        self.budget = config.preset.budget(config.method)
+        self.budget = config.preset.budget(config.method, config.task)
         self.backend = env_backend or config.backend
         self.run_dir = config.run_dir
         self._envs: list = []
@@ -165,7 +165,8 @@ def resolved_config(config: RunConfig, trainer, describe: dict | None) -> dict:
     hyperparameters = _as_json(trainer.hyperparameters())
     return {
         "task": config.task, "backend": config.backend, "method": config.method, "seed": config.seed,
-        "fingerprint": configuration_fingerprint(config.method, hyperparameters, budget_entry(config.method, preset)),
+        "fingerprint": configuration_fingerprint(config.method, hyperparameters,
+                                                 budget_entry(config.method, preset, config.task)),
         "backend_realisation": realisation(config.backend),
         "preset": preset, "hyperparameters": hyperparameters,
         "versions": library_versions(), "backend_describe": describe, "command": sys.argv,
@@ -191,8 +192,8 @@ def check_compatible(stored: dict, config: RunConfig, trainer) -> None:
     # have used it, so it is no conflict.
     diffs = [k for k in SHARED_PRESET_FIELDS if k in have and have[k] != wanted[k]]
     record = get_method(config.method)
-    key = record.budget_key_in(wanted["budgets"])
-    stored_budget = have.get("budgets", {}).get(record.budget_key_in(have.get("budgets", {})))
+    key = record.budget_key_in(wanted["budgets"], config.task)
+    stored_budget = have.get("budgets", {}).get(record.budget_key_in(have.get("budgets", {}), config.task))
     if stored_budget is not None and _as_json(stored_budget) != _as_json(wanted["budgets"].get(key)):
         have[f"budget of {key}"], wanted[f"budget of {key}"] = stored_budget, wanted["budgets"].get(key)
         diffs.append(f"budget of {key}")
@@ -426,4 +427,5 @@ def estimate_run_config(config: RunConfig, env_rates: dict | None = None, rates=
     done = config.run_dir.completed_phases() if config.run_dir.status_path.exists() else []
     reused = [phase for phase in trainer.phases if phase not in done and config.share_phases
               and (phase in will_copy or find_source(config, phase, phase_key(trainer, config, phase)) is not None)]
-    return estimate_run(config.method, config.backend, config.preset, rates, env_rates, reused=reused)
+    return estimate_run(config.method, config.backend, config.preset, rates, env_rates, reused=reused,
+                        task=config.task)

@@ -45,7 +45,7 @@ REUSED_FROM = "reused_from"
 def phase_key(trainer, config, phase: str) -> dict | None:
     """What phase ``phase`` of run ``config`` computes from, or None when it is not shared."""
     own = getattr(trainer, "shared_phase_key", None)
-    part = own(phase, config.preset.budget(config.method)) if own is not None else None
+    part = own(phase, config.preset.budget(config.method, config.task)) if own is not None else None
     if part is None:
         return None
     key = {"phase_key": part, "task": config.task, "backend": config.backend, "seed": int(config.seed),

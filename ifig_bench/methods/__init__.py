@@ -50,6 +50,21 @@ class CurveSource:
     x_divisor: float = 1.0
 
 
+#: Joins a budget key and a task in a preset's budgets: ``"gt-hier:multi"`` is GT Hier's budget on
+#: the multi task, where it differs from the method's own (``"gt-hier"``, every other task).
+TASK_BUDGET_SEPARATOR = ":"
+
+
+def task_budget_key(key: str, task: str) -> str:
+    """The key of budget ``key``'s entry for ``task`` in a preset's budgets."""
+    return f"{key}{TASK_BUDGET_SEPARATOR}{task}"
+
+
+def budget_owner(key: str) -> str:
+    """The method a preset's budget key belongs to: ``"gt-hier:multi"`` -> ``"gt-hier"``."""
+    return key.split(TASK_BUDGET_SEPARATOR)[0]
+
+
 @dataclass(frozen=True)
 class Method:
     """One method, everything the runner, sweep, tables and plots need to know of it."""
@@ -95,10 +110,14 @@ class Method:
     def trains(self) -> bool:
         return self.make_trainer is not None
 
-    def budget_key_in(self, budgets) -> str:
+    def budget_key_in(self, budgets, task: str | None = None) -> str:
         """The key of its budget in ``budgets`` (a preset's): its own name where the preset gives
-        it a budget, else ``budget_of``'s."""
-        return self.name if self.name in budgets or not self.budget_of else self.budget_of
+        it a budget, else ``budget_of``'s; on ``task``, that key's task entry
+        (:func:`task_budget_key`, e.g. ``"gt-hier:multi"``) where the preset has one."""
+        key = self.name if self.name in budgets or not self.budget_of else self.budget_of
+        if task is not None and task_budget_key(key, task) in budgets:
+            return task_budget_key(key, task)
+        return key
 
     def trainer(self):
         """Its trainer; a reference row's has no phases and makes its policy."""
