@@ -60,8 +60,9 @@ class Preset:
 #: is what lets them share the controller (shared_phases.py).
 QUICK_HIER_CONTROLLER = SACBudget(steps=60_000, learning_starts=2_000, utd=1, buffer_size=60_000,
                                   checkpoint_every=10_000)
-#: ... and on the multi task, where two pucks need more experience: under an oracle high level the
-#: 60k-step controller scores 6.53 cm on validation episodes, above Still's 6.45 (docs/methods.md).
+#: ... and on the multi task, where two pucks need more experience: under an oracle high level
+#: (validation episodes, seed 0; Still 6.45 cm there) the controller scores 6.53 cm at 60k steps,
+#: 5.27 at 90k, 4.03 at 120k and 2.39 at 150k (docs/methods.md, "GT Hier on the multi task").
 QUICK_HIER_MULTI_CONTROLLER = SACBudget(steps=150_000, learning_starts=2_000, utd=1, buffer_size=150_000,
                                         checkpoint_every=10_000)
 
