@@ -124,4 +124,6 @@ def test_a_copied_phase_is_measured_for_the_method_that_copied_it(tmp_path):
     controller = rates.phase_s[run.parts[-2]]["controller"]
     engine_s = copied.get("physics_s", 0) + copied.get("render_s", 0)
     assert controller["unit"] == "update"
-    assert controller["seconds"] == pytest.approx((copied["wall_s"] - engine_s) / 58_000)  # quick: 60k - 2k starts
+    # the updates its budget on its task plans (quick: 60k steps - 2k starts; 150k - 2k on the multi task)
+    updates = get_preset("quick").budget(run.parts[-2], run.parts[-4]).controller.updates()
+    assert controller["seconds"] == pytest.approx((copied["wall_s"] - engine_s) / updates)
