@@ -65,6 +65,9 @@ QUICK_HIER_CONTROLLER = SACBudget(steps=60_000, learning_starts=2_000, utd=1, bu
 #: 5.27 at 90k, 4.03 at 120k and 2.39 at 150k (docs/methods.md, "GT Hier on the multi task").
 QUICK_HIER_MULTI_CONTROLLER = SACBudget(steps=150_000, learning_starts=2_000, utd=1, buffer_size=150_000,
                                         checkpoint_every=10_000)
+#: The `quick` high levels of GT Hier and GT Hier + goal, on every task.
+QUICK_HIER_HIGH = SACBudget(steps=4_000, learning_starts=200, utd=4, checkpoint_every=500)
+QUICK_HIER_GOAL_HIGH = SACBudget(steps=2_000, learning_starts=200, utd=4, checkpoint_every=500)
 
 PRESETS: dict[str, Preset] = {
     # Every phase runs and writes every file; the numbers are no result. The evaluation uses
@@ -98,22 +101,15 @@ PRESETS: dict[str, Preset] = {
         # episodes, 100k env steps of the frozen controller; session 11: with its target form the
         # validation error fell from 11.47 / 8.23 cm at 2,000 to 9.99 / 6.47 at 4,000, seeds 0 / 1),
         # where the paper-sized 1,000 gave 100 episodes for 15-22 instructions.
-        "gt-hier": GTHierBudget(
-            controller=QUICK_HIER_CONTROLLER,
-            high=SACBudget(steps=4_000, learning_starts=200, utd=4, checkpoint_every=500)),
+        "gt-hier": GTHierBudget(controller=QUICK_HIER_CONTROLLER, high=QUICK_HIER_HIGH),
         # GT Hier + goal: GT Hier's controller (the same phase: shared_phases.py) and the 2,000
         # decisions its configuration was frozen with in session 9 (before session 11 it spent
         # GT Hier's budget, which then had 2,000)
-        "gt-hier-goal": GTHierBudget(
-            controller=QUICK_HIER_CONTROLLER,
-            high=SACBudget(steps=2_000, learning_starts=200, utd=4, checkpoint_every=500)),
+        "gt-hier-goal": GTHierBudget(controller=QUICK_HIER_CONTROLLER, high=QUICK_HIER_GOAL_HIGH),
         # Both on the multi task: the longer controller (one phase for both again), the same high levels.
-        task_budget_key("gt-hier", "multi"): GTHierBudget(
-            controller=QUICK_HIER_MULTI_CONTROLLER,
-            high=SACBudget(steps=4_000, learning_starts=200, utd=4, checkpoint_every=500)),
-        task_budget_key("gt-hier-goal", "multi"): GTHierBudget(
-            controller=QUICK_HIER_MULTI_CONTROLLER,
-            high=SACBudget(steps=2_000, learning_starts=200, utd=4, checkpoint_every=500)),
+        task_budget_key("gt-hier", "multi"): GTHierBudget(controller=QUICK_HIER_MULTI_CONTROLLER, high=QUICK_HIER_HIGH),
+        task_budget_key("gt-hier-goal", "multi"): GTHierBudget(controller=QUICK_HIER_MULTI_CONTROLLER,
+                                                               high=QUICK_HIER_GOAL_HIGH),
         "ifig": IFIGBudget(
             explore_steps=5_000, vae_updates=3_000,
             controller=SACBudget(steps=20_000, learning_starts=1_000, utd=1),

@@ -36,6 +36,7 @@ from ifig_bench.methods.gt_hier import (
     evaluate_controller,
 )
 from ifig_bench.methods.sac import utd_schedule
+from tasks import spec
 
 
 def main():
@@ -44,7 +45,7 @@ def main():
     save_dir = Path(sys.argv[5]) if len(sys.argv) > 5 else None
     torch.set_num_threads(1)
     torch.manual_seed(seed)
-    c, quick = GTHierConfig(), get_preset("quick").budget("gt-hier").controller
+    c, quick = GTHierConfig(), get_preset("quick").budget("gt-hier", task).controller
     env = StateGoalEnv(make_env(task, "mujoco", False), seed=int(np.random.default_rng([seed, 12, 0]).integers(2**31)),
                        path_length=c.path_length, paths_per_reset=c.goals_per_episode,
                        max_goal_distance=c.controller_goal_distance)
@@ -63,7 +64,7 @@ def main():
            "measured_on": f"gt_hier.controller_goal_set({task!r}): {len(goals)} goals",
            "oracle_validation": "gt_hier_high_level.py form oracle: reset seeds 500000+, 60 episodes",
            "still_validation": validate(task, lambda obs, info, reset=False: None if reset
-                                        else np.zeros(2, np.float32)),
+                                        else np.zeros(spec.ACTION_DIM, np.float32)),
            "checkpoints": []}
     start = time.time()
     while model.num_timesteps < steps:

@@ -25,7 +25,7 @@ def split(evaluation_csv: Path) -> tuple[float, float, int]:
                 continue
             distances = json.loads(row["final_distances"])
             instructed.append(100 * distances[entity])
-            other.append(100 * distances["green" if entity == "blue" else "blue"])
+            other.append(100 * next(d for name, d in distances.items() if name not in (entity, "hand")))
     return float(np.mean(instructed)), float(np.mean(other)), len(instructed)
 
 
