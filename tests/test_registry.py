@@ -170,6 +170,24 @@ def test_an_old_flat_config_json_loads_as_todays_preset(tmp_path):
                          get_method("gt-flat").trainer())
 
 
+def test_a_run_made_before_a_hyperparameter_existed_resumes_while_the_code_keeps_its_old_value(tmp_path):
+    # IFIG's single-task PyBullet runs were made before VAEConfig.object_weight (session 14): the
+    # resume check reads their settings as the fingerprint does (fingerprint.ADDED_LATER)
+    trainer = get_method("ifig").trainer()
+    config = RunConfig("single", "pybullet", "ifig", 0, get_preset("quick"), tmp_path)
+    stored = {"method": "ifig", "preset": get_preset("quick").to_dict(), "backend_realisation": realisation("pybullet"),
+              "hyperparameters": json.loads(json.dumps(trainer.hyperparameters()))}
+    del stored["hyperparameters"]["vae"]["object_weight"]
+    check_compatible(stored, config, trainer)
+    stored["hyperparameters"]["vae"]["object_weight"] = 10.0  # set to anything else, it is a setting like any other
+    with pytest.raises(ValueError, match="other ifig hyperparameters"):
+        check_compatible(stored, config, trainer)
+    stored["hyperparameters"]["vae"]["object_weight"] = 1.0
+    stored["hyperparameters"]["batch_size"] += 1  # and a setting that always existed still counts
+    with pytest.raises(ValueError, match="other ifig hyperparameters"):
+        check_compatible(stored, config, trainer)
+
+
 def test_an_old_flat_preset_missing_a_newer_methods_fields_keeps_what_it_has():
     stored = json.loads(OLD_CONFIG.read_text())["preset"]
     older = {k: v for k, v in stored.items() if not k.startswith("gt_hier_")}

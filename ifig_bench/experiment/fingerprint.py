@@ -36,7 +36,9 @@ ADDED_LATER: dict[str, dict[tuple[str, ...], object]] = {
 }
 
 
-def _without_added_defaults(method: str, hyperparameters: dict) -> dict:
+def without_added_defaults(method: str, hyperparameters: dict) -> dict:
+    """``hyperparameters`` as JSON stores them, less the ``ADDED_LATER`` fields that hold their
+    old value: what a run made before such a field existed and one made after agree on."""
     out = json.loads(json.dumps(hyperparameters, default=str))  # a deep copy, as JSON stores it
     for path, default in ADDED_LATER.get(method, {}).items():
         parent = out
@@ -50,7 +52,7 @@ def _without_added_defaults(method: str, hyperparameters: dict) -> dict:
 def configuration_fingerprint(method: str, hyperparameters: dict, budget: dict | None) -> str:
     """The fingerprint of ``method`` run with ``hyperparameters`` on ``budget`` (as JSON stores
     them; ``ADDED_LATER`` fields at their old value left out)."""
-    canonical = json.dumps({"method": method, "hyperparameters": _without_added_defaults(method, hyperparameters),
+    canonical = json.dumps({"method": method, "hyperparameters": without_added_defaults(method, hyperparameters),
                             "budget": budget},
                            sort_keys=True, default=str)
     return hashlib.sha256(canonical.encode()).hexdigest()[:FINGERPRINT_LENGTH]

@@ -27,7 +27,7 @@ from backends.registry import realisation, stored_realisation
 from ifig_bench.env import ENV_ID
 from ifig_bench.evaluation import EpisodeRecord, EvaluationResult, run_episode
 from ifig_bench.experiment.estimates import Estimate, estimate_run, load_rates
-from ifig_bench.experiment.fingerprint import budget_entry, configuration_fingerprint
+from ifig_bench.experiment.fingerprint import budget_entry, configuration_fingerprint, without_added_defaults
 from ifig_bench.experiment.presets import Preset, upgrade_preset_dict
 from ifig_bench.experiment.run_dir import EVALUATE, EVALUATION_FILE, EVALUATION_TIMING_FILE, RunDir
 from ifig_bench.experiment.shared_phases import REUSED_FROM, adopt_phase, find_source, phase_key, record_phase_key
@@ -214,8 +214,12 @@ def check_compatible(stored: dict, config: RunConfig, trainer) -> None:
 
 def same_hyperparameters(stored: dict, trainer) -> bool:
     """Whether a stored run's config.json has this code's settings for its method (as JSON
-    stores them: tuples become lists)."""
-    return json.loads(json.dumps(trainer.hyperparameters())) == stored.get("hyperparameters")
+    stores them: tuples become lists). A hyperparameter added after the run was made
+    (fingerprint.ADDED_LATER) agrees while this code holds it at the value that means "as before",
+    as the fingerprint does."""
+    method = stored.get("method") or trainer.name
+    return (without_added_defaults(method, trainer.hyperparameters())
+            == without_added_defaults(method, stored.get("hyperparameters") or {}))
 
 
 def _record_row(record: EpisodeRecord) -> dict:

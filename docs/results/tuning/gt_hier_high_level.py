@@ -20,6 +20,9 @@ rewards times k; the validation scores are the task's); {"obs": "start"} / {"obs
 also sees the episode's start state / GT Flat + goal's goal offsets (GTHierConfig.high_context);
 {"anchor": "start"}: relative goals measured from the episode's start state
 (goal_choosing.RelativeGoals, as IFIG's), not the current one;
+{"ent": c} a fixed entropy coefficient c, or "auto_c" (learnt, starting at c; SB3's default is
+"auto", starting at 1); {"target_entropy": t} the learnt coefficient's target (SB3's default:
+minus the action's dimension);
 {"reward": "progress"}: a decision's reward is 10 x how much it reduced the summed distance to the
 goals (metres; :class:`ProgressReward`) instead of the sum of its 25 step rewards.
 Writes the validation scores after each quarter of DECISIONS to
@@ -192,6 +195,7 @@ def main():
                    learning_starts=extra.get("ls", 200), batch_size=extra.get("batch", cfg.batch_size), tau=cfg.tau,
                        gamma=extra.get("gamma", cfg.high_gamma),
                    train_freq=train_freq, gradient_steps=gradient_steps, policy_kwargs={"net_arch": list(cfg.high_net)},
+                   ent_coef=extra.get("ent", "auto"), target_entropy=extra.get("target_entropy", "auto"),
                    seed=seed, device="cpu", verbose=0)
         start, done = time.time(), 0
         while done < decisions:
