@@ -120,7 +120,9 @@ def test_a_task_entry_gives_a_method_another_budget_on_that_task_only():
     assert multi.controller.steps > hier.controller.steps and multi.high == hier.high
     # GT Hier + goal: its own entry on the multi task, with the same controller (one shared phase)
     assert quick.budget("gt-hier-goal", "multi").controller == multi.controller
-    assert quick.budget("gt-hier-goal", "multi").high == quick.budget("gt-hier-goal").high
+    # ... and a high level of its own there (more decisions), its single-task budget unchanged
+    assert quick.budget("gt-hier-goal", "multi").high.steps > quick.budget("gt-hier-goal", "single").high.steps
+    assert quick.budget("gt-hier-goal", "single") == quick.budget("gt-hier-goal")
     # a variant without a budget of its own spends its base method's, on every task
     assert quick.budget("gt-flat-goal", "multi") == quick.budget("gt-flat")
     assert get_method("gt-hier").budget_key_in(quick.budgets, "multi") == "gt-hier:multi"

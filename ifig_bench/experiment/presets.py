@@ -68,6 +68,10 @@ QUICK_HIER_MULTI_CONTROLLER = SACBudget(steps=150_000, learning_starts=2_000, ut
 #: The `quick` high levels of GT Hier and GT Hier + goal, on every task.
 QUICK_HIER_HIGH = SACBudget(steps=4_000, learning_starts=200, utd=4, checkpoint_every=500)
 QUICK_HIER_GOAL_HIGH = SACBudget(steps=2_000, learning_starts=200, utd=4, checkpoint_every=500)
+#: GT Hier + goal's high level on the multi task, with the 150k controller: on validation episodes
+#: (Still 6.45 cm) seeds 0 / 1 scored 6.28 / 5.42 cm at 1,500 decisions and 4.62 / 4.49 at 6,000
+#: (docs/methods.md, "GT Hier + goal on the multi task: more decisions (session 19)").
+QUICK_HIER_GOAL_MULTI_HIGH = SACBudget(steps=6_000, learning_starts=200, utd=4, checkpoint_every=500)
 
 PRESETS: dict[str, Preset] = {
     # Every phase runs and writes every file; the numbers are no result. The evaluation uses
@@ -106,10 +110,12 @@ PRESETS: dict[str, Preset] = {
         # decisions its configuration was frozen with in session 9 (before session 11 it spent
         # GT Hier's budget, which then had 2,000)
         "gt-hier-goal": GTHierBudget(controller=QUICK_HIER_CONTROLLER, high=QUICK_HIER_GOAL_HIGH),
-        # Both on the multi task: the longer controller (one phase for both again), the same high levels.
+        # Both on the multi task: the longer controller (one phase for both again); GT Hier's high
+        # level keeps its 4,000 decisions (more made it worse on validation: docs/methods.md), GT
+        # Hier + goal's gets 6,000.
         task_budget_key("gt-hier", "multi"): GTHierBudget(controller=QUICK_HIER_MULTI_CONTROLLER, high=QUICK_HIER_HIGH),
         task_budget_key("gt-hier-goal", "multi"): GTHierBudget(controller=QUICK_HIER_MULTI_CONTROLLER,
-                                                               high=QUICK_HIER_GOAL_HIGH),
+                                                               high=QUICK_HIER_GOAL_MULTI_HIGH),
         "ifig": IFIGBudget(
             explore_steps=5_000, vae_updates=3_000,
             controller=SACBudget(steps=20_000, learning_starts=1_000, utd=1),
