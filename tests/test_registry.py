@@ -117,7 +117,8 @@ def test_a_task_entry_gives_a_method_another_budget_on_that_task_only():
     quick = get_preset("quick")
     hier, multi = quick.budget("gt-hier"), quick.budget("gt-hier", "multi")
     assert quick.budget("gt-hier", "single") == hier and multi != hier
-    assert multi.controller.steps > hier.controller.steps and multi.high == hier.high
+    assert multi.controller.steps > hier.controller.steps
+    assert multi.high.steps == hier.high.steps and multi.high.utd < hier.high.utd  # fewer updates per decision
     # GT Hier + goal: its own entry on the multi task, with the same controller (one shared phase)
     assert quick.budget("gt-hier-goal", "multi").controller == multi.controller
     # ... and a high level of its own there (more decisions), its single-task budget unchanged

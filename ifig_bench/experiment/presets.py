@@ -69,9 +69,13 @@ QUICK_HIER_MULTI_CONTROLLER = SACBudget(steps=150_000, learning_starts=2_000, ut
 QUICK_HIER_HIGH = SACBudget(steps=4_000, learning_starts=200, utd=4, checkpoint_every=500)
 QUICK_HIER_GOAL_HIGH = SACBudget(steps=2_000, learning_starts=200, utd=4, checkpoint_every=500)
 #: GT Hier + goal's high level on the multi task, with the 150k controller: on validation episodes
-#: (Still 6.45 cm) seeds 0 / 1 scored 6.28 / 5.42 cm at 1,500 decisions and 4.62 / 4.49 at 6,000
-#: (docs/methods.md, "GT Hier + goal on the multi task: more decisions (session 19)").
+#: (Still 6.45 cm) seeds 0-2 scored 6.13 cm on average at 1,500 decisions, 5.52 at 3,000 and 4.61
+#: at 6,000 (docs/methods.md, "GT Hier + goal on the multi task: more decisions (session 19)").
 QUICK_HIER_GOAL_MULTI_HIGH = SACBudget(steps=6_000, learning_starts=200, utd=4, checkpoint_every=500)
+#: GT Hier's high level on the multi task: one update per decision, not four. On validation (Still
+#: 6.45 cm), 4,000 decisions: seeds 0-2 6.23 / 5.77 / 6.32 cm with 1, 6.78 / 6.99 / 6.61 with 4
+#: (docs/methods.md, session 19).
+QUICK_HIER_MULTI_HIGH = SACBudget(steps=4_000, learning_starts=200, utd=1, checkpoint_every=500)
 
 PRESETS: dict[str, Preset] = {
     # Every phase runs and writes every file; the numbers are no result. The evaluation uses
@@ -111,9 +115,10 @@ PRESETS: dict[str, Preset] = {
         # GT Hier's budget, which then had 2,000)
         "gt-hier-goal": GTHierBudget(controller=QUICK_HIER_CONTROLLER, high=QUICK_HIER_GOAL_HIGH),
         # Both on the multi task: the longer controller (one phase for both again); GT Hier's high
-        # level keeps its 4,000 decisions (more made it worse on validation: docs/methods.md), GT
-        # Hier + goal's gets 6,000.
-        task_budget_key("gt-hier", "multi"): GTHierBudget(controller=QUICK_HIER_MULTI_CONTROLLER, high=QUICK_HIER_HIGH),
+        # level keeps its 4,000 decisions (more made it worse on validation: docs/methods.md) at
+        # one update each, GT Hier + goal's gets 6,000.
+        task_budget_key("gt-hier", "multi"): GTHierBudget(controller=QUICK_HIER_MULTI_CONTROLLER,
+                                                          high=QUICK_HIER_MULTI_HIGH),
         task_budget_key("gt-hier-goal", "multi"): GTHierBudget(controller=QUICK_HIER_MULTI_CONTROLLER,
                                                                high=QUICK_HIER_GOAL_MULTI_HIGH),
         "ifig": IFIGBudget(
