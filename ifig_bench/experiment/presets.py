@@ -19,7 +19,7 @@ those too.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 from ifig_bench.methods import budget_owner, get_method, task_budget_key
 from ifig_bench.methods.budgets import GTHierBudget, IFIGBudget, SACBudget, budget_from_dict
@@ -71,11 +71,11 @@ QUICK_HIER_GOAL_HIGH = SACBudget(steps=2_000, learning_starts=200, utd=4, checkp
 #: GT Hier + goal's high level on the multi task, with the 150k controller: on validation episodes
 #: (Still 6.45 cm) seeds 0-2 scored 6.13 cm on average at 1,500 decisions, 5.52 at 3,000 and 4.61
 #: at 6,000 (docs/methods.md, "GT Hier + goal on the multi task: more decisions (session 19)").
-QUICK_HIER_GOAL_MULTI_HIGH = SACBudget(steps=6_000, learning_starts=200, utd=4, checkpoint_every=500)
+QUICK_HIER_GOAL_MULTI_HIGH = replace(QUICK_HIER_GOAL_HIGH, steps=6_000)
 #: GT Hier's high level on the multi task: one update per decision, not four. On validation (Still
 #: 6.45 cm), 4,000 decisions: seeds 0-2 6.23 / 5.77 / 6.32 cm with 1, 6.78 / 6.99 / 6.61 with 4
 #: (docs/methods.md, session 19).
-QUICK_HIER_MULTI_HIGH = SACBudget(steps=4_000, learning_starts=200, utd=1, checkpoint_every=500)
+QUICK_HIER_MULTI_HIGH = replace(QUICK_HIER_HIGH, utd=1)
 
 PRESETS: dict[str, Preset] = {
     # Every phase runs and writes every file; the numbers are no result. The evaluation uses
