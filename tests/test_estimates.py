@@ -14,7 +14,9 @@ from ifig_bench.experiment.estimates import (
     leave_one_out,
     load_rates,
     measure_rates,
+    run_phases,
 )
+from ifig_bench.experiment.machine_speed import REFERENCE_PROBE_S, describe_machine, probe_seconds, run_probe
 from ifig_bench.experiment.presets import get_preset, preset_from_dict
 from ifig_bench.experiment.runner import RunConfig, estimate_seconds
 
@@ -64,7 +66,7 @@ def test_unfinished_runs_are_not_measured_and_later_runs_override(tmp_path):
     timings["train"]["wall_s"] += 45_000 * 0.01  # 10 ms more per update
     (fast / "timings.json").write_text(json.dumps(timings))
     committed = Rates.from_dict(json.loads(RATES_FILE.read_text()))
-    merged = load_rates(tmp_path)
+    merged = load_rates(tmp_path, probe_s=REFERENCE_PROBE_S)  # on the reference CPU: nothing scaled
     measured = measure_rates(tmp_path).phase_s["gt-flat"]["train"]["seconds"]
     assert merged.phase_s["gt-flat"]["train"]["seconds"] == measured != committed.phase_s["gt-flat"]["train"]["seconds"]
     assert merged.phase_s["gt-hier"] == committed.phase_s["gt-hier"]  # what the folder did not measure: kept
@@ -127,3 +129,56 @@ def test_a_copied_phase_is_measured_for_the_method_that_copied_it(tmp_path):
     # the updates its budget on its task plans (quick: 60k steps - 2k starts; 150k - 2k on the multi task)
     updates = get_preset("quick").budget(run.parts[-2], run.parts[-4]).controller.updates()
     assert controller["seconds"] == pytest.approx((copied["wall_s"] - engine_s) / updates)
+
+
+def _made_on_a_cpu(run: Path, probe_s: float) -> None:
+    """Mark a copied run as made on a CPU whose probe was ``probe_s``."""
+    config = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**config, "machine": {"cpu": "test", "probe_s": probe_s}}))
+
+
+def test_rates_are_measured_on_the_reference_cpu_and_scaled_to_this_one(tmp_path):
+    _copy(GT_FLAT, tmp_path / "plain")
+    plain = measure_rates(tmp_path / "plain").phase_s["gt-flat"]["train"]["seconds"]
+    slow = _copy(GT_FLAT, tmp_path / "slow")
+    _made_on_a_cpu(slow, 2 * REFERENCE_PROBE_S)  # the same wall-clock on a CPU twice as slow
+    on_reference = measure_rates(tmp_path / "slow")
+    assert on_reference.phase_s["gt-flat"]["train"]["seconds"] == pytest.approx(plain / 2)
+    env_plain = measure_rates(tmp_path / "plain").env_step_s["mujoco"]["state"]
+    assert on_reference.env_step_s["mujoco"]["state"] == pytest.approx(env_plain / 2)
+
+    committed = Rates.from_dict(json.loads(RATES_FILE.read_text()))
+    here = load_rates(tmp_path / "slow", probe_s=3 * REFERENCE_PROBE_S)  # this CPU: 3x the reference's time
+    assert here.machine_factor == pytest.approx(3)
+    assert here.phase_s["gt-flat"]["train"]["seconds"] == pytest.approx(3 * plain / 2)
+    assert here.phase_s["gt-hier"]["controller"]["seconds"] == pytest.approx(
+        3 * committed.phase_s["gt-hier"]["controller"]["seconds"])
+    assert "scaled x3.00 to this CPU" in here.sources[-1]
+    preset = get_preset("quick")
+    reference = load_rates(tmp_path / "slow", probe_s=REFERENCE_PROBE_S)
+    assert estimate_run("gt-hier", "mujoco", preset, here).seconds == pytest.approx(
+        3 * estimate_run("gt-hier", "mujoco", preset, reference).seconds)
+    # a phase only the speed suite priced is scaled too
+    env = {"state": 500.0, "image": 150.0}
+    no_runs = Rates()
+    assert "pixel-flat's train" in estimate_run("pixel-flat", "pybullet", preset, no_runs, env).note()
+    updates = (estimate_run("pixel-flat", "pybullet", preset, no_runs.scaled(2.0), env).seconds
+               - estimate_run("pixel-flat", "pybullet", preset, no_runs, env).seconds)
+    assert updates == pytest.approx(estimate_run("pixel-flat", "pybullet", preset, no_runs, env).seconds
+                                    - sum(p["env_steps"] for p in run_phases("pixel-flat", preset)) / 150.0)
+
+
+def test_leave_one_out_predicts_a_run_on_its_own_cpu(tmp_path):
+    _copy(GT_FLAT, tmp_path, 0)
+    _made_on_a_cpu(_copy(GT_FLAT, tmp_path, 1), 2 * REFERENCE_PROBE_S)
+    ratios = {Path(r["run"]).name: r["ratio"] for r in leave_one_out(tmp_path)}
+    # the same wall-clock: predicted twice as long on the CPU twice as slow, half on the other
+    assert ratios["seed1"] == pytest.approx(2.0, rel=0.02) and ratios["seed0"] == pytest.approx(0.5, rel=0.02)
+
+
+def test_the_cpu_probe():
+    probe = probe_seconds(iterations=5, repeats=2)
+    assert 0 < probe < 1
+    assert describe_machine(probe) == {"cpu": describe_machine(probe)["cpu"], "probe_s": probe}
+    assert run_probe({}) == run_probe({"machine": None}) == REFERENCE_PROBE_S  # runs made before the probe
+    assert run_probe({"machine": {"probe_s": 0.004}}) == 0.004

@@ -65,6 +65,8 @@ def test_ifig_smoke_run_learns_and_writes_a_complete_run(backend, tmp_path):
     # the CPU capability torch dispatches to: runs on different ones are not bit-comparable
     assert config["versions"]["torch_cpu_capability"] in {"DEFAULT", "VSX", "Z VECTOR", "NO AVX", "AVX2", "AVX512"}
     assert config["backend_describe"]["engine"]
+    # the CPU's speed, which the wall-clock estimates of later runs are scaled by (machine_speed.py)
+    assert config["machine"]["cpu"] and 0 < config["machine"]["probe_s"] < 1
     assert json.loads((root / "status.json").read_text())["state"] == "done"
 
     # the VAE learns: reconstruction error on held-out frames falls

@@ -22,6 +22,11 @@ Where they come from, the later overriding the earlier:
 Where neither knows a method's phase (no finished run of it yet), its updates are priced by the
 speed suite's isolated update rates (:data:`UPDATE_RATES`, docs/results/speed.md) and its env steps
 by the rate measured at start-up, and the estimate says so.
+
+Rates measured on one CPU are wrong on another (machine_speed.py: about 3x between sessions 19
+and 20). Every run records a CPU probe in its config.json; :func:`measure_rates` brings each run's
+rates to the reference CPU (``machine_speed.REFERENCE_PROBE_S``), and :func:`load_rates` scales the
+table to the CPU the estimate is made on.
 """
 
 from __future__ import annotations
@@ -32,6 +37,7 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ifig_bench.experiment.machine_speed import REFERENCE_PROBE_S, run_probe, this_cpu_probe
 from ifig_bench.experiment.presets import preset_from_dict
 from ifig_bench.experiment.run_dir import CONFIG_FILE, EVALUATE, STATUS_FILE, TIMINGS_FILE, iter_run_dirs
 from ifig_bench.files import UnreadableFile, read_json
@@ -56,6 +62,9 @@ class Rates:
     phase_s: dict = field(default_factory=dict)
     #: Where each part came from (paths of the tables and run folders read).
     sources: list = field(default_factory=list)
+    #: This CPU's probe over the reference CPU's (machine_speed.py): every second above is already
+    #: multiplied by it; it also prices what only the speed suite measured (:data:`UPDATE_RATES`).
+    machine_factor: float = 1.0
 
     def to_dict(self) -> dict:
         return {"env_step_s": self.env_step_s, "phase_s": self.phase_s, "sources": self.sources}
@@ -72,6 +81,13 @@ class Rates:
         for method, phases in other.phase_s.items():
             self.phase_s.setdefault(method, {}).update(phases)
         self.sources += other.sources
+
+    def scaled(self, factor: float) -> Rates:
+        """The same table on a CPU ``factor`` times slower (every second multiplied by it)."""
+        env = {b: {kind: s * factor for kind, s in kinds.items()} for b, kinds in self.env_step_s.items()}
+        phases = {m: {name: {**row, "seconds": row["seconds"] * factor} for name, row in p.items()}
+                  for m, p in self.phase_s.items()}
+        return Rates(env, phases, list(self.sources), self.machine_factor * factor)
 
 
 def work_units(phase: dict) -> tuple[str, float]:
@@ -105,7 +121,8 @@ def finished_run(folder: Path) -> tuple[dict, dict] | None:
 def measure_rates(runs_dir, exclude=()) -> Rates:
     """The rates of every finished run under ``runs_dir`` but the folders in ``exclude`` (state
     done, config.json and timings.json readable; a run of a method or preset this code no longer
-    knows is skipped)."""
+    knows is skipped), on the reference CPU: each run's seconds are multiplied by the reference
+    probe over the probe its config.json recorded (machine_speed.run_probe)."""
     env_totals: dict = {}
     per_run: dict = {}
     folders = []
@@ -121,6 +138,7 @@ def measure_rates(runs_dir, exclude=()) -> Rates:
         except (KeyError, ValueError, TypeError):
             continue
         used = False
+        to_reference = REFERENCE_PROBE_S / run_probe(config)
         for name, timing in timings.items():
             if name not in planned or not timing.get("wall_s"):
                 continue
@@ -133,13 +151,13 @@ def measure_rates(runs_dir, exclude=()) -> Rates:
             if steps > 0:
                 kind = "image" if needs_images else "state"
                 totals = env_totals.setdefault(config["backend"], {}).setdefault(kind, [0.0, 0.0])
-                totals[0] += engine_s
+                totals[0] += engine_s * to_reference
                 totals[1] += steps
             unit, count = work_units({**planned[name], "env_steps": steps} if name == EVALUATE else planned[name])
             if count > 0:
                 entry = per_run.setdefault(config["method"], {}).setdefault(name, {"unit": unit, "values": [],
                                                                                   "steps_per_episode": []})
-                entry["values"].append(max(0.0, timing["wall_s"] - engine_s) / count)
+                entry["values"].append(max(0.0, timing["wall_s"] - engine_s) / count * to_reference)
                 if name == EVALUATE and preset.eval_episodes:
                     entry["steps_per_episode"].append(steps / preset.eval_episodes)
                 used = True
@@ -158,15 +176,22 @@ def measure_rates(runs_dir, exclude=()) -> Rates:
     return rates
 
 
-def load_rates(runs_dir=None) -> Rates:
-    """The committed table, overridden by what the finished runs under ``runs_dir`` measured."""
+def load_rates(runs_dir=None, probe_s: float | None = None) -> Rates:
+    """The committed table, overridden by what the finished runs under ``runs_dir`` measured, on
+    this CPU: scaled by ``probe_s`` (machine_speed.this_cpu_probe if None) over the
+    reference CPU's probe."""
     rates = Rates()
     if RATES_FILE.exists():
         rates = Rates.from_dict(json.loads(RATES_FILE.read_text()))
         rates.sources = [f"{RATES_FILE.name} ({', '.join(rates.sources) or 'no source recorded'})"]
     if runs_dir is not None and Path(runs_dir).is_dir():
         rates.update(measure_rates(runs_dir))
-    return rates
+    probe_s = this_cpu_probe() if probe_s is None else probe_s
+    factor = probe_s / REFERENCE_PROBE_S
+    scaled = rates.scaled(factor)
+    scaled.sources.append(f"scaled x{factor:.2f} to this CPU (machine_speed.py: probe {probe_s * 1e3:.2f} ms "
+                          f"against the reference CPU's {REFERENCE_PROBE_S * 1e3:.2f} ms)")
+    return scaled
 
 
 @dataclass
@@ -212,14 +237,15 @@ def estimate_run(method: str, backend: str, preset, rates: Rates, env_rates: dic
         if measured is not None and measured["unit"] == unit:
             out.seconds += count * measured["seconds"]
         elif unit == "update":
-            out.seconds += sum(n / UPDATE_RATES.get(k, 100.0) for k, n in phase["updates"].items())
+            isolated = sum(n / UPDATE_RATES.get(k, 100.0) for k, n in phase["updates"].items())
+            out.seconds += rates.machine_factor * isolated
             out.unmeasured.append(f"{method}'s {phase['phase']}")
     return out
 
 
 def leave_one_out(runs_dir) -> list[dict]:
-    """Each finished run under ``runs_dir`` predicted from the others only: the estimate's error
-    on runs it has not seen (docs/results/speed.md reports it)."""
+    """Each finished run under ``runs_dir`` predicted from the others only, on its own CPU (its
+    recorded probe): the estimate's error on runs it has not seen (docs/results/speed.md reports it)."""
     rows = []
     for folder in iter_run_dirs(runs_dir):
         if (found := finished_run(folder)) is None:
@@ -230,8 +256,8 @@ def leave_one_out(runs_dir) -> list[dict]:
             continue
         try:
             preset = preset_from_dict(config["preset"])
-            estimate = estimate_run(config["method"], config["backend"], preset, measure_rates(runs_dir, [folder]),
-                                    task=config.get("task"))
+            others = measure_rates(runs_dir, [folder]).scaled(run_probe(config) / REFERENCE_PROBE_S)
+            estimate = estimate_run(config["method"], config["backend"], preset, others, task=config.get("task"))
         except (KeyError, ValueError) as exc:  # a method or engine no other run measured
             rows.append({"run": str(folder), "method": config.get("method"), "backend": config.get("backend"),
                          "actual_s": actual, "estimate_s": None, "note": str(exc)})
@@ -266,7 +292,8 @@ def main(argv=None) -> int:
         print(f"no finished runs under {str(runs_dir)!r}", file=sys.stderr)
         return 1
     rates.sources = [f"{runs_dir.as_posix()}: {rates.sources[0].split(': ', 1)[1]}"]
-    out.write_text(json.dumps(rates.to_dict(), indent=1, sort_keys=True) + "\n")
+    table = {**rates.to_dict(), "reference_probe_s": REFERENCE_PROBE_S}  # the CPU its seconds are on
+    out.write_text(json.dumps(table, indent=1, sort_keys=True) + "\n")
     print(f"wrote {out}: {sum(len(p) for p in rates.phase_s.values())} method phases, "
           f"{len(rates.env_step_s)} engines")
     return 0

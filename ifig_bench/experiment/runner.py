@@ -28,6 +28,7 @@ from ifig_bench.env import ENV_ID
 from ifig_bench.evaluation import EpisodeRecord, EvaluationResult, run_episode
 from ifig_bench.experiment.estimates import Estimate, estimate_run, load_rates
 from ifig_bench.experiment.fingerprint import budget_entry, configuration_fingerprint, without_added_defaults
+from ifig_bench.experiment.machine_speed import describe_machine
 from ifig_bench.experiment.presets import Preset, upgrade_preset_dict
 from ifig_bench.experiment.run_dir import EVALUATE, EVALUATION_FILE, EVALUATION_TIMING_FILE, RunDir
 from ifig_bench.experiment.shared_phases import REUSED_FROM, adopt_phase, find_source, phase_key, record_phase_key
@@ -170,6 +171,7 @@ def resolved_config(config: RunConfig, trainer, describe: dict | None) -> dict:
         "backend_realisation": realisation(config.backend),
         "preset": preset, "hyperparameters": hyperparameters,
         "versions": library_versions(), "backend_describe": describe, "command": sys.argv,
+        "machine": describe_machine(),
     }
 
 
