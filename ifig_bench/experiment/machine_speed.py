@@ -8,8 +8,8 @@ its config.json (``machine``), the rates are brought to one reference CPU when t
 and an estimate is scaled by the probe of the machine it is made on.
 
 The probe is CPU time (``time.thread_time``), not wall-clock, so it measures the CPU rather than how
-busy it is: the rates themselves carry the load their runs ran under. It is the best of a few
-repeats, one torch thread, about 0.1 s on a fast CPU and 0.3 s on session 20's. No library offers
+busy it is: the rates themselves carry the load their runs ran under. One torch thread, about
+0.6 s of CPU on session 20's machine. No library offers
 a CPU speed figure that predicts torch's small-matrix throughput (clock speed and core count do
 not: vector width matters as much), hence this hand-written one.
 """
@@ -22,13 +22,16 @@ import time
 from pathlib import Path
 
 #: The probe on the CPU that the committed runs without a probe (sessions 1-19) ran on. Those runs
-#: recorded no probe: inferred on session 20's machine from the ratio of a run rate measured on
-#: both (docs/results/speed.md, "Estimates on another CPU").
-REFERENCE_PROBE_S = 1.92e-3
-#: The probe's workload: one Adam step of a 256-256 MLP on a batch of 64 (GT Flat's and GT Hier's
-#: networks, their batch size), repeated and timed.
-PROBE_ITERATIONS = 40
-PROBE_REPEATS = 3
+#: recorded none, so it is inferred: session 20's two robosuite GT Flat + goal runs took 2.53x the
+#: wall-clock those runs' rates predicted, and the probe logged while they ran had a median of
+#: 2.295 ms (docs/results/speed.md, "The estimate on another CPU").
+REFERENCE_PROBE_S = 2.295e-3 / 2.535
+#: The probe's workload: one gradient step of a 256-256 MLP on a batch of 64 (GT Flat's and GT
+#: Hier's networks, their batch size); the best of many short repeats, since other work sharing the
+#: CPU only ever adds time (15 x 10 steps: 3.7-4.0 ms on session 20's machine under load, where 3 x 40
+#: varied from 3.5 to 6.4 ms).
+PROBE_ITERATIONS = 10
+PROBE_REPEATS = 15
 
 
 def probe_seconds(iterations: int = PROBE_ITERATIONS, repeats: int = PROBE_REPEATS) -> float:
@@ -41,16 +44,17 @@ def probe_seconds(iterations: int = PROBE_ITERATIONS, repeats: int = PROBE_REPEA
     try:
         generator = torch.Generator().manual_seed(0)
         net = nn.Sequential(nn.Linear(20, 256), nn.ReLU(), nn.Linear(256, 256), nn.ReLU(), nn.Linear(256, 1))
-        optimiser = torch.optim.Adam(net.parameters(), lr=1e-3)
+        parameters = list(net.parameters())
         x, y = torch.randn(64, 20, generator=generator), torch.randn(64, 1, generator=generator)
         best = float("inf")
         for _ in range(repeats):
             start = time.thread_time()
             for _ in range(iterations):
                 loss = ((net(x) - y) ** 2).mean()
-                optimiser.zero_grad()
-                loss.backward()
-                optimiser.step()
+                gradients = torch.autograd.grad(loss, parameters)
+                with torch.no_grad():  # a plain gradient step: torch.optim's first step imports for seconds
+                    for parameter, gradient in zip(parameters, gradients):
+                        parameter.sub_(1e-3 * gradient)
             best = min(best, (time.thread_time() - start) / iterations)
         return best
     finally:
