@@ -177,7 +177,13 @@ def test_leave_one_out_predicts_a_run_on_its_own_cpu(tmp_path):
 
 
 def test_the_cpu_probe():
+    import torch
+
+    torch.manual_seed(123)
+    expected = torch.rand(3)
+    torch.manual_seed(123)
     probe = probe_seconds(iterations=5, repeats=2)
+    assert torch.equal(torch.rand(3), expected)  # torch's global random stream untouched
     assert 0 < probe < 1
     assert describe_machine(probe) == {"cpu": describe_machine(probe)["cpu"], "probe_s": probe}
     assert run_probe({}) == run_probe({"machine": None}) == REFERENCE_PROBE_S  # runs made before the probe

@@ -78,9 +78,10 @@ def test_ifig_smoke_run_learns_and_writes_a_complete_run(backend, tmp_path):
     probe = _rows(root / "curves" / "controller_probe.csv")
     assert [int(r["round"]) for r in probe] == [0, 1, 2]
     ratio = [float(r["final_latent_distance"]) / float(r["initial_latent_distance"]) for r in probe]
-    # every trained round below the untrained one, on average by 0.03 (a smoke budget: the last
-    # round alone moves by about as much between float32 routes, e.g. 0.776 -> 0.735, 0.746)
-    assert max(ratio[1:]) < ratio[0] and np.mean(ratio[1:]) < ratio[0] - 0.03, ratio
+    # the trained rounds below the untrained one on average by 0.03, the best by 0.1. Not every round:
+    # at a smoke budget the last round moves with the CPU's float32 route (0.735 and 0.746 on AVX512;
+    # on session 20's AVX2-only CPU [0.777, 0.606, 0.793], the last above the untrained round)
+    assert np.mean(ratio[1:]) < ratio[0] - 0.03 and min(ratio[1:]) < ratio[0] - 0.1, ratio
     paths = _rows(root / "curves" / "controller.csv")
     assert [int(r["path"]) for r in paths] == list(range(1, 1000 // 25 + 1))
 

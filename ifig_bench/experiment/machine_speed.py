@@ -39,11 +39,15 @@ def probe_seconds(iterations: int = PROBE_ITERATIONS, repeats: int = PROBE_REPEA
     import torch
     from torch import nn
 
+    # nn.Linear initialises from torch's global generator: fork it, or a run's random stream (and so
+    # its results) would depend on whether the probe ran before it
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(0)
+        net = nn.Sequential(nn.Linear(20, 256), nn.ReLU(), nn.Linear(256, 256), nn.ReLU(), nn.Linear(256, 1))
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
         generator = torch.Generator().manual_seed(0)
-        net = nn.Sequential(nn.Linear(20, 256), nn.ReLU(), nn.Linear(256, 256), nn.ReLU(), nn.Linear(256, 1))
         parameters = list(net.parameters())
         x, y = torch.randn(64, 20, generator=generator), torch.randn(64, 1, generator=generator)
         best = float("inf")
