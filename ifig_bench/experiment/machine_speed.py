@@ -72,14 +72,14 @@ def this_cpu_probe() -> float:
 
 
 def cpu_model() -> str:
-    """The CPU's model name (/proc/cpuinfo on Linux, else platform.processor())."""
+    """The CPU's model name (/proc/cpuinfo on Linux, else platform.processor() or platform.machine())."""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith("model name"):
                 return line.split(":", 1)[1].strip()
     except OSError:
         pass
-    return platform.processor() or "unknown"
+    return platform.processor() or platform.machine()
 
 
 def describe_machine(probe_s: float | None = None) -> dict:

@@ -42,6 +42,7 @@ from typing import Callable
 
 from tqdm.auto import tqdm
 
+from ifig_bench.experiment.machine_speed import cpu_model
 from ifig_bench.experiment.presets import get_preset
 from ifig_bench.experiment.run_dir import RunDir
 from ifig_bench.files import UnreadableFile, atomic_write_json
@@ -449,16 +450,6 @@ def _command_line() -> list[str]:
     return list(sys.argv)
 
 
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def _memory_gb() -> float | None:
     try:
         return round(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30, 1)
@@ -477,7 +468,7 @@ def _write_record(grid: Grid, report: SweepReport, executor: str, workers: int) 
         "date": stamp, "command": _command_line(), "executor": executor, "workers": workers,
         "grid": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(grid).items()},
         "machine": {"node": platform.node(), "cpus": os.cpu_count(), "usable_cpus": len(os.sched_getaffinity(0)),
-                    "processor": _cpu_model(), "memory_gb": _memory_gb()},
+                    "processor": cpu_model(), "memory_gb": _memory_gb()},
         "versions": library_versions(), "wall_s": report.wall_s, "wall_s_per_backend": report.wall_per_backend(),
         "outcomes": [{k: v for k, v in o.to_dict().items() if k != "cell"} for o in report.outcomes],
     })
