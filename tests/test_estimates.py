@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from ifig_bench.experiment import machine_speed
 from ifig_bench.experiment.estimates import (
     RATES_FILE,
     Rates,
@@ -188,3 +189,49 @@ def test_the_cpu_probe():
     assert describe_machine(probe) == {"cpu": describe_machine(probe)["cpu"], "probe_s": probe}
     assert run_probe({}) == run_probe({"machine": None}) == REFERENCE_PROBE_S  # runs made before the probe
     assert run_probe({"machine": {"probe_s": 0.004}}) == 0.004
+
+
+def test_the_probe_remembered_since_boot_is_the_fastest_reading(tmp_path):
+    memory = tmp_path / "cache" / "cpu_probe.json"
+    assert machine_speed.remembered_readings(memory, "boot-a cpu") == []  # no file yet
+    assert machine_speed.remember_reading(0.004, memory, "boot-a cpu") == [0.004]
+    assert machine_speed.remember_reading(0.002, memory, "boot-a cpu") == [0.004, 0.002]
+    assert machine_speed.remember_reading(0.003, memory, "boot-a cpu") == [0.004, 0.002, 0.003]
+    assert machine_speed.remembered_readings(memory, "boot-a cpu") == [0.004, 0.002, 0.003]
+    # another boot (or CPU): the old readings are not this machine's any more
+    assert machine_speed.remembered_readings(memory, "boot-b cpu") == []
+    assert machine_speed.remember_reading(0.005, memory, "boot-b cpu") == [0.005]
+    assert machine_speed.remembered_readings(memory, "boot-a cpu") == []
+    # bounded, newest kept
+    for i in range(machine_speed.REMEMBERED_READINGS + 5):
+        readings = machine_speed.remember_reading(1e-3 * (i + 1), memory, "boot-b cpu")
+    assert len(readings) == machine_speed.REMEMBERED_READINGS and readings[-1] == pytest.approx(
+        1e-3 * (machine_speed.REMEMBERED_READINGS + 5))
+    # a damaged file counts as no readings, and is replaced by a good one
+    memory.write_text("{not json")
+    assert machine_speed.remembered_readings(memory, "boot-b cpu") == []
+    assert machine_speed.remember_reading(0.002, memory, "boot-b cpu") == [0.002]
+    # a file that cannot be written: the reading still counts
+    blocked = tmp_path / "a-file"
+    blocked.write_text("")
+    assert machine_speed.remember_reading(0.002, blocked / "cpu_probe.json", "boot-b cpu") == [0.002]
+
+
+def test_this_cpu_probe_takes_the_minimum_since_boot(tmp_path, monkeypatch):
+    monkeypatch.setenv("IFIG_BENCH_CACHE", str(tmp_path))
+    assert machine_speed.probe_memory_path() == tmp_path / "cpu_probe.json"
+    readings = iter([0.0040, 0.0030, 0.0035, 0.0050, 0.0020])
+    monkeypatch.setattr(machine_speed, "probe_seconds", lambda: next(readings))
+
+    def fresh_process():
+        machine_speed.this_cpu_probe.cache_clear()
+        return machine_speed.this_cpu_probe()
+
+    try:
+        assert fresh_process() == 0.0030  # first on this boot: the best of FIRST_READINGS (3) readings
+        assert machine_speed.remembered_readings() == [0.0030]
+        assert fresh_process() == 0.0030  # a slow reading later does not make the CPU slower
+        assert fresh_process() == 0.0020  # a faster one does
+        assert machine_speed.remembered_readings() == [0.0030, 0.0050, 0.0020]
+    finally:
+        machine_speed.this_cpu_probe.cache_clear()

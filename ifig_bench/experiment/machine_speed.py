@@ -9,7 +9,12 @@ and an estimate is scaled by the probe of the machine it is made on.
 
 The probe is CPU time (``time.thread_time``), not wall-clock, so it measures the CPU rather than how
 busy it is: the rates themselves carry the load their runs ran under. One torch thread, about
-0.6 s of CPU on session 20's machine. No library offers
+0.6 s of CPU on session 20's machine. Even CPU time is not steady on a shared VM: on session 20-21's
+machine single readings ranged 1.9-4.7 ms, slow ones coming in streaks of seconds, while 50 readings
+taken with two runs going spanned 2.0-2.4 ms. Since other work only ever adds time, the probe this
+machine is credited with is the fastest reading taken since it booted: every process adds its reading
+to a small file (:func:`probe_memory_path`), keyed by the kernel's boot id and the CPU model, and
+uses the minimum (:func:`this_cpu_probe`). No library offers
 a CPU speed figure that predicts torch's small-matrix throughput (clock speed and core count do
 not: vector width matters as much), hence this hand-written one.
 """
@@ -17,7 +22,10 @@ not: vector width matters as much), hence this hand-written one.
 from __future__ import annotations
 
 import functools
+import json
+import os
 import platform
+import tempfile
 import time
 from pathlib import Path
 
@@ -65,10 +73,68 @@ def probe_seconds(iterations: int = PROBE_ITERATIONS, repeats: int = PROBE_REPEA
         torch.set_num_threads(threads)
 
 
+#: Readings a process takes when this boot has none remembered yet (their minimum is the reading).
+FIRST_READINGS = 3
+#: Readings remembered per boot, newest kept.
+REMEMBERED_READINGS = 64
+
+
+def probe_memory_path() -> Path:
+    """Where this machine's probe readings are remembered: ``$IFIG_BENCH_CACHE`` if set, else
+    ``$XDG_CACHE_HOME/ifig_bench`` (``~/.cache/ifig_bench``), file ``cpu_probe.json``."""
+    root = os.environ.get("IFIG_BENCH_CACHE")
+    if not root:
+        root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "ifig_bench"
+    return Path(root) / "cpu_probe.json"
+
+
+def boot_key() -> str:
+    """This boot of this machine: the kernel's boot id (Linux) and the CPU model. A machine moved to
+    another host reboots, so readings never outlive the hardware they were taken on."""
+    try:
+        boot = Path("/proc/sys/kernel/random/boot_id").read_text().strip()
+    except OSError:
+        boot = f"{platform.node()}-no-boot-id"
+    return f"{boot} {cpu_model()}"
+
+
+def remembered_readings(path: Path | None = None, key: str | None = None) -> list[float]:
+    """The probe readings remembered for this boot (an unreadable or foreign file counts as none)."""
+    path, key = path or probe_memory_path(), key or boot_key()
+    try:
+        memory = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return []
+    if not isinstance(memory, dict) or memory.get("boot") != key:
+        return []
+    return [float(r) for r in memory.get("readings", []) if isinstance(r, (int, float)) and r > 0]
+
+
+def remember_reading(reading: float, path: Path | None = None, key: str | None = None) -> list[float]:
+    """Add ``reading`` to this boot's remembered readings (another boot's are dropped) and return them
+    all. Written atomically; two processes writing at once lose at most one reading, which only makes
+    the minimum a little less tight. A file that cannot be written is skipped: the reading still counts."""
+    path, key = path or probe_memory_path(), key or boot_key()
+    readings = (remembered_readings(path, key) + [float(reading)])[-REMEMBERED_READINGS:]
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=".cpu_probe.", suffix=".json",
+                                         delete=False) as handle:
+            json.dump({"boot": key, "readings": readings}, handle)
+        os.replace(handle.name, path)
+    except OSError:
+        pass
+    return readings
+
+
 @functools.cache
 def this_cpu_probe() -> float:
-    """:func:`probe_seconds`, measured once per process: the estimates a process makes agree."""
-    return probe_seconds()
+    """This CPU's probe: the fastest reading remembered since boot, this process's included (it takes
+    :data:`FIRST_READINGS` when the boot has none yet, else one). Measured once per process, so the
+    estimates a process makes agree."""
+    remembered = remembered_readings()
+    reading = min(probe_seconds() for _ in range(1 if remembered else FIRST_READINGS))
+    return min(remember_reading(reading))
 
 
 def cpu_model() -> str:
