@@ -25,9 +25,10 @@ import functools
 import json
 import os
 import platform
-import tempfile
 import time
 from pathlib import Path
+
+from ifig_bench.files import atomic_write_json
 
 #: The probe on the CPU that the committed runs without a probe (sessions 1-19) ran on. Those runs
 #: recorded none, so it is inferred: session 20's two robosuite GT Flat + goal runs took 2.53x the
@@ -117,11 +118,7 @@ def remember_reading(reading: float, path: Path | None = None, key: str | None =
     path, key = path or probe_memory_path(), key or boot_key()
     readings = (remembered_readings(path, key) + [float(reading)])[-REMEMBERED_READINGS:]
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=".cpu_probe.", suffix=".json",
-                                         delete=False) as handle:
-            json.dump({"boot": key, "readings": readings}, handle)
-        os.replace(handle.name, path)
+        atomic_write_json(path, {"boot": key, "readings": readings})
     except OSError:
         pass
     return readings
