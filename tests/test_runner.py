@@ -18,6 +18,7 @@ from backends.registry import available_backends
 from ifig_bench.cli import main
 from ifig_bench.experiment.presets import get_preset
 from ifig_bench.experiment.runner import RunConfig, run_one
+from ifig_bench.methods.goal_choosing import CONTROLLER_PATH_LENGTH
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -58,7 +59,7 @@ def test_ifig_smoke_run_learns_and_writes_a_complete_run(backend, tmp_path):
     preset = TEST_PRESET if backend == "mujoco" else OTHER_BACKEND_PRESET
     episodes_asked, decisions = preset.eval_episodes, preset.budgets["ifig"].meta.steps
     controller_steps = preset.budgets["ifig"].controller.steps
-    controller_paths = controller_steps // 25
+    controller_paths = controller_steps // CONTROLLER_PATH_LENGTH
     metrics = run_one(RunConfig("single", backend, "ifig", 0, preset, tmp_path), progress=False,
                       echo=lambda *a: None)
     root = tmp_path / "single" / backend / "ifig" / "seed0"
@@ -129,7 +130,7 @@ def test_ifig_smoke_run_learns_and_writes_a_complete_run(backend, tmp_path):
         assert t["wall_s"] > 0 and t["learning_s"] >= 0
         assert (np.isclose(t["physics_s"] + t["render_s"] + t["learning_s"], t["wall_s"], rtol=1e-6)
                 or t["learning_s"] == 0)
-    assert timings["explore"]["env_steps"] == 400 and timings["meta"]["env_steps"] == decisions * 25
+    assert timings["explore"]["env_steps"] == 400 and timings["meta"]["env_steps"] == decisions * CONTROLLER_PATH_LENGTH
     assert timings["vae"]["env_steps"] == 0 and timings["skewfit"]["env_steps"] >= controller_steps
 
     for picture in ("vae_reconstructions.png", "vae_reconstructions_pretrained.png", "imagined_goals.png"):
