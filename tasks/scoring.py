@@ -27,3 +27,15 @@ def is_success(dist: Mapping[str, float]) -> bool:
 def error_cm(dist: Mapping[str, float]) -> float:
     """Final error of an episode: mean distance over scored objects, in centimetres."""
     return 100.0 * float(np.mean(list(dist.values())))
+
+
+def batch_reward_success(positions, goal_xy, scored) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`reward` and :func:`is_success` for a batch: ``positions`` and ``goal_xy`` (n, m, 2)
+    metres for m objects, ``scored`` (n, m) which of them are in the scored set. Returns the
+    reward (n,) and success (n,) bools (an object not scored counts for neither)."""
+    positions, goal_xy = np.asarray(positions, np.float64), np.asarray(goal_xy, np.float64)
+    scored = np.asarray(scored, bool)
+    dist = np.linalg.norm(positions[..., :2] - goal_xy[..., :2], axis=-1)
+    reward_ = -np.where(scored, dist, 0.0).sum(axis=-1)
+    success = np.all(~scored | (dist <= spec.SUCCESS_THRESHOLD), axis=-1)
+    return reward_, success

@@ -18,6 +18,7 @@ from ifig_bench.methods.flat_sac import IMAGE_INSTRUCTION, STATE_INSTRUCTION, ST
 from ifig_bench.methods.goal_choosing import AbsoluteGoals, GoalChoosingEnv
 from ifig_bench.methods.gt_hier import GTHierConfig, GTHierTrainer, StateGoalEnv
 from ifig_bench.methods.ifig import IFIGConfig, meta_controller_env
+from ifig_bench.methods.instruction_relabel import StartLayoutInfo
 from ifig_bench.methods.resume import EpisodeLog, capture_chain, restore_chain, supports_exact_resume
 from ifig_bench.methods.skewfit import GoalPool, LatentGoalEnv
 from ifig_bench.methods.vae import BetaVAE
@@ -67,6 +68,7 @@ def _flat(observation, backend: str = "mujoco"):
 CHAINS = {
     "gt-flat": (_flat(STATE_INSTRUCTION), 255, 250),
     "gt-flat-goal": (_flat(STATE_INSTRUCTION_GOAL), 40, 30),
+    "gt-flat-relabel": (lambda image: StartLayoutInfo(_flat(STATE_INSTRUCTION)(image)), 255, 250),
     "pixel-flat": (_flat(IMAGE_INSTRUCTION), 30, 20),
     "gt-hier controller (StateGoalEnv)": (_state_goal, 37, 230),
     "goal choosing (GoalChoosingEnv)": (_goal_choosing, 4, 8),

@@ -170,6 +170,14 @@ def _gt_flat_goal(name: str = "gt-flat-goal", **overrides):
     return FlatSACTrainer(name, STATE_INSTRUCTION_GOAL, GTFlatConfig(**overrides))
 
 
+def _gt_flat_relabel(name: str = "gt-flat-relabel", **overrides):
+    from ifig_bench.methods.flat_sac import STATE_INSTRUCTION, FlatSACTrainer, GTFlatConfig
+
+    # the paper's observation; 80 % of sampled transitions get another feasible instruction of their
+    # layout (instruction_relabel.py; HER's 4 relabelled per real one; docs/methods.md, session 23)
+    return FlatSACTrainer(name, STATE_INSTRUCTION, GTFlatConfig(**{"instruction_relabel_fraction": 0.8, **overrides}))
+
+
 def _gt_hier(**overrides):
     from ifig_bench.methods.gt_hier import GTHierConfig, GTHierTrainer
 
@@ -217,6 +225,11 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            "GT Flat that also sees each scored object's goal offset (not the paper's; "
            "shows what the paper's observation withholds)", "tab:cyan", make_trainer=_gt_flat_goal,
            budget_type=SACBudget, budget_of="gt-flat", curve=_flat_curve("gt-flat-goal")),
+    Method("gt-flat-relabel", "GT Flat + relabel",
+           "GT Flat (the paper's observation) whose replay gives sampled transitions other instructions "
+           "feasible for their layout (hindsight instruction relabelling; not the paper's)", "tab:red",
+           make_trainer=_gt_flat_relabel, budget_type=SACBudget, budget_of="gt-flat",
+           curve=_flat_curve("gt-flat-relabel")),
     Method("gt-hier-goal", "GT Hier + goal",
            "GT Hier whose high level also sees GT Flat + goal's goal offsets and picks one object's "
            "next target (not the paper's; the hierarchical twin of GT Flat + goal)", "tab:pink",

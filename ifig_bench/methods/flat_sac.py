@@ -34,6 +34,7 @@ from torch import nn
 from ifig_bench.env import STATE_BOUND
 from ifig_bench.methods.budgets import SACBudget
 from ifig_bench.methods.fast_sac import FastSAC
+from ifig_bench.methods.instruction_relabel import InstructionRelabelBuffer, StartLayoutInfo
 from ifig_bench.methods.resume import EpisodeLog
 from ifig_bench.methods.sac import act_deterministic, per_task, sac_counts, sac_policy, train_sac_phase, utd_schedule
 from ifig_bench.methods.state_coordinates import SCALE, goal_offsets, normalise
@@ -194,12 +195,29 @@ class GTFlatConfig:
     #: The task reward (-0.1 to -0.3 per step, metres) times this is what SAC learns from; curves
     #: log the task's own return. Not in the paper (docs/methods.md).
     reward_scale: float = 10.0
+    #: Share of sampled transitions given another instruction feasible for their episode's layout,
+    #: with the reward and termination it gives (instruction_relabel.py; hindsight instruction
+    #: relabelling). Not in the paper: 0 is the paper's GT Flat; GT Flat + relabel sets it.
+    instruction_relabel_fraction: float = 0.0
+
+    def __post_init__(self):
+        if not 0.0 <= self.instruction_relabel_fraction <= 1.0:
+            raise ValueError(f"instruction_relabel_fraction {self.instruction_relabel_fraction!r} is outside [0, 1]")
 
     def to_dict(self) -> dict:
         return asdict(self)
 
     def policy_kwargs(self) -> dict:
         return {"net_arch": list(self.net_arch)}
+
+    def replay_buffer(self, task: str) -> dict:
+        """SAC's ``replay_buffer_class`` and ``replay_buffer_kwargs``: SB3's default buffer, or with
+        ``instruction_relabel_fraction`` the relabelling one (its env needs StartLayoutInfo)."""
+        if self.instruction_relabel_fraction == 0.0:
+            return {}
+        return {"replay_buffer_class": InstructionRelabelBuffer,
+                "replay_buffer_kwargs": {"task": task, "relabel_fraction": self.instruction_relabel_fraction,
+                                         "reward_scale": self.reward_scale}}
 
 
 @dataclass(frozen=True)
@@ -284,6 +302,9 @@ class FlatSACTrainer:
         c, b = self.config, ctx.budget
         torch.manual_seed(ctx.seed)
         env = self.observation.wrap(EpisodeLog(ctx.make_env(include_image=self.observation.needs_images)))
+        buffer = c.replay_buffer(ctx.task) if hasattr(c, "replay_buffer") else {}
+        if buffer:
+            env = StartLayoutInfo(env)
         reward_scale = getattr(c, "reward_scale", 1.0)
         if reward_scale != 1.0:
             env = TransformReward(env, lambda r: reward_scale * r)
@@ -295,7 +316,7 @@ class FlatSACTrainer:
                            buffer_size=b.replay_capacity, learning_starts=b.learning_starts,
                            batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
                            train_freq=train_freq, gradient_steps=gradient_steps,
-                           policy_kwargs=self.policy_kwargs(), seed=ctx.seed, device="cpu", verbose=0)
+                           policy_kwargs=self.policy_kwargs(), seed=ctx.seed, device="cpu", verbose=0, **buffer)
 
         train_sac_phase(ctx, env=env, build=build, total_steps=b.steps, checkpoint_every=b.checkpoint_every,
                         model_file=self.model_file, curve=self.curve_name,

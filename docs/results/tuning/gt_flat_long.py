@@ -2,10 +2,12 @@
 scored on validation episodes after every quarter: what budget would it need? MuJoCo, reset seeds
 500000+ (never the fixed evaluation set), TASK_SPEC-protocol tuning (docs/methods.md).
 
-    python docs/results/tuning/gt_flat_long.py TASK STEPS SEED [METHOD]
+    python docs/results/tuning/gt_flat_long.py TASK STEPS SEED [METHOD [RELABEL_FRACTION]]
 
-METHOD: gt-flat (default) or gt-flat-goal. Writes docs/results/tuning/<method>_<task>_<steps>_s<seed>.json
-after every checkpoint (a killed run keeps what it had finished).
+METHOD: gt-flat (default), gt-flat-goal or gt-flat-relabel (the paper's observation with hindsight
+instruction relabelling; RELABEL_FRACTION, default the method's, the share of sampled transitions
+relabelled). Writes docs/results/tuning/<method>_<task>_<steps>_s<seed>[_relabel<f>].json after every
+checkpoint (a killed run keeps what it had finished).
 """
 
 import json
@@ -19,6 +21,7 @@ from gt_hier_high_level import validate as validate_policy
 from gymnasium.wrappers import TransformReward
 
 from ifig_bench.experiment.runner import make_env
+from ifig_bench.methods import get_method
 from ifig_bench.methods.fast_sac import FastSAC
 from ifig_bench.methods.flat_sac import (
     GTFlatConfig,
@@ -27,6 +30,7 @@ from ifig_bench.methods.flat_sac import (
     state_instruction,
     state_instruction_goal,
 )
+from ifig_bench.methods.instruction_relabel import StartLayoutInfo
 from ifig_bench.methods.sac import act_deterministic
 
 LEARNING_STARTS = 5_000  # quick's
@@ -42,16 +46,26 @@ def main():
     task, steps, seed = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
     method = sys.argv[4] if len(sys.argv) > 4 else "gt-flat"
     wrap, select = {"gt-flat": (StateInstructionObservation, state_instruction),
+                    "gt-flat-relabel": (StateInstructionObservation, state_instruction),
                     "gt-flat-goal": (StateInstructionGoalObservation, state_instruction_goal)}[method]
     torch.set_num_threads(1)
     torch.manual_seed(seed)
-    c = GTFlatConfig()
-    env = TransformReward(wrap(make_env(task, "mujoco", False)), lambda r: c.reward_scale * r)
+    c = get_method(method).trainer().config
+    suffix = ""
+    if len(sys.argv) > 5:
+        c = GTFlatConfig(**{**c.to_dict(), "net_arch": tuple(c.net_arch),
+                            "instruction_relabel_fraction": float(sys.argv[5])})
+        suffix = f"_relabel{sys.argv[5]}"
+    buffer = c.replay_buffer(task)
+    env = wrap(make_env(task, "mujoco", False))
+    if buffer:
+        env = StartLayoutInfo(env)
+    env = TransformReward(env, lambda r: c.reward_scale * r)
     env.reset(seed=seed)
     model = FastSAC("MlpPolicy", env, learning_rate=c.learning_rate, buffer_size=steps, learning_starts=LEARNING_STARTS,
                     batch_size=c.batch_size, tau=c.tau, gamma=c.gamma, train_freq=1, gradient_steps=1,
-                    policy_kwargs=c.policy_kwargs(), seed=seed, device="cpu", verbose=0)
-    path = Path(__file__).parent / f"{method.replace('-', '_')}_{task}_{steps}_s{seed}.json"
+                    policy_kwargs=c.policy_kwargs(), seed=seed, device="cpu", verbose=0, **buffer)
+    path = Path(__file__).parent / f"{method.replace('-', '_')}_{task}_{steps}_s{seed}{suffix}.json"
     out = {"method": method, "task": task, "steps": steps, "seed": seed, "config": c.to_dict(),
            "learning_starts": LEARNING_STARTS,
            "validation": f"reset seeds {VALIDATION_SEED}+, {VALIDATION_EPISODES} episodes",

@@ -1,0 +1,155 @@
+"""Hindsight instruction relabelling for a flat SAC on [state; L(l)] (GT Flat + relabel).
+
+A transition (s, a, s') of an episode that started from layout X under instruction l is just as
+much a transition of an episode from X under any other instruction l' feasible for X: the
+task's reward and success are pure functions of s' and of the goals l' means on X
+(``tasks.goals``, ``tasks.scoring.batch_reward_success``). So a sampled transition can be given
+another instruction, its reward and its termination recomputed, and each episode teaches every
+instruction its layout allows instead of one. This is hindsight instruction relabelling (ACTRCE,
+Chan et al. 2019; HIR, Jiang et al. 2019), HER's idea with instructions for goals.
+
+Why a buffer of our own: SB3's HerReplayBuffer relabels a dict observation's ``desired_goal``
+with an ``achieved_goal`` of the same episode. An instruction is not an achieved goal, and its
+meaning needs the episode's start layout, which is in no observation; so this is SB3's
+ReplayBuffer (storage, sampling) plus, per transition, its episode's goal table.
+
+The env must be wrapped in :class:`StartLayoutInfo` (the start layout in every step's info).
+With ``relabel_fraction = 0`` the samples are SB3's ReplayBuffer's, draw for draw
+(tests/test_instruction_relabel.py).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.type_aliases import ReplayBufferSamples
+
+from ifig_bench.methods.state_coordinates import denormalise, scene_objects
+from tasks.goals import goals, is_feasible
+from tasks.instructions import encode, encoding_dim, instruction_set
+from tasks.layout import Layout
+from tasks.scoring import batch_reward_success
+
+#: The info key :class:`StartLayoutInfo` writes.
+START_LAYOUT_KEY = "start_layout"
+#: Width of the normalised state at the front of the observation vector [state (6); L(l)].
+STATE_WIDTH = 6
+
+
+class StartLayoutInfo(gym.Wrapper):
+    """Puts the episode's start layout (a :class:`tasks.layout.Layout`) into every step's info
+    under ``"start_layout"``: what an instruction's goals are computed from. Stateless (it reads
+    the task env's layout), so exact resume needs nothing from it."""
+
+    def step(self, action):
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        info[START_LAYOUT_KEY] = self.env.unwrapped.layout
+        return observation, reward, terminated, truncated, info
+
+
+def goal_table(task: str, layout: Layout) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For every instruction of ``task`` (``instruction_set`` order) on ``layout``: the goals of
+    the state's objects (K, 3, 2; metres; zero where not scored), which of them are scored (K, 3)
+    and whether the instruction is feasible there (K,)."""
+    objects = scene_objects(task)
+    instructions = instruction_set(task)
+    goal_xy = np.zeros((len(instructions), len(objects), 2))
+    scored = np.zeros((len(instructions), len(objects)), bool)
+    feasible = np.zeros(len(instructions), bool)
+    for k, instruction in enumerate(instructions):
+        feasible[k] = is_feasible(instruction, layout)
+        for obj, xy in goals(instruction, layout).items():
+            j = objects.index(obj)
+            goal_xy[k, j], scored[k, j] = xy, True
+    return goal_xy, scored, feasible
+
+
+class InstructionRelabelBuffer(ReplayBuffer):
+    """SB3's ReplayBuffer for the observation [normalised state (6); L(l)], one env; a sampled
+    transition is given, with probability ``relabel_fraction``, an instruction drawn uniformly
+    among those feasible for its episode's start layout, with the reward (times
+    ``reward_scale``, the scale the stored rewards carry) and the termination (success) that
+    instruction gives at the transition's next state.
+
+    Extra arguments (``replay_buffer_kwargs``): ``task``, ``relabel_fraction`` in [0, 1],
+    ``reward_scale`` (> 0)."""
+
+    def __init__(self, buffer_size: int, observation_space, action_space, device="auto", n_envs: int = 1,
+                 optimize_memory_usage: bool = False, handle_timeout_termination: bool = True, *,
+                 task: str, relabel_fraction: float, reward_scale: float = 1.0):
+        if not 0.0 <= float(relabel_fraction) <= 1.0:
+            raise ValueError(f"relabel_fraction {relabel_fraction!r} is outside [0, 1]")
+        if not float(reward_scale) > 0.0:
+            raise ValueError(f"reward_scale {reward_scale!r} must be a positive number")
+        if n_envs != 1:
+            raise ValueError(f"InstructionRelabelBuffer takes one env (n_envs=1), got n_envs={n_envs}")
+        if optimize_memory_usage:
+            raise ValueError("InstructionRelabelBuffer keeps next observations: optimize_memory_usage must be False")
+        width = STATE_WIDTH + encoding_dim(task)
+        if observation_space.shape != (width,):
+            raise ValueError(f"observation shape {observation_space.shape} is not [state (6); L(l)] of task "
+                             f"{task!r}: expected ({width},)")
+        super().__init__(buffer_size, observation_space, action_space, device, n_envs,
+                         optimize_memory_usage, handle_timeout_termination)
+        self.task, self.relabel_fraction, self.reward_scale = task, float(relabel_fraction), float(reward_scale)
+        self.encodings = np.stack([encode(i, task) for i in instruction_set(task)]).astype(np.float32)
+        self.episode_of = np.zeros(self.buffer_size, np.int64)
+        n_instructions, n_objects = len(self.encodings), len(scene_objects(task))
+        self._goals = np.zeros((0, n_instructions, n_objects, 2))
+        self._scored = np.zeros((0, n_instructions, n_objects), bool)
+        self._feasible = np.zeros((0, n_instructions), bool)
+        self.episodes = 0
+        self._episode_open = False
+
+    def _start_episode(self, layout: Layout) -> None:
+        if self.episodes == len(self._goals):  # grow by doubling (episodes are few: one per 250 steps at most)
+            grow = max(16, self.episodes)
+            self._goals = np.concatenate([self._goals, np.zeros((grow, *self._goals.shape[1:]))])
+            self._scored = np.concatenate([self._scored, np.zeros((grow, *self._scored.shape[1:]), bool)])
+            self._feasible = np.concatenate([self._feasible, np.zeros((grow, *self._feasible.shape[1:]), bool)])
+        goal_xy, scored, feasible = goal_table(self.task, layout)
+        episode = self.episodes
+        self._goals[episode], self._scored[episode], self._feasible[episode] = goal_xy, scored, feasible
+        self.episodes += 1
+        self._episode_open = True
+
+    def add(self, obs, next_obs, action, reward, done, infos: list[dict[str, Any]]) -> None:
+        if not self._episode_open:
+            layout = infos[0].get(START_LAYOUT_KEY)
+            if not isinstance(layout, Layout):
+                raise RuntimeError(f"the step's info has no {START_LAYOUT_KEY!r} Layout (it has {sorted(infos[0])}): "
+                                   f"wrap the env in StartLayoutInfo")
+            self._start_episode(layout)
+        self.episode_of[self.pos] = self.episodes - 1
+        super().add(obs, next_obs, action, reward, done, infos)
+        if bool(np.asarray(done).reshape(-1)[0]):
+            self._episode_open = False
+
+    def _get_samples(self, batch_inds: np.ndarray, env=None) -> ReplayBufferSamples:
+        env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))  # SB3's draw, kept
+        obs = self.observations[batch_inds, env_indices, :].copy()
+        next_obs = self.next_observations[batch_inds, env_indices, :].copy()
+        dones = (self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])).reshape(-1, 1)
+        rewards = self.rewards[batch_inds, env_indices].reshape(-1, 1).copy()
+        if self.relabel_fraction > 0.0:
+            rows = np.flatnonzero(np.random.random(len(batch_inds)) < self.relabel_fraction)
+            if len(rows):
+                episode = self.episode_of[batch_inds[rows]]
+                feasible = self._feasible[episode]
+                # uniform among the feasible instructions: the largest of uniform draws over them
+                choice = np.where(feasible, np.random.random(feasible.shape), -1.0).argmax(axis=1)
+                encoding = self.encodings[choice]
+                columns = slice(STATE_WIDTH, STATE_WIDTH + encoding.shape[1])
+                obs[rows, columns] = encoding
+                next_obs[rows, columns] = encoding
+                positions = denormalise(next_obs[rows, :STATE_WIDTH]).reshape(len(rows), -1, 2)
+                reward, success = batch_reward_success(positions, self._goals[episode, choice],
+                                                       self._scored[episode, choice])
+                rewards[rows, 0] = self.reward_scale * reward
+                dones[rows, 0] = success
+        data = (self._normalize_obs(obs, env), self.actions[batch_inds, env_indices, :],
+                self._normalize_obs(next_obs, env), dones, self._normalize_reward(rewards, env))
+        return ReplayBufferSamples(*tuple(map(self.to_torch, data)))
