@@ -2,12 +2,13 @@
 scored on validation episodes after every quarter: what budget would it need? MuJoCo, reset seeds
 500000+ (never the fixed evaluation set), TASK_SPEC-protocol tuning (docs/methods.md).
 
-    python docs/results/tuning/gt_flat_long.py TASK STEPS SEED [METHOD [RELABEL_FRACTION]]
+    python docs/results/tuning/gt_flat_long.py TASK STEPS SEED [METHOD [FIELD=VALUE ...]]
 
 METHOD: gt-flat (default), gt-flat-goal or gt-flat-relabel (the paper's observation with hindsight
-instruction relabelling; RELABEL_FRACTION, default the method's, the share of sampled transitions
-relabelled). Writes docs/results/tuning/<method>_<task>_<steps>_s<seed>[_relabel<f>].json after every
-checkpoint (a killed run keeps what it had finished).
+instruction relabelling). FIELD=VALUE overrides a GTFlatConfig field (numbers only, e.g. gamma=0.95
+instruction_relabel_fraction=0.5). Writes
+docs/results/tuning/<method>_<task>_<steps>_s<seed>[_<field><value>...].json after every checkpoint
+(a killed run keeps what it had finished).
 """
 
 import json
@@ -51,11 +52,9 @@ def main():
     torch.set_num_threads(1)
     torch.manual_seed(seed)
     c = get_method(method).trainer().config
-    suffix = ""
-    if len(sys.argv) > 5:
-        c = GTFlatConfig(**{**c.to_dict(), "net_arch": tuple(c.net_arch),
-                            "instruction_relabel_fraction": float(sys.argv[5])})
-        suffix = f"_relabel{sys.argv[5]}"
+    overrides = dict(arg.split("=", 1) for arg in sys.argv[5:])
+    c = GTFlatConfig(**{**c.to_dict(), "net_arch": tuple(c.net_arch), **{k: float(v) for k, v in overrides.items()}})
+    suffix = "".join(f"_{k}{v}" for k, v in overrides.items())
     buffer = c.replay_buffer(task)
     env = wrap(make_env(task, "mujoco", False))
     if buffer:
