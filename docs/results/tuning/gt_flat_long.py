@@ -6,12 +6,14 @@ scored on validation episodes after every quarter: what budget would it need? Mu
 
 METHOD: gt-flat (default), gt-flat-goal or gt-flat-relabel (the paper's observation with hindsight
 instruction relabelling). FIELD=VALUE overrides a GTFlatConfig field (numbers only, e.g. gamma=0.95
-instruction_relabel_fraction=0.5). Writes
+instruction_relabel_fraction=0.5); episode_steps=N cuts training episodes at N steps (validation keeps 250);
+checkpoint_every=N validates every N steps (default a quarter of STEPS). Writes
 docs/results/tuning/<method>_<task>_<steps>_s<seed>[_<field><value>...].json after every checkpoint
 (a killed run keeps what it had finished).
 """
 
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -19,7 +21,7 @@ from pathlib import Path
 import torch
 from gt_hier_high_level import VALIDATION_EPISODES, VALIDATION_SEED  # this folder: the same episodes
 from gt_hier_high_level import validate as validate_policy
-from gymnasium.wrappers import TransformReward
+from gymnasium.wrappers import TimeLimit, TransformReward
 
 from ifig_bench.experiment.runner import make_env
 from ifig_bench.methods import get_method
@@ -33,6 +35,7 @@ from ifig_bench.methods.flat_sac import (
 )
 from ifig_bench.methods.instruction_relabel import StartLayoutInfo
 from ifig_bench.methods.sac import act_deterministic
+from tasks import spec
 
 LEARNING_STARTS = 5_000  # quick's
 
@@ -53,29 +56,36 @@ def main():
     torch.manual_seed(seed)
     c = get_method(method).trainer().config
     overrides = dict(arg.split("=", 1) for arg in sys.argv[5:])
-    c = GTFlatConfig(**{**c.to_dict(), "net_arch": tuple(c.net_arch), **{k: float(v) for k, v in overrides.items()}})
     suffix = "".join(f"_{k}{v}" for k, v in overrides.items())
+    episode_steps = int(overrides.pop("episode_steps", spec.MAX_EPISODE_STEPS))
+    checkpoint_every = int(overrides.pop("checkpoint_every", steps // 4))
+    suffix = suffix.replace(f"_checkpoint_every{checkpoint_every}", "")
+    c = GTFlatConfig(**{**c.to_dict(), "net_arch": tuple(c.net_arch), **{k: float(v) for k, v in overrides.items()}})
     buffer = c.replay_buffer(task)
     env = wrap(make_env(task, "mujoco", False))
     if buffer:
         env = StartLayoutInfo(env)
     env = TransformReward(env, lambda r: c.reward_scale * r)
+    if episode_steps < spec.MAX_EPISODE_STEPS:  # shorter training episodes: more layouts per step
+        env = TimeLimit(env, episode_steps)
     env.reset(seed=seed)
     model = FastSAC("MlpPolicy", env, learning_rate=c.learning_rate, buffer_size=steps, learning_starts=LEARNING_STARTS,
                     batch_size=c.batch_size, tau=c.tau, gamma=c.gamma, train_freq=1, gradient_steps=1,
                     policy_kwargs=c.policy_kwargs(), seed=seed, device="cpu", verbose=0, **buffer)
     path = Path(__file__).parent / f"{method.replace('-', '_')}_{task}_{steps}_s{seed}{suffix}.json"
     out = {"method": method, "task": task, "steps": steps, "seed": seed, "config": c.to_dict(),
-           "learning_starts": LEARNING_STARTS,
+           "learning_starts": LEARNING_STARTS, "training_episode_steps": episode_steps,
            "validation": f"reset seeds {VALIDATION_SEED}+, {VALIDATION_EPISODES} episodes",
            "checkpoints": []}
     start = time.time()
     while model.num_timesteps < steps:
-        model.learn(steps // 4, reset_num_timesteps=False)
+        model.learn(checkpoint_every, reset_num_timesteps=False)
         row = {"env_steps": model.num_timesteps, "wall_s": round(time.time() - start), **validate(task, model, select)}
         out["checkpoints"].append(row)
         path.write_text(json.dumps(out, indent=1))
         print(json.dumps(row), flush=True)
+        if os.environ.get("MODEL_DIR"):  # for diagnosis, outside the repository
+            model.save(Path(os.environ["MODEL_DIR"]) / f"{path.stem}_{model.num_timesteps}.zip")
 
 
 if __name__ == "__main__":
