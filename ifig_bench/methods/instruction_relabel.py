@@ -129,27 +129,25 @@ class InstructionRelabelBuffer(ReplayBuffer):
             self._episode_open = False
 
     def _get_samples(self, batch_inds: np.ndarray, env=None) -> ReplayBufferSamples:
-        env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))  # SB3's draw, kept
-        obs = self.observations[batch_inds, env_indices, :].copy()
-        next_obs = self.next_observations[batch_inds, env_indices, :].copy()
-        dones = (self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])).reshape(-1, 1)
-        rewards = self.rewards[batch_inds, env_indices].reshape(-1, 1).copy()
-        if self.relabel_fraction > 0.0:
-            rows = np.flatnonzero(np.random.random(len(batch_inds)) < self.relabel_fraction)
-            if len(rows):
-                episode = self.episode_of[batch_inds[rows]]
-                feasible = self._feasible[episode]
-                # uniform among the feasible instructions: the largest of uniform draws over them
-                choice = np.where(feasible, np.random.random(feasible.shape), -1.0).argmax(axis=1)
-                encoding = self.encodings[choice]
-                columns = slice(STATE_WIDTH, STATE_WIDTH + encoding.shape[1])
-                obs[rows, columns] = encoding
-                next_obs[rows, columns] = encoding
-                positions = denormalise(next_obs[rows, :STATE_WIDTH]).reshape(len(rows), -1, 2)
-                reward, success = batch_reward_success(positions, self._goals[episode, choice],
-                                                       self._scored[episode, choice])
-                rewards[rows, 0] = self.reward_scale * reward
-                dones[rows, 0] = success
-        data = (self._normalize_obs(obs, env), self.actions[batch_inds, env_indices, :],
-                self._normalize_obs(next_obs, env), dones, self._normalize_reward(rewards, env))
-        return ReplayBufferSamples(*tuple(map(self.to_torch, data)))
+        if env is not None:  # the reward is recomputed from the stored state, which VecNormalize would rescale
+            raise ValueError("InstructionRelabelBuffer works without VecNormalize (env=None)")
+        samples = super()._get_samples(batch_inds, env)  # SB3's draw and copies (CPU tensors)
+        if self.relabel_fraction == 0.0:
+            return samples
+        rows = np.flatnonzero(np.random.random(len(batch_inds)) < self.relabel_fraction)
+        if len(rows) == 0:
+            return samples
+        obs, next_obs = samples.observations.numpy(), samples.next_observations.numpy()  # views: edited in place
+        episode = self.episode_of[batch_inds[rows]]
+        feasible = self._feasible[episode]
+        # uniform among the feasible instructions: the largest of uniform draws over them
+        choice = np.where(feasible, np.random.random(feasible.shape), -1.0).argmax(axis=1)
+        encoding = self.encodings[choice]
+        columns = slice(STATE_WIDTH, STATE_WIDTH + encoding.shape[1])
+        obs[rows, columns] = encoding
+        next_obs[rows, columns] = encoding
+        positions = denormalise(next_obs[rows, :STATE_WIDTH]).reshape(len(rows), -1, 2)
+        reward, success = batch_reward_success(positions, self._goals[episode, choice], self._scored[episode, choice])
+        samples.rewards.numpy()[rows, 0] = self.reward_scale * reward
+        samples.dones.numpy()[rows, 0] = success
+        return samples

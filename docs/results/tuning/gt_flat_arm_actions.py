@@ -11,11 +11,13 @@ import sys
 
 import numpy as np
 import torch
+from gt_hier_high_level import VALIDATION_SEED  # this folder: the validation episodes' reset seeds
 from stable_baselines3 import SAC
 
 from ifig_bench.experiment.runner import make_env
 from ifig_bench.methods.flat_sac import state_instruction
 from ifig_bench.methods.sac import act_deterministic
+from tasks import spec
 
 LAYOUTS = 8
 FIRST_STEPS = 10
@@ -28,9 +30,9 @@ def main():
     for direction in ["NORTH", "SOUTH", "EAST", "WEST"]:
         first, outcomes = [], []
         for k in range(LAYOUTS):
-            obs, info = env.reset(seed=500000 + 37 * k, options={"instruction": f"ARM {direction} SELF"})
+            obs, info = env.reset(seed=VALIDATION_SEED + 37 * k, options={"instruction": f"ARM {direction} SELF"})
             actions = []
-            for t in range(250):
+            for t in range(spec.MAX_EPISODE_STEPS):
                 action = act_deterministic(model, state_instruction(obs, info))
                 actions.append(action)
                 obs, _, terminated, truncated, info = env.step(action)
