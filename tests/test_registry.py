@@ -118,7 +118,7 @@ def test_a_task_entry_gives_a_method_another_budget_on_that_task_only():
     hier, multi = quick.budget("gt-hier"), quick.budget("gt-hier", "multi")
     assert quick.budget("gt-hier", "single") == hier and multi != hier
     assert multi.controller.steps > hier.controller.steps
-    assert multi.high.steps == hier.high.steps and multi.high.utd < hier.high.utd  # fewer updates per decision
+    assert multi.high == hier.high  # the same high level (one update per decision on both tasks)
     # GT Hier + goal: its own entry on the multi task, with the same controller (one shared phase)
     assert quick.budget("gt-hier-goal", "multi").controller == multi.controller
     # ... and a high level of its own there (more decisions), its single-task budget unchanged

@@ -65,17 +65,18 @@ QUICK_HIER_CONTROLLER = SACBudget(steps=60_000, learning_starts=2_000, utd=1, bu
 #: 5.27 at 90k, 4.03 at 120k and 2.39 at 150k (docs/methods.md, "GT Hier on the multi task").
 QUICK_HIER_MULTI_CONTROLLER = SACBudget(steps=150_000, learning_starts=2_000, utd=1, buffer_size=150_000,
                                         checkpoint_every=10_000)
-#: The `quick` high levels of GT Hier and GT Hier + goal, on every task.
-QUICK_HIER_HIGH = SACBudget(steps=4_000, learning_starts=200, utd=4, checkpoint_every=500)
+#: GT Hier's `quick` high level, on every task: one update per decision, not four. Four overfit
+#: the few transitions of each instruction. On validation, 4,000 decisions, each seed's own
+#: controller: multi task (Still 6.45 cm) seeds 0-2 6.23 / 5.77 / 6.32 cm with 1, 6.78 / 6.99 /
+#: 6.61 with 4 (session 19); single task (Still 11.78) SINGLE_RESULTS (session 24)
+#: (docs/methods.md, "GT Hier's high level: one update per decision").
+QUICK_HIER_HIGH = SACBudget(steps=4_000, learning_starts=200, utd=1, checkpoint_every=500)
+#: GT Hier + goal's `quick` high level (its own budget key; frozen in session 9).
 QUICK_HIER_GOAL_HIGH = SACBudget(steps=2_000, learning_starts=200, utd=4, checkpoint_every=500)
 #: GT Hier + goal's high level on the multi task, with the 150k controller: on validation episodes
 #: (Still 6.45 cm) seeds 0-2 scored 6.13 cm on average at 1,500 decisions, 5.52 at 3,000 and 4.61
 #: at 6,000 (docs/methods.md, "GT Hier + goal on the multi task: more decisions (session 19)").
 QUICK_HIER_GOAL_MULTI_HIGH = replace(QUICK_HIER_GOAL_HIGH, steps=6_000)
-#: GT Hier's high level on the multi task: one update per decision, not four. On validation (Still
-#: 6.45 cm), 4,000 decisions: seeds 0-2 6.23 / 5.77 / 6.32 cm with 1, 6.78 / 6.99 / 6.61 with 4
-#: (docs/methods.md, session 19).
-QUICK_HIER_MULTI_HIGH = replace(QUICK_HIER_HIGH, utd=1)
 
 PRESETS: dict[str, Preset] = {
     # Every phase runs and writes every file; the numbers are no result. The evaluation uses
@@ -108,7 +109,8 @@ PRESETS: dict[str, Preset] = {
         # steps, and only to 8.4 at 30k: docs/methods.md), then 4,000 high-level decisions (400
         # episodes, 100k env steps of the frozen controller; session 11: with its target form the
         # validation error fell from 11.47 / 8.23 cm at 2,000 to 9.99 / 6.47 at 4,000, seeds 0 / 1),
-        # where the paper-sized 1,000 gave 100 episodes for 15-22 instructions.
+        # where the paper-sized 1,000 gave 100 episodes for 15-22 instructions; one update per
+        # decision since session 24 (QUICK_HIER_HIGH).
         "gt-hier": GTHierBudget(controller=QUICK_HIER_CONTROLLER, high=QUICK_HIER_HIGH),
         # GT Hier + goal: GT Hier's controller (the same phase: shared_phases.py) and the 2,000
         # decisions its configuration was frozen with in session 9 (before session 11 it spent
@@ -118,7 +120,7 @@ PRESETS: dict[str, Preset] = {
         # level keeps its 4,000 decisions (more made it worse on validation: docs/methods.md) at
         # one update each, GT Hier + goal's gets 6,000.
         task_budget_key("gt-hier", "multi"): GTHierBudget(controller=QUICK_HIER_MULTI_CONTROLLER,
-                                                          high=QUICK_HIER_MULTI_HIGH),
+                                                          high=QUICK_HIER_HIGH),
         task_budget_key("gt-hier-goal", "multi"): GTHierBudget(controller=QUICK_HIER_MULTI_CONTROLLER,
                                                                high=QUICK_HIER_GOAL_MULTI_HIGH),
         "ifig": IFIGBudget(
