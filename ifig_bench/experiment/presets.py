@@ -69,7 +69,7 @@ QUICK_HIER_MULTI_CONTROLLER = SACBudget(steps=150_000, learning_starts=2_000, ut
 #: the few transitions of each instruction. On validation, 4,000 decisions, each seed's own
 #: controller: multi task (Still 6.45 cm) seeds 0-2 6.23 / 5.77 / 6.32 cm with 1, 6.78 / 6.99 /
 #: 6.61 with 4 (session 19); single task (Still 11.78) 7.91 / 7.90 / 7.34 with 1, 9.22 / 8.84 / 7.41 with 4 (session 24)
-#: (docs/methods.md, "GT Hier's high level: one update per decision").
+#: (docs/methods.md, "GT Hier's high level on the single task: one update per decision").
 QUICK_HIER_HIGH = SACBudget(steps=4_000, learning_starts=200, utd=1, checkpoint_every=500)
 #: GT Hier + goal's `quick` high level (its own budget key; frozen in session 9).
 QUICK_HIER_GOAL_HIGH = SACBudget(steps=2_000, learning_starts=200, utd=4, checkpoint_every=500)
