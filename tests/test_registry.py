@@ -11,6 +11,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from matplotlib.colors import is_color_like
 
 from backends.registry import realisation
 from ifig_bench.cli import main
@@ -32,7 +33,7 @@ RATES = {"image": 100.0, "state": 400.0}
 @pytest.mark.parametrize("name", list(METHODS))
 def test_every_record_has_what_its_readers_need(name, tmp_path):
     method = get_method(name)
-    assert method.name == name and method.label and method.description and method.colour.startswith("tab:")
+    assert method.name == name and method.label and method.description and is_color_like(method.colour)
     trainer = method.trainer()
     json.dumps(trainer.hyperparameters())  # config.json
     assert isinstance(trainer.needs_images, bool)

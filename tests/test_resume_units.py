@@ -33,8 +33,8 @@ def _state_goal(image: bool):
     return StateGoalEnv(EpisodeLog(make_env("single", "mujoco", image)), seed=3)
 
 
-def _goal_choosing(image: bool, context: str = "none"):
-    trainer = GTHierTrainer(GTHierConfig(high_context=context))
+def _goal_choosing(image: bool, context: str = "none", relabel: float = 0.0):
+    trainer = GTHierTrainer(GTHierConfig(high_context=context, high_instruction_relabel_fraction=relabel))
     return trainer.goal_choosing_env(EpisodeLog(make_env("single", "mujoco", False)), _toward)
 
 
@@ -74,6 +74,7 @@ CHAINS = {
     "goal choosing (GoalChoosingEnv)": (_goal_choosing, 4, 8),
     "goal choosing, start context": (lambda image: _goal_choosing(image, "start"), 4, 8),
     "goal choosing, goal context": (lambda image: _goal_choosing(image, "goal"), 4, 8),
+    "goal choosing, paths recorded (GT Hier + relabel)": (lambda image: _goal_choosing(image, relabel=0.8), 4, 8),
     "IFIG meta-controller, start-anchored latent goals": (_meta, 4, 8),
 }
 

@@ -178,14 +178,20 @@ def _gt_flat_relabel(name: str = "gt-flat-relabel", **overrides):
     return FlatSACTrainer(name, STATE_INSTRUCTION, GTFlatConfig(**{"instruction_relabel_fraction": 0.8, **overrides}))
 
 
-def _gt_hier(**overrides):
+def _gt_hier(name: str = "gt-hier", **overrides):
     from ifig_bench.methods.gt_hier import GTHierConfig, GTHierTrainer
 
     # its high level picks one object and a target for it, at most 30 cm from where that object
     # started (gt_hier.TargetGoals); the controller gets goals of its own training kind toward it
     # (docs/methods.md, session 11: 9.42 cm on validation over seeds 0-2, the step form 11.39)
     return GTHierTrainer(GTHierConfig(**{"high_goal_anchor": "start", "high_goal_form": "target",
-                                         "high_target_reach": 0.3, **overrides}))
+                                         "high_target_reach": 0.3, **overrides}), name=name)
+
+
+def _gt_hier_relabel(**overrides):
+    # GT Hier's configuration; 80 % of the high level's sampled decisions get another instruction
+    # feasible for their layout (instruction_relabel.DecisionRelabelBuffer; as GT Flat + relabel)
+    return _gt_hier(name="gt-hier-relabel", **{"high_instruction_relabel_fraction": 0.8, **overrides})
 
 
 def _gt_hier_goal(**overrides):
@@ -234,6 +240,11 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            "GT Hier whose high level also sees GT Flat + goal's goal offsets and picks one object's "
            "next target (not the paper's; the hierarchical twin of GT Flat + goal)", "tab:pink",
            make_trainer=_gt_hier_goal,
+           budget_type=GTHierBudget, budget_of="gt-hier", curve=CurveSource("high_level", "decision")),
+    Method("gt-hier-relabel", "GT Hier + relabel",
+           "GT Hier (the paper's observation) whose high level's replay gives sampled decisions other "
+           "instructions feasible for their layout (hindsight instruction relabelling; not the paper's)",
+           "goldenrod", make_trainer=_gt_hier_relabel,
            budget_type=GTHierBudget, budget_of="gt-hier", curve=CurveSource("high_level", "decision")),
     Method("oracle", "Oracle", "scripted pusher on ground truth (upper bound)", "tab:gray",
            make_policy=lambda task, seed: OraclePolicy(task), seed_free=True, eval_step_fraction=0.5),

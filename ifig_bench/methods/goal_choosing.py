@@ -37,6 +37,8 @@ from tasks import spec
 #: TASK_SPEC "Agents": the controller's path length, and goals per high-level episode.
 CONTROLLER_PATH_LENGTH = 25
 GOALS_PER_EPISODE = spec.MAX_EPISODE_STEPS // CONTROLLER_PATH_LENGTH  # 10
+#: The info key of a decision's path of states (GoalChoosingEnv ``record_path``).
+PATH_STATES_KEY = "path_states"
 
 
 class AbsoluteGoals:
@@ -95,6 +97,10 @@ class GoalChoosingEnv(ResumableWrapper, gym.Wrapper):
     ``context(code, info, start)`` (optional): appended to the observation after L(l), computed at
     reset and after every step (``start``: the episode's first code).
 
+    ``record_path=True``: a step's info also holds ``"path_states"``, the task state (the raw
+    observation's ``"state"``, metres) after each of its env steps, (steps, state dim): what
+    instruction_relabel.DecisionRelabelBuffer recomputes a decision's reward from.
+
     Resumable mid-episode (ifig_bench/methods/resume.py): a checkpoint stores the current code,
     instruction, goal count and last info (and with a context, the start code and the context);
     the env below replays the task episode.
@@ -108,8 +114,10 @@ class GoalChoosingEnv(ResumableWrapper, gym.Wrapper):
                  observation_space: spaces.Box, *, goal_steps: int = CONTROLLER_PATH_LENGTH,
                  goals_per_episode: int = GOALS_PER_EPISODE,
                  achieved: Callable[[np.ndarray], np.ndarray] | None = None,
-                 context: Callable[[np.ndarray, dict, np.ndarray], np.ndarray] | None = None):
+                 context: Callable[[np.ndarray, dict, np.ndarray], np.ndarray] | None = None,
+                 record_path: bool = False):
         super().__init__(env)
+        self.record_path = bool(record_path)
         self.encode, self.controller, self.goals = encode, controller, goals
         self.achieved = achieved or (lambda code: code)
         self.context = context
@@ -150,9 +158,12 @@ class GoalChoosingEnv(ResumableWrapper, gym.Wrapper):
     def step(self, action):
         goal = self.goals(self._code, action, start=self._start)
         total, terminated, truncated, info = 0.0, False, False, self.last_info
+        path = []
         for _ in range(self.goal_steps):
             obs, r, terminated, truncated, info = self.env.step(self.controller(self._code, goal))
             self._code = self.encode(obs)
+            if self.record_path:
+                path.append(np.asarray(obs["state"], np.float64))
             total += float(r)
             if terminated or truncated:
                 break
@@ -161,7 +172,10 @@ class GoalChoosingEnv(ResumableWrapper, gym.Wrapper):
         self.last_info = info
         self._update_context(info)
         distance = float(np.linalg.norm(np.asarray(self.achieved(self._code), np.float32) - goal))
-        return self._obs(), total, bool(terminated), truncated, {**info, "goal": goal, "goal_distance": distance}
+        step_info = {**info, "goal": goal, "goal_distance": distance}
+        if self.record_path:
+            step_info[PATH_STATES_KEY] = np.stack(path)
+        return self._obs(), total, bool(terminated), truncated, step_info
 
 
 class GoalReachingController:

@@ -45,6 +45,7 @@ from ifig_bench.methods.goal_choosing import (
     HierarchicalPolicy,
     RelativeGoals,
 )
+from ifig_bench.methods.instruction_relabel import DecisionRelabelBuffer, StartLayoutInfo
 from ifig_bench.methods.resume import EpisodeLog, ResumableWrapper
 from ifig_bench.methods.sac import load_goal_controller, per_task, sac_counts, sac_policy, train_sac_phase, utd_schedule
 from ifig_bench.methods.state_coordinates import (
@@ -374,6 +375,12 @@ class GTHierConfig:
     high_goal_form: str = "step"
     #: How far from its anchored position a "target" may lie (m): the puck region's span.
     high_target_reach: float = 0.3
+    #: The fraction of the high level's sampled decisions given another instruction feasible for
+    #: their episode's start layout, with the reward and termination that instruction gives along
+    #: the decision's path (instruction_relabel.DecisionRelabelBuffer; hindsight instruction
+    #: relabelling). Not in the paper: 0 is the paper's GT Hier; GT Hier + relabel sets it. Only
+    #: with the paper's observation (``high_context`` "none"): a context would need recomputing too.
+    high_instruction_relabel_fraction: float = 0.0
 
     def __post_init__(self):
         if self.high_context not in HIGH_CONTEXTS:
@@ -385,6 +392,12 @@ class GTHierConfig:
         if self.high_goal_form not in HIGH_GOAL_FORMS:
             raise ValueError(f"high_goal_form {self.high_goal_form!r} is not one of "
                              f"{', '.join(map(repr, HIGH_GOAL_FORMS))}")
+        if not 0.0 <= self.high_instruction_relabel_fraction <= 1.0:
+            raise ValueError(f"high_instruction_relabel_fraction {self.high_instruction_relabel_fraction!r} "
+                             f"is outside [0, 1]")
+        if self.high_instruction_relabel_fraction > 0.0 and self.high_context != "none":
+            raise ValueError(f"high_instruction_relabel_fraction > 0 needs high_context 'none' (the paper's "
+                             f"observation), got {self.high_context!r}: a context is not relabelled")
 
     def to_dict(self) -> dict:
         out = asdict(self)
@@ -396,7 +409,19 @@ class GTHierConfig:
             del out["high_goal_anchor"]
         if out["high_goal_form"] == "step":  # the reach means nothing then
             del out["high_goal_form"], out["high_target_reach"]
+        if out["high_instruction_relabel_fraction"] == 0.0:
+            del out["high_instruction_relabel_fraction"]
         return out
+
+    def high_replay_buffer(self, task: str) -> dict:
+        """The high level's ``replay_buffer_class`` and ``replay_buffer_kwargs``: SB3's default
+        buffer, or with ``high_instruction_relabel_fraction`` the decision-relabelling one (its
+        env records each decision's path and the start layout: GTHierTrainer.goal_choosing_env)."""
+        if self.high_instruction_relabel_fraction == 0.0:
+            return {}
+        return {"replay_buffer_class": DecisionRelabelBuffer,
+                "replay_buffer_kwargs": {"task": task, "relabel_fraction": self.high_instruction_relabel_fraction,
+                                         "path_length": self.path_length}}
 
 
 class GTHierTrainer:
@@ -520,13 +545,16 @@ class GTHierTrainer:
 
     def goal_choosing_env(self, env: gym.Env, controller) -> GoalChoosingEnv:
         """The high level's MDP: observation [normalised state; L(l)], action a bounded step of the
-        movable objects' positions (:meth:`goal_map`)."""
+        movable objects' positions (:meth:`goal_map`). With instruction relabelling, each step's info
+        also has the decision's path of states and the start layout (DecisionRelabelBuffer)."""
         task = env.unwrapped.task
         goal_map = self.goal_map(task)
         context = self.config.high_context
-        return GoalChoosingEnv(env, ground_truth, controller, goal_map, high_level_observation_space(task, context),
+        relabel = self.config.high_instruction_relabel_fraction > 0.0
+        return GoalChoosingEnv(StartLayoutInfo(env) if relabel else env, ground_truth, controller, goal_map,
+                               high_level_observation_space(task, context),
                                goal_steps=self.config.path_length, goals_per_episode=self.config.goals_per_episode,
-                               achieved=self.achieved(task), context=HIGH_CONTEXTS[context])
+                               achieved=self.achieved(task), context=HIGH_CONTEXTS[context], record_path=relabel)
 
     def _phase_high(self, ctx) -> None:
         c, p = self.config, ctx.budget.high
@@ -539,7 +567,8 @@ class GTHierTrainer:
             return FastSAC("MlpPolicy", env, learning_rate=c.learning_rate, buffer_size=p.replay_capacity,
                        learning_starts=p.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.high_gamma,
                        train_freq=train_freq, gradient_steps=gradient_steps,
-                       policy_kwargs={"net_arch": list(c.high_net)}, seed=ctx.seed, device="cpu", verbose=0)
+                       policy_kwargs={"net_arch": list(c.high_net)}, seed=ctx.seed, device="cpu", verbose=0,
+                       **c.high_replay_buffer(ctx.task))
 
         train_sac_phase(ctx, env=env, build=build, total_steps=p.steps,
                         checkpoint_every=p.checkpoint_every, model_file=self.high_file,

@@ -1,4 +1,6 @@
-"""Hindsight instruction relabelling for a flat SAC on [state; L(l)] (GT Flat + relabel).
+"""Hindsight instruction relabelling for a SAC on [state; L(l)]: a flat policy's env steps
+(:class:`InstructionRelabelBuffer`, GT Flat + relabel) or a goal-choosing level's decisions
+(:class:`DecisionRelabelBuffer`, GT Hier + relabel).
 
 A transition (s, a, s') of an episode that started from layout X under instruction l is just as
 much a transition of an episode from X under any other instruction l' feasible for X: the
@@ -27,6 +29,7 @@ import numpy as np
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
+from ifig_bench.methods.goal_choosing import PATH_STATES_KEY
 from ifig_bench.methods.state_coordinates import denormalise, scene_objects
 from tasks.goals import goals, is_feasible
 from tasks.instructions import encode, encoding_dim, instruction_set
@@ -146,8 +149,65 @@ class InstructionRelabelBuffer(ReplayBuffer):
         columns = slice(STATE_WIDTH, STATE_WIDTH + encoding.shape[1])
         obs[rows, columns] = encoding
         next_obs[rows, columns] = encoding
-        positions = denormalise(next_obs[rows, :STATE_WIDTH]).reshape(len(rows), -1, 2)
-        reward, success = batch_reward_success(positions, self._goals[episode, choice], self._scored[episode, choice])
+        reward, success = self._reward_success(batch_inds[rows], next_obs[rows], episode, choice)
         samples.rewards.numpy()[rows, 0] = self.reward_scale * reward
         samples.dones.numpy()[rows, 0] = success
         return samples
+
+    def _reward_success(self, indices, next_obs, episode, choice) -> tuple[np.ndarray, np.ndarray]:
+        """The task's reward and success of the transitions at ``indices`` under instruction
+        ``choice`` of their ``episode``: those of the next state (one env step)."""
+        positions = denormalise(next_obs[:, :STATE_WIDTH]).reshape(len(indices), -1, 2)
+        return batch_reward_success(positions, self._goals[episode, choice], self._scored[episode, choice])
+
+
+
+class DecisionRelabelBuffer(InstructionRelabelBuffer):
+    """:class:`InstructionRelabelBuffer` for a goal-choosing level (GT Hier + relabel): one
+    transition is one decision, up to ``path_length`` env steps of the frozen controller, whose
+    reward is the sum of the task's step rewards and whose termination is a success at any of
+    them (goal_choosing.GoalChoosingEnv). So the buffer keeps each decision's path of states
+    (``info["path_states"]``: the env needs ``record_path=True``) and a relabelled decision's
+    reward is the sum of the new instruction's step rewards up to its first success, where the
+    episode would have ended, and its termination whether that success happened. The decision's
+    action means the same under any instruction (a target from the start layout or a goal near the
+    current state), so it is kept.
+
+    Extra argument (``replay_buffer_kwargs``): ``path_length`` (> 0), besides the parent's."""
+
+    def __init__(self, buffer_size: int, observation_space, action_space, device="auto", n_envs: int = 1,
+                 optimize_memory_usage: bool = False, handle_timeout_termination: bool = True, *,
+                 task: str, relabel_fraction: float, path_length: int, reward_scale: float = 1.0):
+        if not int(path_length) > 0:
+            raise ValueError(f"path_length {path_length!r} must be a positive whole number")
+        super().__init__(buffer_size, observation_space, action_space, device, n_envs, optimize_memory_usage,
+                         handle_timeout_termination, task=task, relabel_fraction=relabel_fraction,
+                         reward_scale=reward_scale)
+        self.path_length = int(path_length)
+        # the observation's float32 states, kept as float64: a relabel under the decision's own
+        # instruction gives back its stored reward to 1e-6 (tests/test_decision_relabel.py)
+        self.paths = np.zeros((self.buffer_size, self.path_length, STATE_WIDTH), np.float64)
+        self.path_steps = np.zeros(self.buffer_size, np.int64)
+
+    def add(self, obs, next_obs, action, reward, done, infos: list[dict[str, Any]]) -> None:
+        path = np.asarray(infos[0].get(PATH_STATES_KEY, np.zeros((0, STATE_WIDTH))), np.float64)
+        if path.ndim != 2 or not 0 < len(path) <= self.path_length or path.shape[1] != STATE_WIDTH:
+            raise RuntimeError(f"the decision's info has no {PATH_STATES_KEY!r} of 1 to {self.path_length} states "
+                               f"of {STATE_WIDTH} (got shape {path.shape}): build the GoalChoosingEnv with "
+                               f"record_path=True")
+        self.paths[self.pos, :len(path)], self.path_steps[self.pos] = path, len(path)
+        super().add(obs, next_obs, action, reward, done, infos)
+
+    def _reward_success(self, indices, next_obs, episode, choice) -> tuple[np.ndarray, np.ndarray]:
+        n, steps = len(indices), self.path_length
+        positions = self.paths[indices].reshape(n * steps, -1, 2)
+        goal_xy = np.repeat(self._goals[episode, choice], steps, axis=0)
+        scored = np.repeat(self._scored[episode, choice], steps, axis=0)
+        step_reward, step_success = (x.reshape(n, steps) for x in batch_reward_success(positions, goal_xy, scored))
+        recorded = np.arange(steps)[None, :] < self.path_steps[indices][:, None]
+        step_success &= recorded
+        success = step_success.any(axis=1)
+        # the steps up to the first success (the episode ends there), or all the recorded ones
+        first = np.where(success, step_success.argmax(axis=1), steps)
+        counted = recorded & (np.arange(steps)[None, :] <= first[:, None])
+        return np.where(counted, step_reward, 0.0).sum(axis=1), success

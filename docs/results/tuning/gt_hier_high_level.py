@@ -23,6 +23,8 @@ also sees the episode's start state / GT Flat + goal's goal offsets (GTHierConfi
 {"ent": c} a fixed entropy coefficient c, or "auto_c" (learnt, starting at c; SB3's default is
 "auto", starting at 1); {"target_entropy": t} the learnt coefficient's target (SB3's default:
 minus the action's dimension);
+{"relabel": f}: a fraction f of the sampled decisions get another instruction feasible for their
+layout (GTHierConfig.high_instruction_relabel_fraction, GT Hier + relabel);
 {"reward": "progress"}: a decision's reward is 10 x how much it reduced the summed distance to the
 goals (metres; :class:`ProgressReward`) instead of the sum of its 25 step rewards.
 Writes the validation scores after each quarter of DECISIONS to
@@ -153,7 +155,8 @@ def main():
     decisions, seed = int(sys.argv[4]), int(sys.argv[5])
     extra = json.loads(sys.argv[6]) if len(sys.argv) > 6 else {}
     torch.set_num_threads(1)
-    cfg = GTHierConfig(high_context=extra.get("obs", "none"))
+    cfg = GTHierConfig(high_context=extra.get("obs", "none"),
+                       high_instruction_relabel_fraction=extra.get("relabel", 0.0))
     trainer = GTHierTrainer(cfg)
     model = load_goal_controller(controller_zip)
     controller = GoalReachingController(model, achieved=trainer.achieved(task))
@@ -196,7 +199,7 @@ def main():
                        gamma=extra.get("gamma", cfg.high_gamma),
                    train_freq=train_freq, gradient_steps=gradient_steps, policy_kwargs={"net_arch": list(cfg.high_net)},
                    ent_coef=extra.get("ent", "auto"), target_entropy=extra.get("target_entropy", "auto"),
-                   seed=seed, device="cpu", verbose=0)
+                   seed=seed, device="cpu", verbose=0, **cfg.high_replay_buffer(task))
         start, done = time.time(), 0
         while done < decisions:
             high.learn(decisions // 4, reset_num_timesteps=False)
