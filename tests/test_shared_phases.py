@@ -55,6 +55,14 @@ def test_gt_hier_and_gt_hier_goal_share_the_controller_phase_only():
     assert phase_key(get_method("gt-flat").trainer(), _config(runs, "gt-flat"), "train") is None
 
 
+@pytest.mark.parametrize("task", ["single", "multi"])
+def test_gt_hier_relabel_shares_gt_hiers_controller_phase(task):
+    runs = Path("/nonexistent")
+    relabel = get_method("gt-hier-relabel").trainer()
+    assert phase_key(relabel, _config(runs, "gt-hier-relabel", task=task), "controller") == \
+        phase_key(get_method("gt-hier").trainer(), _config(runs, "gt-hier", task=task), "controller")
+
+
 @pytest.mark.parametrize("change", [{"controller_gamma": 0.9}, {"controller_net": (128, 128)},
                                     {"learning_rate": 3e-4}, {"controller_goal_distance": 0.1}])
 def test_a_controller_setting_changes_the_key(change):
