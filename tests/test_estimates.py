@@ -51,10 +51,13 @@ def test_rates_of_a_run_reproduce_its_wall_clock(tmp_path):
         other = tmp_path / (GT_HIER if method == "gt-flat" else GT_FLAT).relative_to(QUICK_RUNS)
         one = measure_rates(tmp_path, exclude=[other])
         assert set(one.phase_s) == {method}
-        preset = preset_from_dict(json.loads((run / "config.json").read_text())["preset"])
+        config = json.loads((run / "config.json").read_text())
+        preset = preset_from_dict(config["preset"])
         actual = sum(t["wall_s"] for t in _timings(run).values())
-        # its own rates predict a run to within its planned-vs-taken env steps (GT Hier's phases end on episodes)
-        assert estimate_run(method, "mujoco", preset, one).seconds == pytest.approx(actual, rel=0.03)
+        # its own rates, brought back from the reference CPU to the one it ran on (machine_speed.py),
+        # predict a run to within its planned-vs-taken env steps (GT Hier's phases end on episodes)
+        on_its_cpu = one.scaled(run_probe(config) / REFERENCE_PROBE_S)
+        assert estimate_run(method, "mujoco", preset, on_its_cpu).seconds == pytest.approx(actual, rel=0.03)
 
 
 def test_unfinished_runs_are_not_measured_and_later_runs_override(tmp_path):
