@@ -450,3 +450,17 @@ def test_a_run_of_an_older_engine_realisation_is_listed_and_never_averaged(runs_
     assert (f"pixel-flat single mujoco: missing seeds 0,1 (none finished); seeds 0,1 outdated: made by realisation "
             f"{REALISATIONS['mujoco'] - 1} of the mujoco backend") in header
     assert "2 outdated" in header
+
+
+def test_gaps_of_a_method_split_by_configuration_are_named_on_its_split_task_only():
+    """GT Hier with two configurations on the single task (split labels there) and one on the
+    multi task (its bare name): neither the bare name is missing on single nor a split label on multi."""
+    rows = []
+    for engine in ("mujoco", "pybullet"):
+        for seed in (0, 1):
+            rows.append(("multi", engine, "gt-hier", seed))
+            rows.append(("single", engine, "gt-hier@9a61f0", seed))
+    rows += [("single", "mujoco", "gt-hier@61309f", 0), ("single", "mujoco", "gt-hier@61309f", 1)]
+    runs = pd.DataFrame(rows, columns=["task", "backend", "method", "seed"]).assign(state="done", error=None)
+    gaps = cross_engine.grid_gaps(runs)
+    assert gaps == ["gt-hier@61309f single pybullet: missing seeds 0,1 (none finished)"]

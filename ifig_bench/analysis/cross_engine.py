@@ -23,6 +23,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from ifig_bench.analysis.results import CONFIGURATION_SEPARATOR, base_method
 from ifig_bench.methods import METHODS, order_methods
 from tasks.instructions import FAMILIES
 
@@ -318,11 +319,19 @@ def grid_gaps(runs: pd.DataFrame, task_order=("single", "multi")) -> list[str]:
     """Lines naming what is missing from the grid (tasks x engines x methods present), with its
     failed and unfinished runs and their error. A method's expected seeds are all the seeds it has
     anywhere (any task, any engine), so one seed missing on one engine shows, e.g.
-    ``gt-flat single pybullet: missing seed 2 (finished: 0,1); seed2 failed: RuntimeError ...``."""
+    ``gt-flat single pybullet: missing seed 2 (finished: 0,1); seed2 failed: RuntimeError ...``.
+
+    A method split by configuration on a task (``gt-hier@1a2b3c``, results.separate_configurations,
+    which splits per task) is expected on that task under its split labels only: the bare name is
+    not expected there, and a split label not on the other tasks, where the method has one
+    configuration under its bare name."""
     lines = []
     tasks = [t for t in task_order if t in set(runs["task"])] + sorted(set(runs["task"]) - set(task_order))
     engines = sorted(runs["backend"].unique())
     methods = order_methods(runs["method"])
+    labels_on = {task: set(runs.loc[runs["task"] == task, "method"]) for task in tasks}
+    split_on = {task: {base_method(m) for m in labels if CONFIGURATION_SEPARATOR in m}
+                for task, labels in labels_on.items()}
     states = {"failed": "failed", "running": "unfinished (running or killed)", "new": "not started",
               "stopped": "stopped (resumable with --resume)", "outdated": "outdated"}
     for task, engine in itertools.product(tasks, engines):
@@ -331,6 +340,8 @@ def grid_gaps(runs: pd.DataFrame, task_order=("single", "multi")) -> list[str]:
             lines.append(f"{task} {engine}: no runs")
             continue
         for method in methods:
+            if (method not in labels_on[task] if CONFIGURATION_SEPARATOR in method else method in split_on[task]):
+                continue
             expected = set(runs.loc[runs["method"] == method, "seed"].astype(int))
             cell = cell_runs[cell_runs["method"] == method]
             have = set(finished(cell)["seed"].astype(int))
