@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import csv
 import json
+import pickle
 from dataclasses import replace
 from pathlib import Path
 
@@ -75,6 +76,14 @@ MODELS["gt-hier-goal"] = MODELS["gt-hier"]  # its target-form high level (gt_hie
 def _rows(path: Path) -> list[dict]:
     with path.open(newline="") as handle:
         return list(csv.DictReader(handle))
+
+
+def last_replay_buffer(root: Path, phase: str):
+    """The replay buffer of ``phase``'s last checkpoint in run folder ``root`` (as resume loads it)."""
+    saved = sorted((root / "checkpoints").glob(f"{phase}-*/replay_buffer.pkl"))
+    assert saved, f"no {phase} checkpoint with a replay buffer in {root}"
+    with saved[-1].open("rb") as handle:
+        return pickle.load(handle)
 
 
 def _final_model(root: Path, phase: str, model_file: str) -> SAC:

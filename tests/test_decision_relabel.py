@@ -6,11 +6,9 @@ on MuJoCo."""
 
 from __future__ import annotations
 
-import pickle
-
 import numpy as np
 import pytest
-from test_baselines import MODELS, TEST_PRESET, check_baseline_run
+from test_baselines import MODELS, TEST_PRESET, check_baseline_run, last_replay_buffer
 
 from ifig_bench.experiment.runner import RunConfig, make_env, run_one
 from ifig_bench.methods import get_method
@@ -184,9 +182,6 @@ def test_gt_hier_relabel_smoke_run_learns_and_writes_a_complete_run(tmp_path):
     config = RunConfig(TASK, "mujoco", method, 0, TEST_PRESET, tmp_path)
     metrics = run_one(config, progress=False, echo=lambda *a: None)
     check_baseline_run(config.run_dir.root, method, TEST_PRESET, metrics)
-    saved = sorted((config.run_dir.root / "checkpoints").glob("high-*/replay_buffer.pkl"))
-    assert saved
-    with saved[-1].open("rb") as handle:
-        buffer = pickle.load(handle)
+    buffer = last_replay_buffer(config.run_dir.root, "high")
     assert isinstance(buffer, DecisionRelabelBuffer) and buffer.relabel_fraction == 0.8
     assert buffer.size() > 0 and (buffer.path_steps[:buffer.size()] > 0).all()

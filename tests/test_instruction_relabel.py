@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from gymnasium.wrappers import TransformReward
 from stable_baselines3.common.buffers import ReplayBuffer
-from test_baselines import MODELS, TEST_PRESET, check_baseline_run
+from test_baselines import MODELS, TEST_PRESET, check_baseline_run, last_replay_buffer
 
 from ifig_bench.experiment.runner import RunConfig, make_env, run_one
 from ifig_bench.methods import get_method
@@ -200,9 +200,6 @@ def test_gt_flat_relabel_smoke_run_learns_and_writes_a_complete_run(tmp_path):
     config = RunConfig("single", "mujoco", method, 0, TEST_PRESET, tmp_path)
     metrics = run_one(config, progress=False, echo=lambda *a: None)
     check_baseline_run(config.run_dir.root, method, TEST_PRESET, metrics)
-    saved = sorted((config.run_dir.root / "checkpoints").glob("train-*/replay_buffer.pkl"))
-    assert saved
-    with saved[-1].open("rb") as handle:
-        buffer = pickle.load(handle)
+    buffer = last_replay_buffer(config.run_dir.root, "train")
     assert isinstance(buffer, InstructionRelabelBuffer) and buffer.relabel_fraction == 0.8
     assert buffer.episodes >= -(-TEST_PRESET.budgets["gt-flat"].steps // spec.MAX_EPISODE_STEPS)  # 600 steps: 3 or more
