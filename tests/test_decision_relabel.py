@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_baselines import MODELS, TEST_PRESET, check_baseline_run, last_replay_buffer
+from test_baselines import MODELS, TEST_PRESET, _final_model, check_baseline_run, last_replay_buffer
 
 from ifig_bench.experiment.runner import RunConfig, make_env, run_one
 from ifig_bench.methods import get_method
@@ -171,7 +171,16 @@ def test_the_configuration_names_a_bad_fraction_and_a_context_it_cannot_relabel(
     relabel = get_method("gt-hier-relabel").trainer()
     assert relabel.config.high_instruction_relabel_fraction == 0.8
     assert relabel.config.to_dict() == {**get_method("gt-hier").trainer().config.to_dict(),
-                                        "high_instruction_relabel_fraction": 0.8}
+                                        "high_instruction_relabel_fraction": 0.8, "high_ent_coef": 0.01}
+
+
+def test_the_high_levels_entropy_coefficient_is_auto_or_a_positive_number():
+    for bad in (0.0, -0.1, "fixed", True):
+        with pytest.raises(ValueError, match=f"high_ent_coef {bad!r} is neither 'auto' nor a positive number"):
+            GTHierConfig(high_ent_coef=bad)
+    # "auto" (SB3's learnt coefficient) is left out of the stored configuration: GT Hier's fingerprint
+    assert "high_ent_coef" not in GTHierConfig().to_dict()
+    assert GTHierConfig(high_ent_coef=0.01).to_dict()["high_ent_coef"] == 0.01
 
 
 def test_gt_hier_relabel_smoke_run_learns_and_writes_a_complete_run(tmp_path):
@@ -184,4 +193,7 @@ def test_gt_hier_relabel_smoke_run_learns_and_writes_a_complete_run(tmp_path):
     check_baseline_run(config.run_dir.root, method, TEST_PRESET, metrics)
     buffer = last_replay_buffer(config.run_dir.root, "high")
     assert isinstance(buffer, DecisionRelabelBuffer) and buffer.relabel_fraction == 0.8
+    # the high level's fixed entropy coefficient reached SB3's SAC (it would learn it at "auto")
+    high = _final_model(config.run_dir.root, "high", "high_level.zip")
+    assert high.ent_coef_optimizer is None and float(high.ent_coef_tensor) == pytest.approx(0.01)
     assert buffer.size() > 0 and (buffer.path_steps[:buffer.size()] > 0).all()

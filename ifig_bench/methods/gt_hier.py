@@ -381,6 +381,9 @@ class GTHierConfig:
     #: relabelling). Not in the paper: 0 is the paper's GT Hier; GT Hier + relabel sets it. Only
     #: with the paper's observation (``high_context`` "none"): a context would need recomputing too.
     high_instruction_relabel_fraction: float = 0.0
+    #: The high level's SAC entropy coefficient: "auto" (SB3's: learnt, starting at 1, toward minus
+    #: the action's dimension) or a fixed number. Not in the paper; GT Hier keeps "auto".
+    high_ent_coef: str | float = "auto"
 
     def __post_init__(self):
         if self.high_context not in HIGH_CONTEXTS:
@@ -398,6 +401,10 @@ class GTHierConfig:
         if self.high_instruction_relabel_fraction > 0.0 and self.high_context != "none":
             raise ValueError(f"high_instruction_relabel_fraction > 0 needs high_context 'none' (the paper's "
                              f"observation), got {self.high_context!r}: a context is not relabelled")
+        if self.high_ent_coef != "auto" and not (isinstance(self.high_ent_coef, (int, float))
+                                                 and not isinstance(self.high_ent_coef, bool)
+                                                 and self.high_ent_coef > 0):
+            raise ValueError(f"high_ent_coef {self.high_ent_coef!r} is neither 'auto' nor a positive number")
 
     def to_dict(self) -> dict:
         out = asdict(self)
@@ -411,6 +418,8 @@ class GTHierConfig:
             del out["high_goal_form"], out["high_target_reach"]
         if out["high_instruction_relabel_fraction"] == 0.0:
             del out["high_instruction_relabel_fraction"]
+        if out["high_ent_coef"] == "auto":
+            del out["high_ent_coef"]
         return out
 
     def high_replay_buffer(self, task: str) -> dict:
@@ -567,8 +576,8 @@ class GTHierTrainer:
             return FastSAC("MlpPolicy", env, learning_rate=c.learning_rate, buffer_size=p.replay_capacity,
                        learning_starts=p.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.high_gamma,
                        train_freq=train_freq, gradient_steps=gradient_steps,
-                       policy_kwargs={"net_arch": list(c.high_net)}, seed=ctx.seed, device="cpu", verbose=0,
-                       **c.high_replay_buffer(ctx.task))
+                       policy_kwargs={"net_arch": list(c.high_net)}, ent_coef=c.high_ent_coef, seed=ctx.seed,
+                       device="cpu", verbose=0, **c.high_replay_buffer(ctx.task))
 
         train_sac_phase(ctx, env=env, build=build, total_steps=p.steps,
                         checkpoint_every=p.checkpoint_every, model_file=self.high_file,
