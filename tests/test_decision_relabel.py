@@ -193,7 +193,7 @@ def test_gt_hier_relabel_smoke_run_learns_and_writes_a_complete_run(tmp_path):
     check_baseline_run(config.run_dir.root, method, TEST_PRESET, metrics)
     buffer = last_replay_buffer(config.run_dir.root, "high")
     assert isinstance(buffer, DecisionRelabelBuffer) and buffer.relabel_fraction == 0.8
+    assert buffer.size() > 0 and (buffer.path_steps[:buffer.size()] > 0).all()
     # the high level's fixed entropy coefficient reached SB3's SAC (it would learn it at "auto")
     high = _final_model(config.run_dir.root, "high", "high_level.zip")
     assert high.ent_coef_optimizer is None and float(high.ent_coef_tensor) == pytest.approx(0.01)
-    assert buffer.size() > 0 and (buffer.path_steps[:buffer.size()] > 0).all()

@@ -191,8 +191,8 @@ def _gt_hier(name: str = "gt-hier", **overrides):
 def _gt_hier_relabel(**overrides):
     # GT Hier's configuration; 80 % of the high level's sampled decisions get another instruction
     # feasible for their layout (instruction_relabel.DecisionRelabelBuffer; as GT Flat + relabel);
-    # its high level's entropy coefficient is fixed at 0.01 (docs/methods.md, session 27: SB3's
-    # learnt one is lower ARM success on validation)
+    # its high level's entropy coefficient is fixed at 0.01 (docs/methods.md, session 27: lower
+    # validation error than SB3's learnt one on every seed)
     return _gt_hier(name="gt-hier-relabel", **{"high_instruction_relabel_fraction": 0.8, "high_ent_coef": 0.01,
                                                **overrides})
 
