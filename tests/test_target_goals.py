@@ -137,3 +137,31 @@ def test_the_reference_anchor_is_only_a_target_forms():
     config = GTHierConfig(high_goal_anchor="reference", high_goal_form="target")
     assert config.to_dict()["high_goal_anchor"] == "reference"
     assert GTHierTrainer(config).goal_map("multi").action_space.shape == (8,)
+
+
+def test_a_hand_reach_scales_the_hands_targets_only():
+    goals = TargetGoals("single", reach=0.3, max_step=0.15, anchor="start", hand_reach=0.15)
+    start = normalise(STATE)
+    hand = _metres(goals(start, _action(2 / 3, 0.0, entity=0), start=start))  # the hand 10 cm East
+    np.testing.assert_allclose(hand[0], STATE[0:2] + [0.10, 0.0], atol=1e-6)
+    np.testing.assert_allclose(hand[1], STATE[2:4], atol=1e-6)  # the puck stays
+    plain = TargetGoals("single", reach=0.3, max_step=0.15, anchor="start")
+    np.testing.assert_allclose(_metres(plain(start, _action(1 / 3, 0.0, entity=0), start=start))[0], hand[0], atol=1e-6)
+    # a puck's target keeps the full reach: 1/3 of 0.3 m North, as without a hand reach
+    np.testing.assert_allclose(goals(start, _action(0.0, 1 / 3, entity=1), start=start),
+                               plain(start, _action(0.0, 1 / 3, entity=1), start=start), atol=1e-6)
+
+
+def test_a_hand_reach_is_recorded_only_when_set_and_refused_when_bad():
+    target = GTHierConfig(high_goal_anchor="start", high_goal_form="target")
+    assert "high_hand_reach" not in target.to_dict()  # the fingerprint of the runs made before it
+    config = GTHierConfig(high_goal_anchor="start", high_goal_form="target", high_hand_reach=0.15)
+    assert config.to_dict()["high_hand_reach"] == 0.15
+    assert GTHierTrainer(config).goal_map("single").hand_reach == 0.15
+    assert configuration_fingerprint("gt-hier", config.to_dict(), None) != configuration_fingerprint(
+        "gt-hier", target.to_dict(), None)
+    for bad in (0, -0.1, True, "far"):
+        with pytest.raises(ValueError, match=f"high_hand_reach {bad!r} is neither None nor a positive number"):
+            GTHierConfig(high_goal_anchor="start", high_goal_form="target", high_hand_reach=bad)
+    with pytest.raises(ValueError, match="high_hand_reach 0.15 needs high_goal_form 'target', got 'step'"):
+        GTHierConfig(high_hand_reach=0.15)

@@ -122,17 +122,22 @@ class TargetGoals:
     from where it is now toward the target by at most ``max_step`` metres, in :func:`moved_goal`'s
     shape: the hand behind a pushed puck, the other objects where they are, which is what
     :func:`reachable_goal` trains the controller on. A target further than ``max_step`` is reached
-    over several decisions.
+    over several decisions. ``hand_reach`` (m), when given, replaces ``reach`` for the hand's
+    targets: the task asks the hand only for SELF goals GOAL_DISTANCE from its start, and a
+    smaller reach maps the same action error to a smaller error in metres (docs/methods.md).
 
     Why: with :class:`~ifig_bench.methods.goal_choosing.RelativeGoals` every coordinate of the goal
     is the high level's, and a goal that moves a puck with the hand anywhere else is not one the
     controller was trained on; under an oracle that knows each instruction's target this form
     reaches 2.8 cm on validation episodes where Still stays at 11.8 (docs/methods.md)."""
 
-    def __init__(self, task: str, reach: float, max_step: float, anchor: str = "start"):
+    def __init__(self, task: str, reach: float, max_step: float, anchor: str = "start",
+                 hand_reach: float | None = None):
         if anchor not in TARGET_ANCHORS:
             raise ValueError(f"unknown goal anchor {anchor!r}; allowed: {', '.join(TARGET_ANCHORS)}")
         self.task, self.reach, self.max_step, self.anchor = task, float(reach), float(max_step), anchor
+        self.hand_reach = self.reach if hand_reach is None else float(hand_reach)
+        self.hand = movable_objects(task).index("hand")
         self.uses_start = anchor in ("start", "reference")
         self.movable = len(movable_objects(task))
         references = len(scene_objects(task)) if anchor == "reference" else 0
@@ -150,7 +155,8 @@ class TargetGoals:
             base = denormalise(start)[2 * reference:2 * reference + 2]
         else:
             base = (denormalise(start) if self.anchor == "start" else now)[coords]
-        move = base + self.reach * action[:2] - now[coords]
+        reach = self.hand_reach if entity == self.hand else self.reach
+        move = base + reach * action[:2] - now[coords]
         norm = float(np.linalg.norm(move))
         if norm > self.max_step:
             move *= self.max_step / norm
@@ -375,6 +381,10 @@ class GTHierConfig:
     high_goal_form: str = "step"
     #: How far from its anchored position a "target" may lie (m): the puck region's span.
     high_target_reach: float = 0.3
+    #: The reach of the hand's targets (m), or None: ``high_target_reach``. The task's only hand
+    #: goals are SELF ones, GOAL_DISTANCE from the start (TASK_SPEC "Instructions"). Not in the
+    #: paper (whose goals are absolute states); None is GT Hier's.
+    high_hand_reach: float | None = None
     #: The fraction of the high level's sampled decisions given another instruction feasible for
     #: their episode's start layout, with the reward and termination that instruction gives along
     #: the decision's path (instruction_relabel.DecisionRelabelBuffer; hindsight instruction
@@ -405,6 +415,13 @@ class GTHierConfig:
                                                  and not isinstance(self.high_ent_coef, bool)
                                                  and self.high_ent_coef > 0):
             raise ValueError(f"high_ent_coef {self.high_ent_coef!r} is neither 'auto' nor a positive number")
+        if self.high_hand_reach is not None:
+            if self.high_goal_form != "target":
+                raise ValueError(f"high_hand_reach {self.high_hand_reach!r} needs high_goal_form 'target', "
+                                 f"got {self.high_goal_form!r}")
+            if (isinstance(self.high_hand_reach, bool) or not isinstance(self.high_hand_reach, (int, float))
+                    or not self.high_hand_reach > 0):
+                raise ValueError(f"high_hand_reach {self.high_hand_reach!r} is neither None nor a positive number")
 
     def to_dict(self) -> dict:
         out = asdict(self)
@@ -420,6 +437,8 @@ class GTHierConfig:
             del out["high_instruction_relabel_fraction"]
         if out["high_ent_coef"] == "auto":
             del out["high_ent_coef"]
+        if out["high_hand_reach"] is None:
+            del out["high_hand_reach"]
         return out
 
     def high_replay_buffer(self, task: str) -> dict:
@@ -450,7 +469,8 @@ class GTHierTrainer:
         per coordinate, clipped to their goal boxes. Form "target": :class:`TargetGoals`."""
         c = self.config
         if c.high_goal_form == "target":
-            return TargetGoals(task, c.high_target_reach, c.high_goal_step, anchor=c.high_goal_anchor)
+            return TargetGoals(task, c.high_target_reach, c.high_goal_step, anchor=c.high_goal_anchor,
+                               hand_reach=c.high_hand_reach)
         low, high = movable_box(task)
         return RelativeGoals(movable_indices(task), self.config.high_goal_step / SCALE, normalise(low), normalise(high),
                              anchor=self.config.high_goal_anchor)

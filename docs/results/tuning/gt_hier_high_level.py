@@ -12,7 +12,8 @@ true goal from info["goals"] by at most high_goal_step, as moved_goal builds the
 training goals; the other objects stay: what a perfect high level could get from this controller,
 relative instructions included), or "target" (gt_hier.TargetGoals: the learnt high level
 picks one object's target, {"reach": r} metres from its start ({"anchor": "current"}: from where
-it is; {"anchor": "reference"}: from the start of a scene object it also picks), and the
+it is; {"anchor": "reference"}: from the start of a scene object it also picks; {"hreach": h}:
+the hand's targets h metres from its anchor instead, GTHierConfig.high_hand_reach), and the
 controller gets the oracle's kind of goal toward it).
 JSON_EXTRA (all optional): {"train_goals": k} trains on k-decision episodes (evaluation keeps 10);
 {"utd": u}; {"ls": n} (learning starts); {"batch": b}; {"gamma": g}; {"reward_scale": k} (SAC's
@@ -178,7 +179,8 @@ def main():
         out["checkpoints"].append(validate(task, oracle_policy(task, controller, cfg)))
     else:
         if form == "target":
-            goal_map = TargetGoals(task, extra.get("reach", 0.3), cfg.high_goal_step, extra.get("anchor", "start"))
+            goal_map = TargetGoals(task, extra.get("reach", 0.3), cfg.high_goal_step, extra.get("anchor", "start"),
+                                   hand_reach=extra.get("hreach"))
         else:
             goal_map = trainer.goal_map(task) if form == "relative" else OneObjectGoals(task, cfg.high_goal_step)
         # relative goals a step from the episode's start state, not the current one
