@@ -14,6 +14,7 @@ from ifig_bench.analysis import cross_engine
 from ifig_bench.analysis.results import collect_runs, collect_transfers
 from ifig_bench.analysis.tables import build_report, read_csv_sections, render, table_1
 from ifig_bench.cli import main
+from ifig_bench.experiment.fingerprint import current_fingerprint
 from ifig_bench.files import atomic_write_json, read_json
 
 #: (method, backend) -> per seed (error cm, success %); the single task, preset quick.
@@ -464,3 +465,19 @@ def test_gaps_of_a_method_split_by_configuration_are_named_on_its_split_task_onl
     runs = pd.DataFrame(rows, columns=["task", "backend", "method", "seed"]).assign(state="done", error=None)
     gaps = cross_engine.grid_gaps(runs)
     assert gaps == ["gt-hier@61309f single pybullet: missing seeds 0,1 (none finished)"]
+
+
+def test_a_superseded_configuration_is_not_missing_anywhere_and_the_current_one_is_expected():
+    """GT Hier on the single task: an old configuration's runs on robosuite, the registered one's on
+    MuJoCo and PyBullet. The old label is named once as superseded, never as missing; the current
+    label is missing on robosuite."""
+    current = current_fingerprint("gt-hier", "single", "quick")
+    rows = [("single", engine, f"gt-hier@{current[:6]}", seed, current) for engine in ("mujoco", "pybullet")
+            for seed in (0, 1)]
+    rows += [("single", "robosuite", "gt-hier@9a61f0", seed, "9a61f0aaaaaa") for seed in (0, 1)]
+    runs = pd.DataFrame(rows, columns=["task", "backend", "method", "seed", "fingerprint"]).assign(
+        state="done", error=None, preset="quick")
+    assert cross_engine.grid_gaps(runs) == [
+        f"gt-hier@9a61f0 single: a superseded configuration (the current one is {current[:6]}), not expected; "
+        f"its runs are kept on robosuite",
+        f"gt-hier@{current[:6]} single robosuite: missing seeds 0,1 (none finished)"]

@@ -24,6 +24,7 @@ import pandas as pd
 from scipy import stats
 
 from ifig_bench.analysis.results import CONFIGURATION_SEPARATOR, base_method
+from ifig_bench.experiment.fingerprint import current_fingerprint
 from ifig_bench.methods import METHODS, order_methods
 from tasks.instructions import FAMILIES
 
@@ -324,7 +325,9 @@ def grid_gaps(runs: pd.DataFrame, task_order=("single", "multi")) -> list[str]:
     A method split by configuration on a task (``gt-hier@1a2b3c``, results.separate_configurations,
     which splits per task) is expected on that task under its split labels only: the bare name is
     not expected there, and a split label not on the other tasks, where the method has one
-    configuration under its bare name."""
+    configuration under its bare name. A split label whose fingerprint is not the one the
+    method's registered configuration gives now (fingerprint.current_fingerprint) is a superseded
+    configuration: it is not expected anywhere, and one line says where its runs are."""
     lines = []
     tasks = [t for t in task_order if t in set(runs["task"])] + sorted(set(runs["task"]) - set(task_order))
     engines = sorted(runs["backend"].unique())
@@ -334,6 +337,14 @@ def grid_gaps(runs: pd.DataFrame, task_order=("single", "multi")) -> list[str]:
                 for task, labels in labels_on.items()}
     states = {"failed": "failed", "running": "unfinished (running or killed)", "new": "not started",
               "stopped": "stopped (resumable with --resume)", "outdated": "outdated"}
+    superseded = _superseded_labels(runs)
+    for task in tasks:
+        for method in methods:
+            if (task, method) in superseded:
+                kept = runs[(runs["task"] == task) & (runs["method"] == method)]
+                lines.append(f"{method} {task}: a superseded configuration (the current one is "
+                             f"{superseded[task, method][:6]}), not expected; its runs are kept on "
+                             f"{', '.join(sorted(kept['backend'].unique()))}")
     for task, engine in itertools.product(tasks, engines):
         cell_runs = runs[(runs["task"] == task) & (runs["backend"] == engine)]
         if cell_runs.empty:
@@ -341,6 +352,8 @@ def grid_gaps(runs: pd.DataFrame, task_order=("single", "multi")) -> list[str]:
             continue
         for method in methods:
             if (method not in labels_on[task] if CONFIGURATION_SEPARATOR in method else method in split_on[task]):
+                continue
+            if (task, method) in superseded:
                 continue
             expected = set(runs.loc[runs["method"] == method, "seed"].astype(int))
             cell = cell_runs[cell_runs["method"] == method]
@@ -359,6 +372,23 @@ def grid_gaps(runs: pd.DataFrame, task_order=("single", "multi")) -> list[str]:
                 line += f"; {label} {states.get(state, state)}{': ' + error if error else ''}"
             lines.append(line)
     return lines
+
+
+def _superseded_labels(runs: pd.DataFrame) -> dict[tuple[str, str], str]:
+    """(task, split label) -> the current fingerprint, for each split label whose runs' fingerprint
+    is not the one its method's registered configuration gives now on that task and preset."""
+    if not {"fingerprint", "preset"} <= set(runs.columns):
+        return {}
+    out = {}
+    split = runs[runs["method"].astype(str).str.contains(CONFIGURATION_SEPARATOR, regex=False)]
+    for (task, label), group in split.groupby(["task", "method"], sort=True):
+        prints, presets = group["fingerprint"].dropna().unique(), group["preset"].dropna().unique()
+        if len(prints) != 1 or len(presets) != 1:
+            continue
+        current = current_fingerprint(base_method(label), task, presets[0])
+        if current is not None and current != prints[0]:
+            out[task, label] = current
+    return out
 
 
 def budgets(runs: pd.DataFrame) -> dict[str, str]:

@@ -21,7 +21,7 @@ from __future__ import annotations
 import hashlib
 import json
 
-from ifig_bench.experiment.presets import upgrade_preset_dict
+from ifig_bench.experiment.presets import PRESETS, upgrade_preset_dict
 from ifig_bench.methods import METHODS
 
 #: Hex digits kept of the SHA-256.
@@ -77,3 +77,16 @@ def fingerprint_of_config(config: dict) -> str | None:
         return None
     return configuration_fingerprint(config["method"], config.get("hyperparameters", {}),
                                      budget_entry(config["method"], config.get("preset", {}), config.get("task")))
+
+
+def current_fingerprint(method: str, task: str, preset_name: str | None) -> str | None:
+    """The fingerprint a run of ``method`` on ``task`` under the preset named ``preset_name`` would
+    record if made now, with the method's registered configuration (runner.resolved_config's); None
+    for a method or preset this code does not know. ``table`` uses it to tell a superseded
+    configuration from the current one."""
+    if method not in METHODS or preset_name not in PRESETS:
+        return None
+    as_json = lambda value: json.loads(json.dumps(value))  # noqa: E731 - as config.json stores it
+    hyperparameters = as_json(METHODS[method].trainer().hyperparameters())
+    return configuration_fingerprint(method, hyperparameters,
+                                     budget_entry(method, as_json(PRESETS[preset_name].to_dict()), task))
