@@ -1,0 +1,91 @@
+"""Which object a trained GT Hier high level moves, by instruction family, and how far its hand
+targets lie from an ARM instruction's goal: a diagnosis on validation episodes (reset seeds
+500000+, never the fixed evaluation set), MuJoCo.
+
+    python docs/results/tuning/gt_hier_entity_choices.py RUN_DIR [RUN_DIR ...]
+
+RUN_DIR: a finished single-task GT Hier or GT Hier + relabel run (its controller and final high
+level checkpoints). Prints one JSON line per run: per family, the share of decisions that picked
+each movable object; for ARM episodes the mean distance (cm) of the hand's target from the goal
+and of the hand's final position from it.
+"""
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ifig_bench.experiment.runner import make_env
+from ifig_bench.methods import get_method
+from ifig_bench.methods.fast_sac import FastSAC
+from ifig_bench.methods.goal_choosing import GoalReachingController, HierarchicalPolicy
+from ifig_bench.methods.gt_hier import ground_truth
+from ifig_bench.methods.sac import load_goal_controller
+from ifig_bench.methods.state_coordinates import denormalise, movable_indices, movable_objects
+from tasks import spec
+from tasks.instructions import parse_instruction
+
+VALIDATION_SEED = 500_000
+VALIDATION_EPISODES = 60
+
+
+class RecordingGoals:
+    """A TargetGoals that records, per decision, the object it moves and that object's target."""
+
+    def __init__(self, goals):
+        self.goals, self.choices = goals, []
+        self.uses_start = goals.uses_start
+
+    def __call__(self, code, action, start=None):
+        action = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
+        entity = int(np.argmax(action[2:2 + self.goals.movable]))
+        base = denormalise(start if self.goals.anchor == "start" else code)
+        coords = movable_indices(self.goals.task)[2 * entity:2 * entity + 2]
+        reach = self.goals.hand_reach if entity == self.goals.hand else self.goals.reach
+        self.choices.append((entity, base[coords] + reach * action[:2]))
+        return self.goals(code, action, start=start)
+
+
+def diagnose(run_dir: Path) -> dict:
+    config = json.loads((run_dir / "config.json").read_text())
+    task, method = config["task"], config["method"]
+    trainer = get_method(method).trainer()
+    checkpoints = sorted((run_dir / "checkpoints").glob("controller-*")), sorted((run_dir / "checkpoints").glob("high-*"))
+    controller = GoalReachingController(load_goal_controller(checkpoints[0][-1] / "controller.zip"),
+                                        achieved=trainer.achieved(task))
+    high = FastSAC.load(checkpoints[1][-1] / "high_level.zip", device="cpu")
+    goals = RecordingGoals(trainer.goal_map(task))
+    policy = HierarchicalPolicy(ground_truth, controller, high, goals, trainer.config.path_length)
+    names = movable_objects(task)
+    picks, arm = {}, {"target_cm": [], "final_cm": []}
+    env = make_env(task, "mujoco", False)
+    for k in range(VALIDATION_EPISODES):
+        obs, info = env.reset(seed=VALIDATION_SEED + k)
+        policy.reset(obs, info)
+        goals.choices = []
+        for _ in range(spec.MAX_EPISODE_STEPS):
+            obs, _, terminated, truncated, info = env.step(policy.act(obs, info))
+            if terminated or truncated:
+                break
+        family = parse_instruction(info["instruction"], task).family
+        counts = picks.setdefault(family, dict.fromkeys(names, 0))
+        for entity, _ in goals.choices:
+            counts[names[entity]] += 1
+        if family == "arm":
+            goal = np.asarray(info["goals"]["hand"], np.float64)
+            arm["target_cm"].append(100 * float(np.mean([np.linalg.norm(t - goal) for e, t in goals.choices if e == 0]
+                                                       or [np.nan])))
+            arm["final_cm"].append(float(info["error_cm"]))
+    env.close()
+    shares = {f: {n: round(c / max(1, sum(v.values())), 3) for n, c in v.items()} for f, v in picks.items()}
+    return {"run": str(run_dir), "method": method, "seed": config["seed"], "picks": shares,
+            "arm_hand_target_cm": [round(x, 2) for x in arm["target_cm"]],
+            "arm_final_cm": [round(x, 2) for x in arm["final_cm"]]}
+
+
+if __name__ == "__main__":
+    torch.set_num_threads(1)
+    for folder in sys.argv[1:]:
+        print(json.dumps(diagnose(Path(folder))), flush=True)
