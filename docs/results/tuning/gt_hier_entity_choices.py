@@ -52,10 +52,10 @@ def diagnose(run_dir: Path) -> dict:
     config = json.loads((run_dir / "config.json").read_text())
     task, method = config["task"], config["method"]
     trainer = get_method(method).trainer()
-    checkpoints = sorted((run_dir / "checkpoints").glob("controller-*")), sorted((run_dir / "checkpoints").glob("high-*"))
-    controller = GoalReachingController(load_goal_controller(checkpoints[0][-1] / "controller.zip"),
+    folder = run_dir / "checkpoints"
+    controller = GoalReachingController(load_goal_controller(sorted(folder.glob("controller-*"))[-1] / "controller.zip"),
                                         achieved=trainer.achieved(task))
-    high = FastSAC.load(checkpoints[1][-1] / "high_level.zip", device="cpu")
+    high = FastSAC.load(sorted(folder.glob("high-*"))[-1] / "high_level.zip", device="cpu")
     goals = RecordingGoals(trainer.goal_map(task))
     policy = HierarchicalPolicy(ground_truth, controller, high, goals, trainer.config.path_length)
     names = movable_objects(task)
