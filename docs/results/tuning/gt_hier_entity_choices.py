@@ -53,8 +53,8 @@ def diagnose(run_dir: Path) -> dict:
     task, method = config["task"], config["method"]
     trainer = get_method(method).trainer()
     folder = run_dir / "checkpoints"
-    controller = GoalReachingController(load_goal_controller(sorted(folder.glob("controller-*"))[-1] / "controller.zip"),
-                                        achieved=trainer.achieved(task))
+    controller_zip = sorted(folder.glob("controller-*"))[-1] / "controller.zip"
+    controller = GoalReachingController(load_goal_controller(controller_zip), achieved=trainer.achieved(task))
     high = FastSAC.load(sorted(folder.glob("high-*"))[-1] / "high_level.zip", device="cpu")
     goals = RecordingGoals(trainer.goal_map(task))
     policy = HierarchicalPolicy(ground_truth, controller, high, goals, trainer.config.path_length)
