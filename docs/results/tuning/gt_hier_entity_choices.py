@@ -1,13 +1,13 @@
-"""Which object a trained GT Hier high level moves, by instruction family, and how far its hand
-targets lie from an ARM instruction's goal: a diagnosis on validation episodes (reset seeds
-500000+, never the fixed evaluation set), MuJoCo.
+"""Which object a trained GT Hier high level moves, by instruction family, and how far the
+instructed object's targets lie from its goal: a diagnosis on validation episodes (reset seeds
+500000+, never the fixed evaluation set), on the engine the run trained on.
 
     python docs/results/tuning/gt_hier_entity_choices.py RUN_DIR [RUN_DIR ...]
 
 RUN_DIR: a finished single-task GT Hier or GT Hier + relabel run (its controller and final high
 level checkpoints). Prints one JSON line per run: per family, the share of decisions that picked
-each movable object; for ARM episodes the mean distance (cm) of the hand's target from the goal
-and of the hand's final position from it.
+each movable object; per episode and family, the mean distance (cm) from the instructed object's
+goal of the targets the decisions that picked it asked for (NaN: none did), and the final error.
 """
 
 import json
@@ -59,8 +59,8 @@ def diagnose(run_dir: Path) -> dict:
     goals = RecordingGoals(trainer.goal_map(task))
     policy = HierarchicalPolicy(ground_truth, controller, high, goals, trainer.config.path_length)
     names = movable_objects(task)
-    picks, arm = {}, {"target_cm": [], "final_cm": []}
-    env = make_env(task, "mujoco", False)
+    picks, targets, finals = {}, {}, {}
+    env = make_env(task, config["backend"], False)
     for k in range(VALIDATION_EPISODES):
         obs, info = env.reset(seed=VALIDATION_SEED + k)
         policy.reset(obs, info)
@@ -69,20 +69,19 @@ def diagnose(run_dir: Path) -> dict:
             obs, _, terminated, truncated, info = env.step(policy.act(obs, info))
             if terminated or truncated:
                 break
-        family = parse_instruction(info["instruction"], task).family
-        counts = picks.setdefault(family, dict.fromkeys(names, 0))
+        instruction = parse_instruction(info["instruction"], task)
+        counts = picks.setdefault(instruction.family, dict.fromkeys(names, 0))
         for entity, _ in goals.choices:
             counts[names[entity]] += 1
-        if family == "arm":
-            goal = np.asarray(info["goals"]["hand"], np.float64)
-            arm["target_cm"].append(100 * float(np.mean([np.linalg.norm(t - goal) for e, t in goals.choices if e == 0]
-                                                       or [np.nan])))
-            arm["final_cm"].append(float(info["error_cm"]))
+        moved = names.index(instruction.moved_object)
+        goal = np.asarray(info["goals"][instruction.moved_object], np.float64)
+        asked = [100 * float(np.linalg.norm(t - goal)) for e, t in goals.choices if e == moved]
+        targets.setdefault(instruction.family, []).append(round(float(np.mean(asked)), 2) if asked else float("nan"))
+        finals.setdefault(instruction.family, []).append(round(float(info["error_cm"]), 2))
     env.close()
     shares = {f: {n: round(c / max(1, sum(v.values())), 3) for n, c in v.items()} for f, v in picks.items()}
-    return {"run": str(run_dir), "method": method, "seed": config["seed"], "picks": shares,
-            "arm_hand_target_cm": [round(x, 2) for x in arm["target_cm"]],
-            "arm_final_cm": [round(x, 2) for x in arm["final_cm"]]}
+    return {"run": str(run_dir), "method": method, "backend": config["backend"], "seed": config["seed"],
+            "picks": shares, "target_cm": targets, "final_cm": finals}
 
 
 if __name__ == "__main__":
