@@ -338,13 +338,10 @@ def grid_gaps(runs: pd.DataFrame, task_order=("single", "multi")) -> list[str]:
     states = {"failed": "failed", "running": "unfinished (running or killed)", "new": "not started",
               "stopped": "stopped (resumable with --resume)", "outdated": "outdated"}
     superseded = _superseded_labels(runs)
-    for task in tasks:
-        for method in methods:
-            if (task, method) in superseded:
-                kept = runs[(runs["task"] == task) & (runs["method"] == method)]
-                lines.append(f"{method} {task}: a superseded configuration (the current one is "
-                             f"{superseded[task, method][:6]}), not expected; its runs are kept on "
-                             f"{', '.join(sorted(kept['backend'].unique()))}")
+    for (task, method), current in sorted(superseded.items(), key=lambda item: tasks.index(item[0][0])):
+        kept = runs.loc[(runs["task"] == task) & (runs["method"] == method), "backend"]
+        lines.append(f"{method} {task}: a superseded configuration (the current one is {current[:6]}), "
+                     f"not expected; its runs are kept on {', '.join(sorted(kept.unique()))}")
     for task, engine in itertools.product(tasks, engines):
         cell_runs = runs[(runs["task"] == task) & (runs["backend"] == engine)]
         if cell_runs.empty:

@@ -87,6 +87,6 @@ def current_fingerprint(method: str, task: str, preset_name: str | None) -> str 
     if method not in METHODS or preset_name not in PRESETS:
         return None
     as_json = lambda value: json.loads(json.dumps(value))  # noqa: E731 - as config.json stores it
-    hyperparameters = as_json(METHODS[method].trainer().hyperparameters())
-    return configuration_fingerprint(method, hyperparameters,
-                                     budget_entry(method, as_json(PRESETS[preset_name].to_dict()), task))
+    return fingerprint_of_config({"method": method, "task": task,
+                                  "hyperparameters": as_json(METHODS[method].trainer().hyperparameters()),
+                                  "preset": as_json(PRESETS[preset_name].to_dict())})

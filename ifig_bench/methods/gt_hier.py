@@ -143,20 +143,25 @@ class TargetGoals:
         references = len(scene_objects(task)) if anchor == "reference" else 0
         self.action_space = spaces.Box(-1.0, 1.0, (2 + self.movable + references,), np.float32)
 
-    def __call__(self, code, action, start=None) -> np.ndarray:
+    def target(self, code, action, start=None) -> tuple[int, np.ndarray]:
+        """(entity, target): the movable object the action picks and its target (metres)."""
         if self.uses_start and start is None:
             raise ValueError(f"a {self.anchor}-anchored target needs the episode's first code (start=...)")
         action = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
         entity = int(np.argmax(action[2:2 + self.movable]))
-        now = denormalise(code)
         coords = movable_indices(self.task)[2 * entity:2 * entity + 2]
         if self.anchor == "reference":
             reference = int(np.argmax(action[2 + self.movable:]))
             base = denormalise(start)[2 * reference:2 * reference + 2]
         else:
-            base = (denormalise(start) if self.anchor == "start" else now)[coords]
+            base = denormalise(start if self.anchor == "start" else code)[coords]
         reach = self.hand_reach if entity == self.hand else self.reach
-        move = base + reach * action[:2] - now[coords]
+        return entity, base + reach * action[:2]
+
+    def __call__(self, code, action, start=None) -> np.ndarray:
+        entity, target = self.target(code, action, start)
+        now = denormalise(code)
+        move = target - now[movable_indices(self.task)[2 * entity:2 * entity + 2]]
         norm = float(np.linalg.norm(move))
         if norm > self.max_step:
             move *= self.max_step / norm

@@ -23,7 +23,7 @@ from ifig_bench.methods.fast_sac import FastSAC
 from ifig_bench.methods.goal_choosing import GoalReachingController, HierarchicalPolicy
 from ifig_bench.methods.gt_hier import ground_truth
 from ifig_bench.methods.sac import load_goal_controller
-from ifig_bench.methods.state_coordinates import denormalise, movable_indices, movable_objects
+from ifig_bench.methods.state_coordinates import movable_objects
 from tasks import spec
 from tasks.instructions import parse_instruction
 
@@ -39,12 +39,7 @@ class RecordingGoals:
         self.uses_start = goals.uses_start
 
     def __call__(self, code, action, start=None):
-        action = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
-        entity = int(np.argmax(action[2:2 + self.goals.movable]))
-        base = denormalise(start if self.goals.anchor == "start" else code)
-        coords = movable_indices(self.goals.task)[2 * entity:2 * entity + 2]
-        reach = self.goals.hand_reach if entity == self.goals.hand else self.goals.reach
-        self.choices.append((entity, base[coords] + reach * action[:2]))
+        self.choices.append(self.goals.target(code, action, start))
         return self.goals(code, action, start=start)
 
 
