@@ -4,10 +4,13 @@ instructed object's targets lie from its goal: a diagnosis on validation episode
 
     python docs/results/tuning/gt_hier_entity_choices.py RUN_DIR [RUN_DIR ...]
 
-RUN_DIR: a finished single-task GT Hier or GT Hier + relabel run (its controller and final high
+RUN_DIR: a finished GT Hier or GT Hier + relabel run of either task (its controller and final high
 level checkpoints). Prints one JSON line per run: per family, the share of decisions that picked
 each movable object; per episode and family, the mean distance (cm) from the instructed object's
-goal of the targets the decisions that picked it asked for (NaN: none did), and the final error.
+goal of the targets the decisions that picked it asked for (NaN: none did), and the final error:
+the episode's, the mean over the instruction's scored objects, so under an ARM instruction with
+the pucks untouched the hand's distance is twice it (single task) or three times it (multi).
+Outputs kept: gt_hier_entity_choices_single.jsonl, gt_hier_entity_choices_multi.jsonl.
 """
 
 import json
