@@ -197,3 +197,39 @@ def test_gt_hier_relabel_smoke_run_learns_and_writes_a_complete_run(tmp_path):
     # the high level's fixed entropy coefficient reached SB3's SAC (it would learn it at "auto")
     high = _final_model(config.run_dir.root, "high", "high_level.zip")
     assert high.ent_coef_optimizer is None and float(high.ent_coef_tensor) == pytest.approx(0.01)
+
+
+def test_the_progress_fraction_needs_relabelling_and_leaves_the_stored_configuration_alone():
+    with pytest.raises(ValueError,
+                       match=r"high_relabel_progress_fraction 0.5 needs high_instruction_relabel_fraction > 0"):
+        GTHierConfig(high_relabel_progress_fraction=0.5)
+    with pytest.raises(ValueError, match=r"high_relabel_progress_fraction -0.1 is outside \[0, 1\]"):
+        GTHierConfig(high_instruction_relabel_fraction=0.8, high_relabel_progress_fraction=-0.1)
+    assert "high_relabel_progress_fraction" not in get_method("gt-hier-relabel").trainer().config.to_dict()
+    config = GTHierConfig(high_goal_form="target", high_goal_anchor="start", high_instruction_relabel_fraction=0.8,
+                          high_relabel_progress_fraction=0.5)
+    assert config.to_dict()["high_relabel_progress_fraction"] == 0.5
+    assert config.high_replay_buffer("multi")["replay_buffer_kwargs"]["progress_fraction"] == 0.5
+
+
+def test_a_progress_relabelled_decision_carries_the_instruction_its_path_brought_closest():
+    """A decision that takes the hand to where "ARM NORTH SELF" wants it (the scripted controller
+    moves only the hand), relabelled by progress, is shown as that instruction with its reward."""
+    env = _env()
+    buffer = DecisionRelabelBuffer(64, env.observation_space, env.action_space, "cpu", task=TASK, relabel_fraction=1.0,
+                                   path_length=env.goal_steps, progress_fraction=1.0)
+    north = np.zeros(env.action_space.shape, np.float32)
+    north[1], north[2] = spec.GOAL_DISTANCE / TARGET_REACH, 1.0
+    own = [str(i) for i in instruction_set(TASK)].index("ARM NORTH SELF")
+    for seed in range(30, 40):
+        _episode(env, buffer, seed, [north])
+    env.close()
+    np.random.seed(0)
+    samples = buffer._get_samples(np.arange(buffer.size()))
+    rows = np.flatnonzero(buffer._feasible[buffer.episode_of[:buffer.size()], own])
+    assert len(rows) >= 3  # layouts where the instruction is feasible (its hand goal on the table)
+    for row in rows:
+        np.testing.assert_array_equal(samples.observations.numpy()[row, 6:], buffer.encodings[own])
+        reward, success = buffer._reward_success(np.array([row]), None, buffer.episode_of[[row]], np.array([own]))
+        assert samples.rewards.numpy()[row, 0] == pytest.approx(reward[0], abs=1e-5)
+        assert samples.dones.numpy()[row, 0] == float(success[0])

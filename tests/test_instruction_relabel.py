@@ -23,7 +23,7 @@ from ifig_bench.methods.instruction_relabel import (
     StartLayoutInfo,
     goal_table,
 )
-from ifig_bench.methods.state_coordinates import scene_objects
+from ifig_bench.methods.state_coordinates import denormalise, scene_objects
 from tasks import spec
 from tasks.goals import goals, is_feasible
 from tasks.instructions import decode, instruction_set
@@ -203,3 +203,49 @@ def test_gt_flat_relabel_smoke_run_learns_and_writes_a_complete_run(tmp_path):
     buffer = last_replay_buffer(config.run_dir.root, "train")
     assert isinstance(buffer, InstructionRelabelBuffer) and buffer.relabel_fraction == 0.8
     assert buffer.episodes >= -(-TEST_PRESET.budgets["gt-flat"].steps // spec.MAX_EPISODE_STEPS)  # 600 steps: 3 or more
+
+
+@pytest.mark.parametrize("task", ["single", "multi"])
+def test_a_progress_relabel_is_the_instruction_the_transition_brought_closest_to_done(task):
+    """progress_fraction 1: every relabelled transition carries the feasible instruction whose scored
+    objects' summed distance to their goals fell most over the transition (the task's own goals and
+    distances), with that instruction's reward and termination."""
+    ours = _pair(task, 1.0)[0]
+    space, actions = ours.observation_space, ours.action_space
+    ours = InstructionRelabelBuffer(400, space, actions, "cpu", task=task, relabel_fraction=1.0,
+                                    reward_scale=REWARD_SCALE, progress_fraction=1.0)
+    truth = _fill([ours], task, 240, seed=3)
+    instructions, objects = instruction_set(task), scene_objects(task)
+    np.random.seed(7)
+    samples = ours._get_samples(np.arange(240))
+    obs = samples.observations.numpy()
+    moved = 0
+    for i in range(240):
+        layout, _, next_state = truth[i]
+        before = dict(zip(objects, denormalise(ours.observations[i, 0, :6]).reshape(3, 2)))
+        after = dict(zip(objects, next_state.reshape(3, 2)))
+        progress = {k: sum(distances(before, goals(k, layout)).values())
+                    - sum(distances(after, goals(k, layout)).values())
+                    for k in instructions if is_feasible(k, layout)}
+        chosen = decode(obs[i, 6:], task)
+        assert progress[chosen] == pytest.approx(max(progress.values()), abs=1e-6), (i, chosen)
+        dist = distances(after, goals(chosen, layout))
+        assert samples.rewards[i, 0].item() == pytest.approx(REWARD_SCALE * reward(dist), abs=1e-4)
+        assert samples.dones[i, 0].item() == float(is_success(dist))
+        moved += max(progress.values()) > 1e-3
+    assert moved > 100  # random actions move the hand on most steps: the choice is not a tie
+
+
+def test_without_progress_the_relabels_are_the_uniform_ones_draw_for_draw():
+    uniform = _pair("single", 0.8)[0]
+    explicit = InstructionRelabelBuffer(400, uniform.observation_space, uniform.action_space, "cpu", task="single",
+                                        relabel_fraction=0.8, reward_scale=REWARD_SCALE, progress_fraction=0.0)
+    _fill([uniform, explicit], "single", 200, seed=4)
+    state = np.random.get_state()
+    a = uniform.sample(128)
+    np.random.set_state(state)
+    b = explicit.sample(128)
+    assert all(np.array_equal(x.numpy(), y.numpy()) for x, y in zip(a, b) if x is not None)
+    with pytest.raises(ValueError, match=r"progress_fraction 1\.5 is outside \[0, 1\]"):
+        InstructionRelabelBuffer(10, uniform.observation_space, uniform.action_space, task="single",
+                                 relabel_fraction=0.5, progress_fraction=1.5)

@@ -396,6 +396,10 @@ class GTHierConfig:
     #: relabelling). Not in the paper: 0 is the paper's GT Hier; GT Hier + relabel sets it. Only
     #: with the paper's observation (``high_context`` "none"): a context would need recomputing too.
     high_instruction_relabel_fraction: float = 0.0
+    #: Of the relabelled decisions, the fraction given the feasible instruction the decision brought
+    #: closest to done instead of a uniform one (DecisionRelabelBuffer's ``progress_fraction``: HER's
+    #: achieved-goal idea for instructions). Not in the paper; 0 (uniform) is GT Hier + relabel's.
+    high_relabel_progress_fraction: float = 0.0
     #: The high level's SAC entropy coefficient: "auto" (SB3's: learnt, starting at 1, toward minus
     #: the action's dimension) or a fixed number. Not in the paper; GT Hier keeps "auto".
     high_ent_coef: str | float = "auto"
@@ -413,6 +417,12 @@ class GTHierConfig:
         if not 0.0 <= self.high_instruction_relabel_fraction <= 1.0:
             raise ValueError(f"high_instruction_relabel_fraction {self.high_instruction_relabel_fraction!r} "
                              f"is outside [0, 1]")
+        if not 0.0 <= self.high_relabel_progress_fraction <= 1.0:
+            raise ValueError(f"high_relabel_progress_fraction {self.high_relabel_progress_fraction!r} "
+                             f"is outside [0, 1]")
+        if self.high_relabel_progress_fraction > 0.0 and self.high_instruction_relabel_fraction == 0.0:
+            raise ValueError(f"high_relabel_progress_fraction {self.high_relabel_progress_fraction!r} needs "
+                             f"high_instruction_relabel_fraction > 0 (it chooses among the relabelled decisions)")
         if self.high_instruction_relabel_fraction > 0.0 and self.high_context != "none":
             raise ValueError(f"high_instruction_relabel_fraction > 0 needs high_context 'none' (the paper's "
                              f"observation), got {self.high_context!r}: a context is not relabelled")
@@ -444,6 +454,8 @@ class GTHierConfig:
             del out["high_ent_coef"]
         if out["high_hand_reach"] is None:
             del out["high_hand_reach"]
+        if out["high_relabel_progress_fraction"] == 0.0:
+            del out["high_relabel_progress_fraction"]
         return out
 
     def high_replay_buffer(self, task: str) -> dict:
@@ -454,7 +466,8 @@ class GTHierConfig:
             return {}
         return {"replay_buffer_class": DecisionRelabelBuffer,
                 "replay_buffer_kwargs": {"task": task, "relabel_fraction": self.high_instruction_relabel_fraction,
-                                         "path_length": self.path_length}}
+                                         "path_length": self.path_length,
+                                         "progress_fraction": self.high_relabel_progress_fraction}}
 
 
 class GTHierTrainer:

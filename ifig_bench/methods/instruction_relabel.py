@@ -77,14 +77,24 @@ class InstructionRelabelBuffer(ReplayBuffer):
     ``reward_scale``, the scale the stored rewards carry) and the termination (success) that
     instruction gives at the transition's next state.
 
+    With ``progress_fraction`` > 0, that fraction of the relabelled transitions is given instead
+    the feasible instruction its transition brought closest to done: the one whose scored objects'
+    summed distance to their goals fell most from the transition's state to its next state (ties
+    broken uniformly). This is HER's "achieved goal" idea for instructions: a transition that
+    pushed the blue puck 8 cm North is shown as one of "BLUE NORTH SELF", where a uniform draw
+    shows it so once in about 20 relabels. Not in the paper.
+
     Extra arguments (``replay_buffer_kwargs``): ``task``, ``relabel_fraction`` in [0, 1],
-    ``reward_scale`` (> 0)."""
+    ``reward_scale`` (> 0), ``progress_fraction`` in [0, 1] (0: every relabel uniform, the
+    draws as before the option existed)."""
 
     def __init__(self, buffer_size: int, observation_space, action_space, device="auto", n_envs: int = 1,
                  optimize_memory_usage: bool = False, handle_timeout_termination: bool = True, *,
-                 task: str, relabel_fraction: float, reward_scale: float = 1.0):
+                 task: str, relabel_fraction: float, reward_scale: float = 1.0, progress_fraction: float = 0.0):
         if not 0.0 <= float(relabel_fraction) <= 1.0:
             raise ValueError(f"relabel_fraction {relabel_fraction!r} is outside [0, 1]")
+        if not 0.0 <= float(progress_fraction) <= 1.0:
+            raise ValueError(f"progress_fraction {progress_fraction!r} is outside [0, 1]")
         if not float(reward_scale) > 0.0:
             raise ValueError(f"reward_scale {reward_scale!r} must be a positive number")
         if n_envs != 1:
@@ -98,6 +108,7 @@ class InstructionRelabelBuffer(ReplayBuffer):
         super().__init__(buffer_size, observation_space, action_space, device, n_envs,
                          optimize_memory_usage, handle_timeout_termination)
         self.task, self.relabel_fraction, self.reward_scale = task, float(relabel_fraction), float(reward_scale)
+        self.progress_fraction = float(progress_fraction)
         self.encodings = np.stack([encode(i, task) for i in instruction_set(task)]).astype(np.float32)
         self.episode_of = np.zeros(self.buffer_size, np.int64)
         n_instructions, n_objects = len(self.encodings), len(scene_objects(task))
@@ -145,6 +156,11 @@ class InstructionRelabelBuffer(ReplayBuffer):
         feasible = self._feasible[episode]
         # uniform among the feasible instructions: the largest of uniform draws over them
         choice = np.where(feasible, np.random.random(feasible.shape), -1.0).argmax(axis=1)
+        if self.progress_fraction > 0.0:  # no draw otherwise: the uniform relabels stay as they were
+            by_progress = np.random.random(len(rows)) < self.progress_fraction
+            if by_progress.any():
+                picked = rows[by_progress]
+                choice[by_progress] = self._most_progress(obs[picked], next_obs[picked], episode[by_progress])
         encoding = self.encodings[choice]
         columns = slice(STATE_WIDTH, STATE_WIDTH + encoding.shape[1])
         obs[rows, columns] = encoding
@@ -153,6 +169,22 @@ class InstructionRelabelBuffer(ReplayBuffer):
         samples.rewards.numpy()[rows, 0] = self.reward_scale * reward
         samples.dones.numpy()[rows, 0] = success
         return samples
+
+    def _most_progress(self, obs, next_obs, episode) -> np.ndarray:
+        """Per transition, the feasible instruction of its ``episode`` whose scored objects' summed
+        distance to their goals fell most from ``obs``'s state to ``next_obs``'s (ties: uniform)."""
+        n = len(episode)
+        goal_xy, scored = self._goals[episode], self._scored[episode]  # (n, K, objects, 2), (n, K, objects)
+
+        def summed_distance(states):
+            positions = denormalise(states[:, :STATE_WIDTH]).reshape(n, 1, -1, 2)
+            return np.where(scored, np.linalg.norm(positions - goal_xy, axis=-1), 0.0).sum(axis=-1)
+
+        progress = summed_distance(obs) - summed_distance(next_obs)
+        # progress within 10 micrometres ties (a resting puck's float32 jitter is about 0.1 of that;
+        # e.g. nothing moved), and ties are broken uniformly
+        progress = np.round(progress, 5) + 1e-9 * np.random.random(progress.shape)
+        return np.where(self._feasible[episode], progress, -np.inf).argmax(axis=1)
 
     def _reward_success(self, indices, next_obs, episode, choice) -> tuple[np.ndarray, np.ndarray]:
         """The task's reward and success of the transitions at ``indices`` under instruction
@@ -177,12 +209,13 @@ class DecisionRelabelBuffer(InstructionRelabelBuffer):
 
     def __init__(self, buffer_size: int, observation_space, action_space, device="auto", n_envs: int = 1,
                  optimize_memory_usage: bool = False, handle_timeout_termination: bool = True, *,
-                 task: str, relabel_fraction: float, path_length: int, reward_scale: float = 1.0):
+                 task: str, relabel_fraction: float, path_length: int, reward_scale: float = 1.0,
+                 progress_fraction: float = 0.0):
         if not int(path_length) > 0:
             raise ValueError(f"path_length {path_length!r} must be a positive whole number")
         super().__init__(buffer_size, observation_space, action_space, device, n_envs, optimize_memory_usage,
                          handle_timeout_termination, task=task, relabel_fraction=relabel_fraction,
-                         reward_scale=reward_scale)
+                         reward_scale=reward_scale, progress_fraction=progress_fraction)
         self.path_length = int(path_length)
         # the observation's float32 states, kept as float64: a relabel under the decision's own
         # instruction gives back its stored reward to 1e-6 (tests/test_decision_relabel.py)

@@ -25,7 +25,9 @@ also sees the episode's start state / GT Flat + goal's goal offsets (GTHierConfi
 "auto", starting at 1); {"target_entropy": t} the learnt coefficient's target (SB3's default:
 minus the action's dimension);
 {"relabel": f}: a fraction f of the sampled decisions get another instruction feasible for their
-layout (GTHierConfig.high_instruction_relabel_fraction, GT Hier + relabel);
+layout (GTHierConfig.high_instruction_relabel_fraction, GT Hier + relabel); {"progress": p}: of
+those, a fraction p get the feasible instruction the decision brought closest to done
+(GTHierConfig.high_relabel_progress_fraction);
 {"reward": "progress"}: a decision's reward is 10 x how much it reduced the summed distance to the
 goals (metres; :class:`ProgressReward`) instead of the sum of its 25 step rewards.
 Writes the validation scores after each quarter of DECISIONS to
@@ -157,7 +159,8 @@ def main():
     extra = json.loads(sys.argv[6]) if len(sys.argv) > 6 else {}
     torch.set_num_threads(1)
     cfg = GTHierConfig(high_context=extra.get("obs", "none"),
-                       high_instruction_relabel_fraction=extra.get("relabel", 0.0))
+                       high_instruction_relabel_fraction=extra.get("relabel", 0.0),
+                       high_relabel_progress_fraction=extra.get("progress", 0.0))
     trainer = GTHierTrainer(cfg)
     model = load_goal_controller(controller_zip)
     controller = GoalReachingController(model, achieved=trainer.achieved(task))
