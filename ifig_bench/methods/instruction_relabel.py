@@ -82,7 +82,8 @@ class InstructionRelabelBuffer(ReplayBuffer):
     summed distance to their goals fell most from the transition's state to its next state (ties
     broken uniformly). This is HER's "achieved goal" idea for instructions: a transition that
     pushed the blue puck 8 cm North is shown as one of "BLUE NORTH SELF", where a uniform draw
-    shows it so once in about 20 relabels. Not in the paper.
+    shows it so once in as many relabels as its layout has feasible instructions (8-22). Not in
+    the paper.
 
     Extra arguments (``replay_buffer_kwargs``): ``task``, ``relabel_fraction`` in [0, 1],
     ``reward_scale`` (> 0), ``progress_fraction`` in [0, 1] (0: every relabel uniform, the
