@@ -174,14 +174,13 @@ class InstructionRelabelBuffer(ReplayBuffer):
     def _most_progress(self, obs, next_obs, episode) -> np.ndarray:
         """Per transition, the feasible instruction of its ``episode`` whose scored objects' summed
         distance to their goals fell most from ``obs``'s state to ``next_obs``'s (ties: uniform)."""
-        n = len(episode)
         goal_xy, scored = self._goals[episode], self._scored[episode]  # (n, K, objects, 2), (n, K, objects)
 
-        def summed_distance(states):
-            positions = denormalise(states[:, :STATE_WIDTH]).reshape(n, 1, -1, 2)
-            return np.where(scored, np.linalg.norm(positions - goal_xy, axis=-1), 0.0).sum(axis=-1)
+        def task_reward(states):  # the task's reward (minus the summed distance) under every instruction
+            positions = denormalise(states[:, :STATE_WIDTH]).reshape(len(episode), 1, -1, 2)
+            return batch_reward_success(np.broadcast_to(positions, goal_xy.shape), goal_xy, scored)[0]
 
-        progress = summed_distance(obs) - summed_distance(next_obs)
+        progress = task_reward(next_obs) - task_reward(obs)
         # progress within 10 micrometres ties (a resting puck's float32 jitter is about 0.1 of that;
         # e.g. nothing moved), and ties are broken uniformly
         progress = np.round(progress, 5) + 1e-9 * np.random.random(progress.shape)
