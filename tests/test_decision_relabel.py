@@ -163,7 +163,7 @@ def test_the_buffer_refuses_a_decision_without_its_path():
 def test_the_configuration_names_a_bad_fraction_and_a_context_it_cannot_relabel():
     with pytest.raises(ValueError, match=r"high_instruction_relabel_fraction 1.5 is outside \[0, 1\]"):
         GTHierConfig(high_instruction_relabel_fraction=1.5)
-    with pytest.raises(ValueError, match="needs high_context 'none'.*'goal'"):
+    with pytest.raises(ValueError, match="needs high_context one of 'none', 'start'.*got 'goal'"):
         GTHierConfig(high_context="goal", high_goal_form="target", high_instruction_relabel_fraction=0.8)
     # the paper's GT Hier keeps no relabelling, and its stored configuration (so its fingerprint) is as before
     assert get_method("gt-hier").trainer().config.high_instruction_relabel_fraction == 0.0
@@ -172,6 +172,37 @@ def test_the_configuration_names_a_bad_fraction_and_a_context_it_cannot_relabel(
     assert relabel.config.high_instruction_relabel_fraction == 0.8
     assert relabel.config.to_dict() == {**get_method("gt-hier").trainer().config.to_dict(),
                                         "high_instruction_relabel_fraction": 0.8, "high_ent_coef": 0.01}
+
+
+def test_a_start_context_is_kept_by_a_relabel_and_a_bad_width_is_named():
+    trainer = GTHierTrainer(GTHierConfig(high_goal_form="target", high_goal_anchor="start",
+                                         high_target_reach=TARGET_REACH, high_instruction_relabel_fraction=1.0,
+                                         high_context="start"))
+    env = trainer.goal_choosing_env(make_env(TASK, "mujoco", False), _toward)
+    kwargs = trainer.config.high_replay_buffer(TASK)["replay_buffer_kwargs"]
+    assert kwargs["context_width"] == 6
+    buffer = DecisionRelabelBuffer(64, env.observation_space, env.action_space, "cpu", **kwargs)
+    rng = np.random.default_rng(3)
+    starts = []
+    for seed in (31, 32):
+        obs, _ = env.reset(seed=seed)
+        starts.append(obs[:6].copy())
+        _episode(env, buffer, seed, [rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
+                                     for _ in range(env.goals_per_episode)])
+    env.close()
+    samples = buffer.sample(128)
+    obs, next_obs = samples.observations.numpy(), samples.next_observations.numpy()
+    width = 6 + len(buffer.encodings[0])
+    # every sample's last six columns are its episode's start state, relabelled or not
+    for row in range(len(obs)):
+        assert any(np.allclose(obs[row, width:], s) for s in starts)
+        np.testing.assert_array_equal(obs[row, width:], next_obs[row, width:])
+    assert len(np.unique(obs[:, 6:width], axis=0)) > 4  # relabelled: many instructions over two episodes
+    with pytest.raises(ValueError, match=r"shape \(23,\) .* plus 0 context columns: expected \(17,\)"):
+        DecisionRelabelBuffer(8, env.observation_space, env.action_space, "cpu",
+                              **{**kwargs, "context_width": 0})
+    with pytest.raises(ValueError, match="context_width -1 must be a whole number >= 0"):
+        DecisionRelabelBuffer(8, env.observation_space, env.action_space, "cpu", **{**kwargs, "context_width": -1})
 
 
 def test_the_high_levels_entropy_coefficient_is_auto_or_a_positive_number():

@@ -328,6 +328,9 @@ def goal_context(code, info, start) -> np.ndarray:
 #: choice is a variant with its own method record (ifig_bench/methods/__init__.py).
 HIGH_CONTEXTS = {"none": None, "start": start_context, "goal": goal_context}
 _CONTEXT_DIM = {"none": 0, "start": STATE_DIM, "goal": 2 * len(GOAL_OBJECTS)}
+#: The contexts instruction relabelling can keep as they are: those that do not depend on the
+#: instruction (the start state; the goal offsets would need recomputing for the new instruction).
+RELABEL_CONTEXTS = ("none", "start")
 
 
 def high_level_observation_space(task: str, context: str = "none") -> spaces.Box:
@@ -394,7 +397,7 @@ class GTHierConfig:
     #: their episode's start layout, with the reward and termination that instruction gives along
     #: the decision's path (instruction_relabel.DecisionRelabelBuffer; hindsight instruction
     #: relabelling). Not in the paper: 0 is the paper's GT Hier; GT Hier + relabel sets it. Only
-    #: with the paper's observation (``high_context`` "none"): a context would need recomputing too.
+    #: with a context the instruction does not change (:data:`RELABEL_CONTEXTS`: none, the start).
     high_instruction_relabel_fraction: float = 0.0
     #: Of the relabelled decisions, the fraction given the feasible instruction the decision brought
     #: closest to done instead of a uniform one (DecisionRelabelBuffer's ``progress_fraction``: HER's
@@ -423,9 +426,10 @@ class GTHierConfig:
         if self.high_relabel_progress_fraction > 0.0 and self.high_instruction_relabel_fraction == 0.0:
             raise ValueError(f"high_relabel_progress_fraction {self.high_relabel_progress_fraction!r} needs "
                              f"high_instruction_relabel_fraction > 0 (it chooses among the relabelled decisions)")
-        if self.high_instruction_relabel_fraction > 0.0 and self.high_context != "none":
-            raise ValueError(f"high_instruction_relabel_fraction > 0 needs high_context 'none' (the paper's "
-                             f"observation), got {self.high_context!r}: a context is not relabelled")
+        if self.high_instruction_relabel_fraction > 0.0 and self.high_context not in RELABEL_CONTEXTS:
+            raise ValueError(f"high_instruction_relabel_fraction > 0 needs high_context one of "
+                             f"{', '.join(map(repr, RELABEL_CONTEXTS))} (contexts that do not depend on the "
+                             f"instruction), got {self.high_context!r}: a context is not relabelled")
         if self.high_ent_coef != "auto" and not (isinstance(self.high_ent_coef, (int, float))
                                                  and not isinstance(self.high_ent_coef, bool)
                                                  and self.high_ent_coef > 0):
@@ -467,7 +471,8 @@ class GTHierConfig:
         return {"replay_buffer_class": DecisionRelabelBuffer,
                 "replay_buffer_kwargs": {"task": task, "relabel_fraction": self.high_instruction_relabel_fraction,
                                          "path_length": self.path_length,
-                                         "progress_fraction": self.high_relabel_progress_fraction}}
+                                         "progress_fraction": self.high_relabel_progress_fraction,
+                                         "context_width": _CONTEXT_DIM[self.high_context]}}
 
 
 class GTHierTrainer:

@@ -87,11 +87,14 @@ class InstructionRelabelBuffer(ReplayBuffer):
 
     Extra arguments (``replay_buffer_kwargs``): ``task``, ``relabel_fraction`` in [0, 1],
     ``reward_scale`` (> 0), ``progress_fraction`` in [0, 1] (0: every relabel uniform, the
-    draws as before the option existed)."""
+    draws as before the option existed), ``context_width`` (>= 0): that many columns after L(l)
+    that do not depend on the instruction (the episode's start state, GT Hier's "start" context),
+    kept as they are by a relabel."""
 
     def __init__(self, buffer_size: int, observation_space, action_space, device="auto", n_envs: int = 1,
                  optimize_memory_usage: bool = False, handle_timeout_termination: bool = True, *,
-                 task: str, relabel_fraction: float, reward_scale: float = 1.0, progress_fraction: float = 0.0):
+                 task: str, relabel_fraction: float, reward_scale: float = 1.0, progress_fraction: float = 0.0,
+                 context_width: int = 0):
         if not 0.0 <= float(relabel_fraction) <= 1.0:
             raise ValueError(f"relabel_fraction {relabel_fraction!r} is outside [0, 1]")
         if not 0.0 <= float(progress_fraction) <= 1.0:
@@ -102,10 +105,12 @@ class InstructionRelabelBuffer(ReplayBuffer):
             raise ValueError(f"InstructionRelabelBuffer takes one env (n_envs=1), got n_envs={n_envs}")
         if optimize_memory_usage:
             raise ValueError("InstructionRelabelBuffer keeps next observations: optimize_memory_usage must be False")
-        width = STATE_WIDTH + encoding_dim(task)
+        if isinstance(context_width, bool) or not isinstance(context_width, int) or context_width < 0:
+            raise ValueError(f"context_width {context_width!r} must be a whole number >= 0")
+        width = STATE_WIDTH + encoding_dim(task) + context_width
         if observation_space.shape != (width,):
             raise ValueError(f"observation shape {observation_space.shape} is not [state (6); L(l)] of task "
-                             f"{task!r}: expected ({width},)")
+                             f"{task!r} plus {context_width} context columns: expected ({width},)")
         super().__init__(buffer_size, observation_space, action_space, device, n_envs,
                          optimize_memory_usage, handle_timeout_termination)
         self.task, self.relabel_fraction, self.reward_scale = task, float(relabel_fraction), float(reward_scale)
@@ -210,12 +215,13 @@ class DecisionRelabelBuffer(InstructionRelabelBuffer):
     def __init__(self, buffer_size: int, observation_space, action_space, device="auto", n_envs: int = 1,
                  optimize_memory_usage: bool = False, handle_timeout_termination: bool = True, *,
                  task: str, relabel_fraction: float, path_length: int, reward_scale: float = 1.0,
-                 progress_fraction: float = 0.0):
+                 progress_fraction: float = 0.0, context_width: int = 0):
         if not int(path_length) > 0:
             raise ValueError(f"path_length {path_length!r} must be a positive whole number")
         super().__init__(buffer_size, observation_space, action_space, device, n_envs, optimize_memory_usage,
                          handle_timeout_termination, task=task, relabel_fraction=relabel_fraction,
-                         reward_scale=reward_scale, progress_fraction=progress_fraction)
+                         reward_scale=reward_scale, progress_fraction=progress_fraction,
+                         context_width=context_width)
         self.path_length = int(path_length)
         # the observation's float32 states, kept as float64: a relabel under the decision's own
         # instruction gives back its stored reward to 1e-6 (tests/test_decision_relabel.py)

@@ -28,6 +28,9 @@ minus the action's dimension);
 layout (GTHierConfig.high_instruction_relabel_fraction, GT Hier + relabel); {"progress": p}: of
 those, a fraction p get the feasible instruction the decision brought closest to done
 (GTHierConfig.high_relabel_progress_fraction);
+{"demos": n}: before learning, n episodes of the oracle high level (its action: the instructed
+object's true goal as a target, :func:`oracle_target_action`; "target" form, start anchor only) on
+training layouts go into the replay buffer (:func:`add_demonstrations`);
 {"reward": "progress"}: a decision's reward is 10 x how much it reduced the summed distance to the
 goals (metres; :class:`ProgressReward`) instead of the sum of its 25 step rewards.
 Writes the validation scores after each quarter of DECISIONS to
@@ -120,6 +123,43 @@ def oracle_goal(task, state, info, max_step):
     return normalise(moved_goal(state, task, entity, move))
 
 
+def oracle_target_action(goal_map, info, start) -> np.ndarray:
+    """The "target"-form action (TargetGoals, start anchor) whose target is the instructed object's
+    true goal: its score 1, the others' -1, (dx, dy) = (goal - start) / reach, clipped to [-1, 1]."""
+    task = goal_map.task
+    instructed, goal = next(iter(info["goals"].items()))  # the instructed object comes first
+    entity = movable_objects(task).index(instructed)
+    base = denormalise(start)[movable_indices(task)][2 * entity:2 * entity + 2]
+    reach = goal_map.hand_reach if entity == goal_map.hand else goal_map.reach
+    action = -np.ones(goal_map.action_space.shape, np.float32)
+    action[:2] = np.clip((np.asarray(goal, np.float64) - base) / reach, -1.0, 1.0)
+    action[2 + entity] = 1.0
+    return action
+
+
+def add_demonstrations(model, env, goal_map, episodes: int) -> dict:
+    """``episodes`` oracle episodes on the env's own (training) layout stream into ``model``'s replay
+    buffer, stored as SB3's off-policy loop stores a transition of a one-env VecEnv (a truncation
+    flagged as ``TimeLimit.truncated``). Returns their count of decisions and success rate."""
+    if not (isinstance(goal_map, TargetGoals) and goal_map.anchor == "start"):
+        raise ValueError("demonstrations need the target form with the start anchor")
+    decisions = successes = 0
+    for _ in range(episodes):
+        obs, info = env.reset()
+        start = np.array(env.get_wrapper_attr("_code"))  # the episode's first (normalised) code
+        action, done = None, False
+        while not done:
+            action = oracle_target_action(goal_map, info, start) if action is None else action
+            next_obs, reward, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+            info = dict(info, **{"TimeLimit.truncated": bool(truncated and not terminated)})
+            model.replay_buffer.add(obs[None], next_obs[None], action[None], np.array([reward]),
+                                    np.array([done]), [info])
+            obs, decisions = next_obs, decisions + 1
+        successes += bool(terminated)
+    return {"decisions": decisions, "success": round(100 * successes / max(1, episodes), 1)}
+
+
 def oracle_policy(task, controller, cfg):
     """validate()'s ``act`` for the "oracle" form: every path_length steps an :func:`oracle_goal`."""
     step = {"k": 0}
@@ -199,12 +239,16 @@ def main():
             env = gym.wrappers.TransformReward(env, lambda r, k=float(extra["reward_scale"]): k * r)
         env.reset(seed=seed)
         train_freq, gradient_steps = utd_schedule(extra.get("utd", 4))
-        high = FastSAC("MlpPolicy", env, learning_rate=cfg.learning_rate, buffer_size=decisions + 1,
+        room = decisions + 10 * extra.get("demos", 0) + 1  # demonstrations: at most 10 decisions each
+        high = FastSAC("MlpPolicy", env, learning_rate=cfg.learning_rate, buffer_size=room,
                    learning_starts=extra.get("ls", 200), batch_size=extra.get("batch", cfg.batch_size), tau=cfg.tau,
                        gamma=extra.get("gamma", cfg.high_gamma),
                    train_freq=train_freq, gradient_steps=gradient_steps, policy_kwargs={"net_arch": list(cfg.high_net)},
                    ent_coef=extra.get("ent", "auto"), target_entropy=extra.get("target_entropy", "auto"),
                    seed=seed, device="cpu", verbose=0, **cfg.high_replay_buffer(task))
+        if extra.get("demos"):
+            out["demonstrations"] = add_demonstrations(high, env, goal_map, int(extra["demos"]))
+            print(json.dumps(out["demonstrations"]), flush=True)
         start, done = time.time(), 0
         while done < decisions:
             high.learn(decisions // 4, reset_num_timesteps=False)
