@@ -64,6 +64,10 @@ from tasks.instructions import encoding_dim
 from tasks.layout import Layout, sample_layout
 
 PROBE_SEEDS = tuple(range(900, 908))
+#: The demonstrations' layouts (GTHierConfig.high_demonstrations) are the env's seeded stream from
+#: the run's seed plus this: training layouts, apart from the probes' and the tuning's validation
+#: seeds (500000+); the evaluation set is drawn from its own seed (tasks/evaluation_set.py).
+DEMONSTRATION_SEED_OFFSET = 1_000_000
 STATE_DIM = 6
 #: The hand stands this far behind a puck's goal in a controller goal (m): puck radius plus the
 #: gripper's half-width, rounded, so the goal is a state a push ends in.
@@ -158,6 +162,23 @@ class TargetGoals:
         reach = self.hand_reach if entity == self.hand else self.reach
         return entity, base + reach * action[:2]
 
+    def oracle_action(self, info: dict, start) -> np.ndarray:
+        """The action (start anchor) whose target is the instructed object's true goal
+        (``info["goals"]``, the instructed object first, as the env gives it): that object's score 1,
+        the others' -1, (dx, dy) = (goal - start) / reach clipped to [-1, 1]. With the start anchor
+        it is the same at every decision of an episode: an oracle high level in the learner's own
+        action space (GTHierConfig.high_demonstrations)."""
+        if self.anchor != "start":
+            raise ValueError(f"an oracle action is a constant one only with the start anchor, not {self.anchor!r}")
+        instructed, goal = next(iter(info["goals"].items()))
+        entity = movable_objects(self.task).index(instructed)
+        base = denormalise(start)[movable_indices(self.task)][2 * entity:2 * entity + 2]
+        reach = self.hand_reach if entity == self.hand else self.reach
+        action = -np.ones(self.action_space.shape, np.float32)
+        action[:2] = np.clip((np.asarray(goal, np.float64) - base) / reach, -1.0, 1.0)
+        action[2 + entity] = 1.0
+        return action
+
     def __call__(self, code, action, start=None) -> np.ndarray:
         entity, target = self.target(code, action, start)
         now = denormalise(code)
@@ -170,6 +191,31 @@ class TargetGoals:
 
 #: The high level's goal forms (GTHierConfig.high_goal_form).
 HIGH_GOAL_FORMS = ("step", "target")
+
+
+def add_demonstrations(model: SAC, env: GoalChoosingEnv, episodes: int, seed: int) -> dict:
+    """``episodes`` episodes of the oracle high level (:meth:`TargetGoals.oracle_action`) on
+    ``env``'s layout stream from ``seed`` (training layouts) into ``model``'s replay buffer, each
+    decision stored as SB3's off-policy loop stores one of a one-env VecEnv (a time limit flagged
+    as ``TimeLimit.truncated``). Written here because SB3 has no demonstration loader for its
+    off-policy buffers. Returns the decisions stored and the demonstrations' success rate (%)."""
+    goals = env.goals
+    if not isinstance(goals, TargetGoals):
+        raise ValueError(f"demonstrations need the target form's goals (TargetGoals), got {type(goals).__name__}")
+    decisions = successes = 0
+    for k in range(episodes):
+        obs, info = env.reset(seed=seed if k == 0 else None)
+        action = goals.oracle_action(info, env._start)
+        done = terminated = False
+        while not done:
+            next_obs, reward, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+            info = {**info, "TimeLimit.truncated": bool(truncated and not terminated)}
+            model.replay_buffer.add(obs[None], next_obs[None], action[None], np.array([reward], np.float32),
+                                    np.array([done]), [info])
+            obs, decisions = next_obs, decisions + 1
+        successes += bool(terminated)
+    return {"decisions": decisions, "success": round(100.0 * successes / max(1, episodes), 1)}
 
 
 def draw_reachable_goal(state, task: str, rng: np.random.Generator, max_distance: float) -> tuple[int, np.ndarray]:
@@ -406,6 +452,11 @@ class GTHierConfig:
     #: The high level's SAC entropy coefficient: "auto" (SB3's: learnt, starting at 1, toward minus
     #: the action's dimension) or a fixed number. Not in the paper; GT Hier keeps "auto".
     high_ent_coef: str | float = "auto"
+    #: Episodes of the oracle high level (the instructed object's true goal as its target,
+    #: TargetGoals.oracle_action) on training layouts stored in the high level's replay buffer
+    #: before it learns (add_demonstrations). Not in the paper: 0 is GT Hier's; GT Hier + demos
+    #: sets it (docs/methods.md, session 30: its critic undervalued pushes it had not seen).
+    high_demonstrations: int = 0
 
     def __post_init__(self):
         if self.high_context not in HIGH_CONTEXTS:
@@ -434,6 +485,13 @@ class GTHierConfig:
                                                  and not isinstance(self.high_ent_coef, bool)
                                                  and self.high_ent_coef > 0):
             raise ValueError(f"high_ent_coef {self.high_ent_coef!r} is neither 'auto' nor a positive number")
+        if (isinstance(self.high_demonstrations, bool) or not isinstance(self.high_demonstrations, int)
+                or self.high_demonstrations < 0):
+            raise ValueError(f"high_demonstrations {self.high_demonstrations!r} must be a whole number >= 0")
+        if self.high_demonstrations and (self.high_goal_form, self.high_goal_anchor) != ("target", "start"):
+            raise ValueError(f"high_demonstrations needs high_goal_form 'target' and high_goal_anchor 'start' "
+                             f"(an oracle action constant over the episode), got {self.high_goal_form!r} and "
+                             f"{self.high_goal_anchor!r}")
         if self.high_hand_reach is not None:
             if self.high_goal_form != "target":
                 raise ValueError(f"high_hand_reach {self.high_hand_reach!r} needs high_goal_form 'target', "
@@ -460,6 +518,8 @@ class GTHierConfig:
             del out["high_hand_reach"]
         if out["high_relabel_progress_fraction"] == 0.0:
             del out["high_relabel_progress_fraction"]
+        if out["high_demonstrations"] == 0:
+            del out["high_demonstrations"]
         return out
 
     def high_replay_buffer(self, task: str) -> dict:
@@ -616,11 +676,17 @@ class GTHierTrainer:
         train_freq, gradient_steps = utd_schedule(p.utd)
 
         def build() -> SAC:
-            return FastSAC("MlpPolicy", env, learning_rate=c.learning_rate, buffer_size=p.replay_capacity,
-                       learning_starts=p.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.high_gamma,
-                       train_freq=train_freq, gradient_steps=gradient_steps,
-                       policy_kwargs={"net_arch": list(c.high_net)}, ent_coef=c.high_ent_coef, seed=ctx.seed,
-                       device="cpu", verbose=0, **c.high_replay_buffer(ctx.task))
+            # room for the demonstrations too: at most goals_per_episode decisions each
+            capacity = p.replay_capacity + c.high_demonstrations * c.goals_per_episode
+            model = FastSAC("MlpPolicy", env, learning_rate=c.learning_rate, buffer_size=capacity,
+                            learning_starts=p.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.high_gamma,
+                            train_freq=train_freq, gradient_steps=gradient_steps,
+                            policy_kwargs={"net_arch": list(c.high_net)}, ent_coef=c.high_ent_coef, seed=ctx.seed,
+                            device="cpu", verbose=0, **c.high_replay_buffer(ctx.task))
+            if c.high_demonstrations:  # once, before learning: a resumed phase has them in its saved buffer
+                shown = add_demonstrations(model, env, c.high_demonstrations, ctx.seed + DEMONSTRATION_SEED_OFFSET)
+                atomic_write_json(ctx.run_dir.root / "demonstrations.json", shown)
+            return model
 
         train_sac_phase(ctx, env=env, build=build, total_steps=p.steps,
                         checkpoint_every=p.checkpoint_every, model_file=self.high_file,

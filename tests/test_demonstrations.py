@@ -1,0 +1,84 @@
+"""Oracle demonstrations in GT Hier's high-level replay (GTHierConfig.high_demonstrations): the
+oracle's action asks for the instructed object's true goal, the stored decisions are what the env
+gives, and the configuration's checks. Real MuJoCo env; a scripted controller where the controller
+is not the subject."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ifig_bench.experiment.runner import make_env
+from ifig_bench.methods.fast_sac import FastSAC
+from ifig_bench.methods.gt_hier import GTHierConfig, GTHierTrainer, TargetGoals, add_demonstrations
+from ifig_bench.methods.state_coordinates import movable_objects, normalise
+from tasks.instructions import instruction_set
+
+
+def _toward(code, goal):
+    """The hand toward the goal's first two numbers (a deterministic scripted controller)."""
+    return np.clip(10.0 * (np.asarray(goal[:2]) - np.asarray(code[:2])), -1, 1).astype(np.float32)
+
+
+@pytest.mark.parametrize("task", ["single", "multi"])
+def test_the_oracle_action_targets_the_instructed_objects_goal(task):
+    goals = TargetGoals(task, 0.3, 0.15, "start")
+    env = make_env(task, "mujoco", False)
+    seen, within = set(), 0
+    for k, instruction in enumerate(instruction_set(task)):
+        obs, info = env.reset(seed=40 + k, options={"instruction": instruction})
+        start = normalise(obs["state"])
+        action = goals.oracle_action(info, start)
+        instructed, goal = next(iter(info["goals"].items()))
+        entity, target = goals.target(start, action, start=start)
+        assert movable_objects(task)[entity] == instructed
+        assert sorted(action[2:].tolist()) == [-1.0] * (len(action) - 3) + [1.0]
+        if np.all(np.abs(action[:2]) < 1.0):  # a goal within reach: the target is the goal itself
+            np.testing.assert_allclose(target, goal, atol=1e-5)
+            within += 1
+        seen.add(instructed)
+    env.close()
+    assert seen == set(movable_objects(task)) and within >= len(instruction_set(task)) // 2
+    with pytest.raises(ValueError, match="only with the start anchor, not 'current'"):
+        TargetGoals(task, 0.3, 0.15, "current").oracle_action(info, start)
+
+
+def test_demonstrations_store_the_oracles_decisions_as_the_env_gives_them():
+    config = GTHierConfig(high_goal_form="target", high_goal_anchor="start", high_target_reach=0.3,
+                          high_instruction_relabel_fraction=0.8, high_demonstrations=3)
+    trainer = GTHierTrainer(config)
+    env = trainer.goal_choosing_env(make_env("single", "mujoco", False), _toward)
+    model = FastSAC("MlpPolicy", env, buffer_size=64, device="cpu", **config.high_replay_buffer("single"))
+    shown = add_demonstrations(model, env, 3, seed=7)
+    buffer = model.replay_buffer
+    assert shown["decisions"] == buffer.size() and 3 <= buffer.size() <= 3 * env.goals_per_episode
+    # the first stored decision is the one the env gives from seed 7's layout under the stored action
+    obs, info = env.reset(seed=7)
+    np.testing.assert_array_equal(obs, buffer.observations[0, 0])
+    next_obs, reward, terminated, truncated, _ = env.step(buffer.actions[0, 0])
+    np.testing.assert_array_equal(next_obs, buffer.next_observations[0, 0])
+    assert reward == pytest.approx(float(buffer.rewards[0, 0]), abs=1e-5)
+    assert bool(buffer.dones[0, 0]) == (terminated or truncated)
+    # three episodes, one oracle action each (start anchor), a success (terminated) never stored as
+    # a time limit, and the success rate they report
+    ends = np.flatnonzero(buffer.dones[:buffer.size(), 0])
+    assert len(ends) == 3 and ends[-1] == buffer.size() - 1
+    firsts = np.concatenate([[0], ends[:-1] + 1])
+    for first, end in zip(firsts, ends):
+        assert np.all(buffer.actions[first:end + 1, 0] == buffer.actions[first, 0])
+        if end - first + 1 < env.goals_per_episode:
+            assert not buffer.timeouts[end, 0]
+    assert shown["success"] == pytest.approx(100 * np.mean(~buffer.timeouts[ends, 0].astype(bool)), abs=0.1)
+    env.close()
+
+
+def test_the_configuration_names_bad_demonstrations_and_keeps_gt_hiers_fingerprint():
+    for bad in (-1, 2.5, True):
+        with pytest.raises(ValueError, match=f"high_demonstrations {bad!r} must be a whole number >= 0"):
+            GTHierConfig(high_demonstrations=bad)
+    with pytest.raises(ValueError, match="needs high_goal_form 'target' and high_goal_anchor 'start'.*'step'"):
+        GTHierConfig(high_demonstrations=5)
+    assert "high_demonstrations" not in GTHierConfig().to_dict()
+    with pytest.raises(ValueError, match=r"need the target form.s goals \(TargetGoals\), got RelativeGoals"):
+        env = GTHierTrainer(GTHierConfig()).goal_choosing_env(make_env("single", "mujoco", False), _toward)
+        add_demonstrations(None, env, 1, seed=0)
