@@ -82,3 +82,30 @@ def test_the_configuration_names_bad_demonstrations_and_keeps_gt_hiers_fingerpri
     with pytest.raises(ValueError, match=r"need the target form.s goals \(TargetGoals\), got RelativeGoals"):
         env = GTHierTrainer(GTHierConfig()).goal_choosing_env(make_env("single", "mujoco", False), _toward)
         add_demonstrations(None, env, 1, seed=0)
+
+
+def test_gt_hier_relabel_demo_smoke_run_learns_and_keeps_its_demonstrations(tmp_path):
+    """The registered method through the runner: GT Hier's budget (20 decisions, so 2 demonstrated
+    episodes, the cap), the demonstrations first in the high level's buffer, every check of a
+    baseline run."""
+    import json
+
+    from test_baselines import MODELS, TEST_PRESET, check_baseline_run, last_replay_buffer
+
+    from ifig_bench.experiment.runner import RunConfig, run_one
+    from ifig_bench.methods import get_method
+    from ifig_bench.methods.gt_hier import DEMONSTRATIONS_FILE
+
+    method = "gt-hier-relabel-demo"
+    assert get_method(method).trainer().config.high_demonstrations == 300
+    MODELS.setdefault(method, MODELS["gt-hier"])
+    config = RunConfig("multi", "mujoco", method, 0, TEST_PRESET, tmp_path)
+    metrics = run_one(config, progress=False, echo=lambda *a: None)
+    check_baseline_run(config.run_dir.root, method, TEST_PRESET, metrics)
+    shown = json.loads((config.run_dir.root / DEMONSTRATIONS_FILE).read_text())
+    assert shown["episodes"] == 2 and 2 <= shown["decisions"] <= 20
+    buffer = last_replay_buffer(config.run_dir.root, "high")
+    assert buffer.size() == shown["decisions"] + TEST_PRESET.budgets["gt-hier"].high.steps
+    # the demonstrated decisions: one oracle action per episode, its entity's score 1, the others' -1
+    actions = buffer.actions[:shown["decisions"], 0]
+    assert np.all(np.sort(actions[:, 2:], axis=1) == [-1.0, -1.0, 1.0])

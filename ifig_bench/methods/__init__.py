@@ -197,6 +197,14 @@ def _gt_hier_relabel(**overrides):
                                                **overrides})
 
 
+def _gt_hier_relabel_demo(**overrides):
+    # GT Hier + relabel whose high level's replay starts with 300 episodes of the oracle high level
+    # on training layouts (gt_hier.add_demonstrations): its critic had undervalued the pushes it had
+    # not seen (docs/methods.md, session 30: multi-task validation 4.11 cm against 5.45 on seed 0)
+    return _gt_hier(name="gt-hier-relabel-demo", **{"high_instruction_relabel_fraction": 0.8, "high_ent_coef": 0.01,
+                                                    "high_demonstrations": 300, **overrides})
+
+
 def _gt_hier_goal(**overrides):
     from ifig_bench.methods.gt_hier import GTHierConfig, GTHierTrainer
 
@@ -248,6 +256,11 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            "GT Hier (the paper's observation) whose high level's replay gives sampled decisions other "
            "instructions feasible for their layout (hindsight instruction relabelling; not the paper's)",
            "goldenrod", make_trainer=_gt_hier_relabel,
+           budget_type=GTHierBudget, budget_of="gt-hier", curve=CurveSource("high_level", "decision")),
+    Method("gt-hier-relabel-demo", "GT Hier + relabel + demos",
+           "GT Hier + relabel whose high level's replay starts with episodes of an oracle high level "
+           "(the instructed object's true goal as its target) on training layouts (not the paper's)",
+           "darkslateblue", make_trainer=_gt_hier_relabel_demo,
            budget_type=GTHierBudget, budget_of="gt-hier", curve=CurveSource("high_level", "decision")),
     Method("oracle", "Oracle", "scripted pusher on ground truth (upper bound)", "tab:gray",
            make_policy=lambda task, seed: OraclePolicy(task), seed_free=True, eval_step_fraction=0.5),

@@ -68,6 +68,8 @@ PROBE_SEEDS = tuple(range(900, 908))
 #: the run's seed plus this: training layouts, apart from the probes' and the tuning's validation
 #: seeds (500000+); the evaluation set is drawn from its own seed (tasks/evaluation_set.py).
 DEMONSTRATION_SEED_OFFSET = 1_000_000
+#: What a run with demonstrations writes beside config.json: their episodes, decisions, success (%).
+DEMONSTRATIONS_FILE = "demonstrations.json"
 STATE_DIM = 6
 #: The hand stands this far behind a puck's goal in a controller goal (m): puck radius plus the
 #: gripper's half-width, rounded, so the goal is a state a push ends in.
@@ -454,8 +456,9 @@ class GTHierConfig:
     high_ent_coef: str | float = "auto"
     #: Episodes of the oracle high level (the instructed object's true goal as its target,
     #: TargetGoals.oracle_action) on training layouts stored in the high level's replay buffer
-    #: before it learns (add_demonstrations). Not in the paper: 0 is GT Hier's; GT Hier + demos
-    #: sets it (docs/methods.md, session 30: its critic undervalued pushes it had not seen).
+    #: before it learns (add_demonstrations), at most the phase's own episodes (its decisions /
+    #: goals_per_episode: a smoke budget shows few). Not in the paper: 0 is GT Hier's; GT Hier +
+    #: relabel + demos sets it (docs/methods.md, session 30: the critic undervalued unseen pushes).
     high_demonstrations: int = 0
 
     def __post_init__(self):
@@ -674,18 +677,20 @@ class GTHierTrainer:
         env = self.goal_choosing_env(EpisodeLog(ctx.make_env(include_image=False)), self.load_controller(ctx))
         probe = [env.reset(seed=s)[0] for s in PROBE_SEEDS]
         train_freq, gradient_steps = utd_schedule(p.utd)
+        # never more demonstrated episodes than the phase's own (a smoke budget's few decisions)
+        demonstrations = min(c.high_demonstrations, p.steps // c.goals_per_episode)
 
         def build() -> SAC:
             # room for the demonstrations too: at most goals_per_episode decisions each
-            capacity = p.replay_capacity + c.high_demonstrations * c.goals_per_episode
+            capacity = p.replay_capacity + demonstrations * c.goals_per_episode
             model = FastSAC("MlpPolicy", env, learning_rate=c.learning_rate, buffer_size=capacity,
                             learning_starts=p.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.high_gamma,
                             train_freq=train_freq, gradient_steps=gradient_steps,
                             policy_kwargs={"net_arch": list(c.high_net)}, ent_coef=c.high_ent_coef, seed=ctx.seed,
                             device="cpu", verbose=0, **c.high_replay_buffer(ctx.task))
-            if c.high_demonstrations:  # once, before learning: a resumed phase has them in its saved buffer
-                shown = add_demonstrations(model, env, c.high_demonstrations, ctx.seed + DEMONSTRATION_SEED_OFFSET)
-                atomic_write_json(ctx.run_dir.root / "demonstrations.json", shown)
+            if demonstrations:  # once, before learning: a resumed phase has them in its saved buffer
+                shown = add_demonstrations(model, env, demonstrations, ctx.seed + DEMONSTRATION_SEED_OFFSET)
+                atomic_write_json(ctx.run_dir.root / DEMONSTRATIONS_FILE, {"episodes": demonstrations, **shown})
             return model
 
         train_sac_phase(ctx, env=env, build=build, total_steps=p.steps,
