@@ -195,9 +195,10 @@ class TargetGoals:
 HIGH_GOAL_FORMS = ("step", "target")
 
 
-def add_demonstrations(model: SAC, env: GoalChoosingEnv, episodes: int, seed: int) -> dict:
+def add_demonstrations(model: SAC, env: GoalChoosingEnv, episodes: int, seed: int | None) -> dict:
     """``episodes`` episodes of the oracle high level (:meth:`TargetGoals.oracle_action`) on
-    ``env``'s layout stream from ``seed`` (training layouts) into ``model``'s replay buffer, each
+    ``env``'s layout stream from ``seed`` (training layouts; None: the stream where it stands) into
+    ``model``'s replay buffer, each
     decision stored as SB3's off-policy loop stores one of a one-env VecEnv (a time limit flagged
     as ``TimeLimit.truncated``). Written here because SB3 has no demonstration loader for its
     off-policy buffers. Returns the decisions stored and the demonstrations' success rate (%)."""

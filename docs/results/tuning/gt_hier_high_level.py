@@ -29,8 +29,9 @@ layout (GTHierConfig.high_instruction_relabel_fraction, GT Hier + relabel); {"pr
 those, a fraction p get the feasible instruction the decision brought closest to done
 (GTHierConfig.high_relabel_progress_fraction);
 {"demos": n}: before learning, n episodes of the oracle high level (its action: the instructed
-object's true goal as a target, :func:`oracle_target_action`; "target" form, start anchor only) on
-training layouts go into the replay buffer (:func:`add_demonstrations`);
+object's true goal as a target, gt_hier.TargetGoals.oracle_action; "target" form, start anchor only)
+on training layouts (the env's stream after its seeded reset) go into the replay buffer
+(gt_hier.add_demonstrations);
 {"reward": "progress"}: a decision's reward is 10 x how much it reduced the summed distance to the
 goals (metres; :class:`ProgressReward`) instead of the sum of its 25 step rewards.
 Writes the validation scores after each quarter of DECISIONS to
@@ -56,6 +57,7 @@ from ifig_bench.methods.gt_hier import (
     GTHierConfig,
     GTHierTrainer,
     TargetGoals,
+    add_demonstrations,
     ground_truth,
     moved_goal,
 )
@@ -121,43 +123,6 @@ def oracle_goal(task, state, info, max_step):
     if norm > max_step:
         move *= max_step / norm
     return normalise(moved_goal(state, task, entity, move))
-
-
-def oracle_target_action(goal_map, info, start) -> np.ndarray:
-    """The "target"-form action (TargetGoals, start anchor) whose target is the instructed object's
-    true goal: its score 1, the others' -1, (dx, dy) = (goal - start) / reach, clipped to [-1, 1]."""
-    task = goal_map.task
-    instructed, goal = next(iter(info["goals"].items()))  # the instructed object comes first
-    entity = movable_objects(task).index(instructed)
-    base = denormalise(start)[movable_indices(task)][2 * entity:2 * entity + 2]
-    reach = goal_map.hand_reach if entity == goal_map.hand else goal_map.reach
-    action = -np.ones(goal_map.action_space.shape, np.float32)
-    action[:2] = np.clip((np.asarray(goal, np.float64) - base) / reach, -1.0, 1.0)
-    action[2 + entity] = 1.0
-    return action
-
-
-def add_demonstrations(model, env, goal_map, episodes: int) -> dict:
-    """``episodes`` oracle episodes on the env's own (training) layout stream into ``model``'s replay
-    buffer, stored as SB3's off-policy loop stores a transition of a one-env VecEnv (a truncation
-    flagged as ``TimeLimit.truncated``). Returns their count of decisions and success rate."""
-    if not (isinstance(goal_map, TargetGoals) and goal_map.anchor == "start"):
-        raise ValueError("demonstrations need the target form with the start anchor")
-    decisions = successes = 0
-    for _ in range(episodes):
-        obs, info = env.reset()
-        start = np.array(env.get_wrapper_attr("_code"))  # the episode's first (normalised) code
-        action, done = None, False
-        while not done:
-            action = oracle_target_action(goal_map, info, start) if action is None else action
-            next_obs, reward, terminated, truncated, info = env.step(action)
-            done = terminated or truncated
-            info = dict(info, **{"TimeLimit.truncated": bool(truncated and not terminated)})
-            model.replay_buffer.add(obs[None], next_obs[None], action[None], np.array([reward]),
-                                    np.array([done]), [info])
-            obs, decisions = next_obs, decisions + 1
-        successes += bool(terminated)
-    return {"decisions": decisions, "success": round(100 * successes / max(1, episodes), 1)}
 
 
 def oracle_policy(task, controller, cfg):
@@ -247,7 +212,9 @@ def main():
                    ent_coef=extra.get("ent", "auto"), target_entropy=extra.get("target_entropy", "auto"),
                    seed=seed, device="cpu", verbose=0, **cfg.high_replay_buffer(task))
         if extra.get("demos"):
-            out["demonstrations"] = add_demonstrations(high, env, goal_map, int(extra["demos"]))
+            if not (form == "target" and goal_map.anchor == "start"):
+                raise ValueError("demonstrations need the target form with the start anchor")
+            out["demonstrations"] = add_demonstrations(high, env, int(extra["demos"]), seed=None)
             print(json.dumps(out["demonstrations"]), flush=True)
         start, done = time.time(), 0
         while done < decisions:

@@ -1,6 +1,6 @@
 """Does a trained GT Hier high level's critic prefer its own action or the oracle's? A diagnosis
 on validation episodes (reset seeds 500000+, never the fixed evaluation set) of a "target"-form
-run (GTHierConfig.high_goal_form "target", anchor "start" or "current").
+run with the start anchor and the paper's observation (GT Hier, GT Hier + relabel).
 
     python docs/results/tuning/gt_hier_q_oracle.py RUN_DIR [RUN_DIR ...]
 
@@ -8,8 +8,8 @@ At each episode's first decision the script reads the high level's twin critics 
 the two, as SAC's actor does) at four actions:
 
 * ``policy``: the deterministic actor's action;
-* ``oracle``: the action whose target is the instructed object's true goal (from info["goals"]),
-  that object's score 1 and the others' -1, the target clipped to the action box;
+* ``oracle``: gt_hier.TargetGoals.oracle_action, the action whose target is the instructed
+  object's true goal (from info["goals"]), that object's score 1 and the others' -1;
 * ``policy_target_oracle_entity``: the actor's (dx, dy) with the oracle's scores;
 * ``oracle_target_policy_entity``: the oracle's (dx, dy) with the actor's scores.
 
@@ -20,8 +20,8 @@ of episodes where Q(oracle) > Q(policy), and along the straight line from the po
 the oracle's (dx, dy fixed at the oracle's) the mean Q at 0, 1/4, ..., 1 (a valley between them
 means the actor's gradient cannot cross); and the discounted returns (the run's high-level gamma)
 actually got by rolling out, from the same start, the actor (``return_policy``), the oracle's first
-action then the actor (``return_oracle_first``: what Q(oracle) estimates) and, for a start anchor,
-the oracle's action at every decision (``return_oracle``). Output kept: gt_hier_q_oracle_multi.jsonl.
+action then the actor (``return_oracle_first``: what Q(oracle) estimates) and the oracle's action
+at every decision (``return_oracle``). Output kept: gt_hier_q_oracle_multi.jsonl.
 """
 
 import json
@@ -37,7 +37,6 @@ from ifig_bench.methods.fast_sac import FastSAC
 from ifig_bench.methods.goal_choosing import GoalReachingController
 from ifig_bench.methods.gt_hier import ground_truth
 from ifig_bench.methods.sac import act_deterministic, load_goal_controller
-from ifig_bench.methods.state_coordinates import denormalise, movable_indices, movable_objects
 from tasks.instructions import parse_instruction
 
 VALIDATION_SEED = 500_000
@@ -52,18 +51,6 @@ def q_values(high, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
         a = torch.as_tensor(actions, dtype=torch.float32)
         q = torch.cat(high.policy.critic(o, a), dim=1).min(dim=1).values
     return q.numpy()
-
-
-def oracle_action(goals, task, code, start, instruction, target) -> np.ndarray:
-    names = movable_objects(task)
-    entity = names.index(instruction.moved_object)
-    coords = movable_indices(task)[2 * entity:2 * entity + 2]
-    base = denormalise(start if goals.anchor == "start" else code)[coords]
-    reach = goals.hand_reach if entity == goals.hand else goals.reach
-    action = -np.ones(goals.action_space.shape, np.float64)
-    action[:2] = np.clip((np.asarray(target, np.float64) - base) / reach, -1.0, 1.0)
-    action[2 + entity] = 1.0
-    return action
 
 
 def discounted_return(env, seed: int, first: np.ndarray | None, oracle: np.ndarray | None, high, gamma: float) -> float:
@@ -87,8 +74,8 @@ def diagnose(run_dir: Path) -> dict:
     task, method = config["task"], config["method"]
     trainer = get_method(method).trainer()
     goals = trainer.goal_map(task)
-    if goals.anchor not in ("start", "current"):
-        raise ValueError(f"{run_dir}: anchor {goals.anchor!r}; this diagnosis reads 'start' or 'current' targets")
+    if goals.anchor != "start":
+        raise ValueError(f"{run_dir}: anchor {goals.anchor!r}; this diagnosis reads start-anchored targets")
     high = FastSAC.load(sorted((run_dir / "checkpoints").glob("high-*"))[-1] / "high_level.zip", device="cpu")
     controller_zip = sorted((run_dir / "checkpoints").glob("controller-*"))[-1] / "controller.zip"
     controller = GoalReachingController(load_goal_controller(controller_zip), achieved=trainer.achieved(task))
@@ -102,7 +89,7 @@ def diagnose(run_dir: Path) -> dict:
         high_obs = np.concatenate([code, np.asarray(obs["instruction"], np.float32)]).astype(np.float32)
         instruction = parse_instruction(info["instruction"], task)
         mine = np.asarray(act_deterministic(high, high_obs), np.float64)
-        oracle = oracle_action(goals, task, code, code, instruction, info["goals"][instruction.moved_object])
+        oracle = goals.oracle_action(info, code).astype(np.float64)
         mixed_a, mixed_b = oracle.copy(), oracle.copy()
         mixed_a[:2] = mine[:2]
         mixed_b[2:] = mine[2:]
@@ -113,8 +100,7 @@ def diagnose(run_dir: Path) -> dict:
              "oracle_target_policy_entity": q[3], "line": q[4:],
              "return_policy": discounted_return(high_env, VALIDATION_SEED + k, None, None, high, gamma),
              "return_oracle_first": discounted_return(high_env, VALIDATION_SEED + k, oracle, None, high, gamma),
-             "return_oracle": (discounted_return(high_env, VALIDATION_SEED + k, oracle, oracle, high, gamma)
-                               if goals.anchor == "start" else float("nan"))})
+             "return_oracle": discounted_return(high_env, VALIDATION_SEED + k, oracle, oracle, high, gamma)})
     env.close()
     high_env.close()
     out = {}
