@@ -109,3 +109,54 @@ def test_gt_hier_relabel_demo_smoke_run_learns_and_keeps_its_demonstrations(tmp_
     # the demonstrated decisions: one oracle action per episode, its entity's score 1, the others' -1
     actions = buffer.actions[:shown["decisions"], 0]
     assert np.all(np.sort(actions[:, 2:], axis=1) == [-1.0, -1.0, 1.0])
+
+
+def test_demonstrations_kept_under_their_own_instruction_are_never_relabelled():
+    """relabel=False (GTHierConfig.high_demonstration_relabel False): every sampled demonstrated
+    decision keeps its stored instruction, reward and termination, while the decisions added after
+    are relabelled at the buffer's fraction."""
+    config = GTHierConfig(high_goal_form="target", high_goal_anchor="start", high_target_reach=0.3,
+                          high_instruction_relabel_fraction=1.0, high_demonstrations=3,
+                          high_demonstration_relabel=False)
+    trainer = GTHierTrainer(config)
+    env = trainer.goal_choosing_env(make_env("single", "mujoco", False), _toward)
+    model = FastSAC("MlpPolicy", env, buffer_size=128, device="cpu", **config.high_replay_buffer("single"))
+    shown = add_demonstrations(model, env, 3, seed=7, relabel=False)
+    buffer, kept = model.replay_buffer, shown["decisions"]
+    assert not buffer.keep_new_instructions  # only while the demonstrations were added
+    # decisions of the env's own, after the demonstrations (relabelled: fraction 1)
+    obs, _ = env.reset(seed=8)
+    for _ in range(2 * env.goals_per_episode):
+        action = env.action_space.sample()
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+        buffer.add(obs[None], next_obs[None], action[None], np.array([reward], np.float32), np.array([done]),
+                   [{**info, "TimeLimit.truncated": bool(truncated and not terminated)}])
+        obs = env.reset()[0] if done else next_obs
+    np.random.seed(0)
+    indices = np.arange(buffer.size())
+    samples = buffer._get_samples(np.tile(indices, 20))
+    observations = samples.observations.numpy().reshape(20, -1, buffer.observations.shape[-1])
+    rewards = samples.rewards.numpy().reshape(20, -1)
+    for draw in range(20):
+        np.testing.assert_array_equal(observations[draw, :kept], buffer.observations[:kept, 0])
+        np.testing.assert_allclose(rewards[draw, :kept], buffer.rewards[:kept, 0], atol=1e-5)
+    own = observations[:, kept:] != buffer.observations[None, kept:buffer.size(), 0]
+    assert own.any(), "the env's own decisions were never given another instruction"
+    with pytest.raises(ValueError, match="relabel=False needs an instruction-relabelling replay buffer, got "
+                                         "ReplayBuffer"):
+        plain = FastSAC("MlpPolicy", env, buffer_size=16, device="cpu")
+        add_demonstrations(plain, env, 1, seed=0, relabel=False)
+    env.close()
+
+
+def test_the_demonstration_relabel_flag_is_checked_and_keeps_the_fingerprint():
+    base = {"high_goal_form": "target", "high_goal_anchor": "start", "high_target_reach": 0.3,
+            "high_instruction_relabel_fraction": 0.8, "high_demonstrations": 300}
+    assert "high_demonstration_relabel" not in GTHierConfig(**base).to_dict()
+    assert GTHierConfig(**base, high_demonstration_relabel=False).to_dict()["high_demonstration_relabel"] is False
+    with pytest.raises(ValueError, match="high_demonstration_relabel 0 must be True or False"):
+        GTHierConfig(**base, high_demonstration_relabel=0)
+    with pytest.raises(ValueError, match="needs high_demonstrations > 0 and high_instruction_relabel_fraction > 0, "
+                                         "got 300 and 0.0"):
+        GTHierConfig(**{**base, "high_instruction_relabel_fraction": 0.0}, high_demonstration_relabel=False)

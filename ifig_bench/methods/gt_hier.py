@@ -45,7 +45,7 @@ from ifig_bench.methods.goal_choosing import (
     HierarchicalPolicy,
     RelativeGoals,
 )
-from ifig_bench.methods.instruction_relabel import DecisionRelabelBuffer, StartLayoutInfo
+from ifig_bench.methods.instruction_relabel import DecisionRelabelBuffer, InstructionRelabelBuffer, StartLayoutInfo
 from ifig_bench.methods.resume import EpisodeLog, ResumableWrapper
 from ifig_bench.methods.sac import load_goal_controller, per_task, sac_counts, sac_policy, train_sac_phase, utd_schedule
 from ifig_bench.methods.state_coordinates import (
@@ -195,16 +195,32 @@ class TargetGoals:
 HIGH_GOAL_FORMS = ("step", "target")
 
 
-def add_demonstrations(model: SAC, env: GoalChoosingEnv, episodes: int, seed: int | None) -> dict:
+def add_demonstrations(model: SAC, env: GoalChoosingEnv, episodes: int, seed: int | None,
+                       relabel: bool = True) -> dict:
     """``episodes`` episodes of the oracle high level (:meth:`TargetGoals.oracle_action`) on
     ``env``'s layout stream from ``seed`` (training layouts; None: the stream where it stands) into
     ``model``'s replay buffer, each
     decision stored as SB3's off-policy loop stores one of a one-env VecEnv (a time limit flagged
     as ``TimeLimit.truncated``). Written here because SB3 has no demonstration loader for its
-    off-policy buffers. Returns the decisions stored and the demonstrations' success rate (%)."""
+    off-policy buffers. With ``relabel`` False the buffer (an instruction-relabelling one) never
+    relabels the demonstrated decisions: they are sampled under their own instruction only.
+    Returns the decisions stored and the demonstrations' success rate (%)."""
     goals = env.goals
     if not isinstance(goals, TargetGoals):
         raise ValueError(f"demonstrations need the target form's goals (TargetGoals), got {type(goals).__name__}")
+    buffer = model.replay_buffer
+    if not relabel and not isinstance(buffer, InstructionRelabelBuffer):
+        raise ValueError(f"relabel=False needs an instruction-relabelling replay buffer, got {type(buffer).__name__}")
+    if not relabel:
+        buffer.keep_new_instructions = True
+    try:
+        return _demonstrate(model, env, goals, episodes, seed)
+    finally:
+        if not relabel:
+            buffer.keep_new_instructions = False
+
+
+def _demonstrate(model: SAC, env: GoalChoosingEnv, goals: TargetGoals, episodes: int, seed: int | None) -> dict:
     decisions = successes = 0
     for k in range(episodes):
         obs, info = env.reset(seed=seed if k == 0 else None)
@@ -461,6 +477,10 @@ class GTHierConfig:
     #: goals_per_episode: a smoke budget shows few). Not in the paper: 0 is GT Hier's; GT Hier +
     #: relabel + demos sets it (docs/methods.md, session 30: the critic undervalued unseen pushes).
     high_demonstrations: int = 0
+    #: Whether instruction relabelling (``high_instruction_relabel_fraction``) also relabels the
+    #: demonstrated decisions. False: they are sampled under their own instruction only (session
+    #: 31). Not in the paper; True is GT Hier + relabel + demos' session-30 configuration.
+    high_demonstration_relabel: bool = True
 
     def __post_init__(self):
         if self.high_context not in HIGH_CONTEXTS:
@@ -496,6 +516,13 @@ class GTHierConfig:
             raise ValueError(f"high_demonstrations needs high_goal_form 'target' and high_goal_anchor 'start' "
                              f"(an oracle action constant over the episode), got {self.high_goal_form!r} and "
                              f"{self.high_goal_anchor!r}")
+        if not isinstance(self.high_demonstration_relabel, bool):
+            raise ValueError(f"high_demonstration_relabel {self.high_demonstration_relabel!r} must be True or False")
+        if not self.high_demonstration_relabel and not (self.high_demonstrations
+                                                        and self.high_instruction_relabel_fraction > 0.0):
+            raise ValueError(f"high_demonstration_relabel False needs high_demonstrations > 0 and "
+                             f"high_instruction_relabel_fraction > 0, got {self.high_demonstrations!r} and "
+                             f"{self.high_instruction_relabel_fraction!r}")
         if self.high_hand_reach is not None:
             if self.high_goal_form != "target":
                 raise ValueError(f"high_hand_reach {self.high_hand_reach!r} needs high_goal_form 'target', "
@@ -524,6 +551,8 @@ class GTHierConfig:
             del out["high_relabel_progress_fraction"]
         if out["high_demonstrations"] == 0:
             del out["high_demonstrations"]
+        if out["high_demonstration_relabel"]:
+            del out["high_demonstration_relabel"]
         return out
 
     def high_replay_buffer(self, task: str) -> dict:
@@ -690,7 +719,8 @@ class GTHierTrainer:
                             policy_kwargs={"net_arch": list(c.high_net)}, ent_coef=c.high_ent_coef, seed=ctx.seed,
                             device="cpu", verbose=0, **c.high_replay_buffer(ctx.task))
             if demonstrations:  # once, before learning: a resumed phase has them in its saved buffer
-                shown = add_demonstrations(model, env, demonstrations, ctx.seed + DEMONSTRATION_SEED_OFFSET)
+                shown = add_demonstrations(model, env, demonstrations, ctx.seed + DEMONSTRATION_SEED_OFFSET,
+                                           relabel=c.high_demonstration_relabel)
                 atomic_write_json(ctx.run_dir.root / DEMONSTRATIONS_FILE, {"episodes": demonstrations, **shown})
             return model
 

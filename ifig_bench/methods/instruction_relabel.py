@@ -89,7 +89,11 @@ class InstructionRelabelBuffer(ReplayBuffer):
     ``reward_scale`` (> 0), ``progress_fraction`` in [0, 1] (0: every relabel uniform, the
     draws as before the option existed), ``context_width`` (>= 0): that many columns after L(l)
     that do not depend on the instruction (the episode's start state, GT Hier's "start" context),
-    kept as they are by a relabel."""
+    kept as they are by a relabel.
+
+    Episodes added while ``keep_new_instructions`` is True (demonstrations: gt_hier.add_demonstrations
+    with ``relabel=False``) are never relabelled: their decisions are sampled under their own
+    instruction only."""
 
     def __init__(self, buffer_size: int, observation_space, action_space, device="auto", n_envs: int = 1,
                  optimize_memory_usage: bool = False, handle_timeout_termination: bool = True, *,
@@ -121,8 +125,11 @@ class InstructionRelabelBuffer(ReplayBuffer):
         self._goals = np.zeros((0, n_instructions, n_objects, 2))
         self._scored = np.zeros((0, n_instructions, n_objects), bool)
         self._feasible = np.zeros((0, n_instructions), bool)
+        self._keeps_instruction = np.zeros(0, bool)
         self.episodes = 0
         self._episode_open = False
+        #: Whether the episodes that start from now on keep their instruction (never relabelled).
+        self.keep_new_instructions = False
 
     def _start_episode(self, layout: Layout) -> None:
         if self.episodes == len(self._goals):  # grow by doubling (episodes are few: one per 250 steps at most)
@@ -130,9 +137,13 @@ class InstructionRelabelBuffer(ReplayBuffer):
             self._goals = np.concatenate([self._goals, np.zeros((grow, *self._goals.shape[1:]))])
             self._scored = np.concatenate([self._scored, np.zeros((grow, *self._scored.shape[1:]), bool)])
             self._feasible = np.concatenate([self._feasible, np.zeros((grow, *self._feasible.shape[1:]), bool)])
+        keeps = self._keeps()
+        if len(keeps) < len(self._goals):
+            self._keeps_instruction = np.concatenate([keeps, np.zeros(len(self._goals) - len(keeps), bool)])
         goal_xy, scored, feasible = goal_table(self.task, layout)
         episode = self.episodes
         self._goals[episode], self._scored[episode], self._feasible[episode] = goal_xy, scored, feasible
+        self._keeps_instruction[episode] = self.keep_new_instructions
         self.episodes += 1
         self._episode_open = True
 
@@ -148,6 +159,12 @@ class InstructionRelabelBuffer(ReplayBuffer):
         if bool(np.asarray(done).reshape(-1)[0]):
             self._episode_open = False
 
+    def _keeps(self) -> np.ndarray:
+        # a buffer pickled before the flag existed (a resumed run's) keeps none
+        if not hasattr(self, "_keeps_instruction"):
+            self._keeps_instruction, self.keep_new_instructions = np.zeros(len(self._goals), bool), False
+        return self._keeps_instruction
+
     def _get_samples(self, batch_inds: np.ndarray, env=None) -> ReplayBufferSamples:
         if env is not None:  # the reward is recomputed from the stored state, which VecNormalize would rescale
             raise ValueError("InstructionRelabelBuffer works without VecNormalize (env=None)")
@@ -155,6 +172,8 @@ class InstructionRelabelBuffer(ReplayBuffer):
         if self.relabel_fraction == 0.0:
             return samples
         rows = np.flatnonzero(np.random.random(len(batch_inds)) < self.relabel_fraction)
+        # after the draw, so a buffer with no kept episode draws as before the flag existed
+        rows = rows[~self._keeps()[self.episode_of[batch_inds[rows]]]]
         if len(rows) == 0:
             return samples
         obs, next_obs = samples.observations.numpy(), samples.next_observations.numpy()  # views: edited in place

@@ -31,7 +31,8 @@ those, a fraction p get the feasible instruction the decision brought closest to
 {"demos": n}: before learning, n episodes of the oracle high level (its action: the instructed
 object's true goal as a target, gt_hier.TargetGoals.oracle_action; "target" form, start anchor only)
 on training layouts (the env's stream after its seeded reset) go into the replay buffer
-(gt_hier.add_demonstrations);
+(gt_hier.add_demonstrations); {"demo_relabel": 0}: the relabelling buffer never relabels those
+(GTHierConfig.high_demonstration_relabel False);
 {"reward": "progress"}: a decision's reward is 10 x how much it reduced the summed distance to the
 goals (metres; :class:`ProgressReward`) instead of the sum of its 25 step rewards.
 Writes the validation scores after each quarter of DECISIONS to
@@ -214,7 +215,8 @@ def main():
         if extra.get("demos"):
             if not (form == "target" and goal_map.anchor == "start"):
                 raise ValueError("demonstrations need the target form with the start anchor")
-            out["demonstrations"] = add_demonstrations(high, env, int(extra["demos"]), seed=None)
+            out["demonstrations"] = add_demonstrations(high, env, int(extra["demos"]), seed=None,
+                                                       relabel=bool(extra.get("demo_relabel", 1)))
             print(json.dumps(out["demonstrations"]), flush=True)
         start, done = time.time(), 0
         while done < decisions:
