@@ -97,7 +97,8 @@ def test_gt_hier_relabel_demo_smoke_run_learns_and_keeps_its_demonstrations(tmp_
     from ifig_bench.methods.gt_hier import DEMONSTRATIONS_FILE
 
     method = "gt-hier-relabel-demo"
-    assert get_method(method).trainer().config.high_demonstrations == 300
+    config_of_method = get_method(method).trainer().config
+    assert config_of_method.high_demonstrations == 300 and config_of_method.high_demonstration_relabel is False
     MODELS.setdefault(method, MODELS["gt-hier"])
     config = RunConfig("multi", "mujoco", method, 0, TEST_PRESET, tmp_path)
     metrics = run_one(config, progress=False, echo=lambda *a: None)
@@ -109,6 +110,9 @@ def test_gt_hier_relabel_demo_smoke_run_learns_and_keeps_its_demonstrations(tmp_
     # the demonstrated decisions: one oracle action per episode, its entity's score 1, the others' -1
     actions = buffer.actions[:shown["decisions"], 0]
     assert np.all(np.sort(actions[:, 2:], axis=1) == [-1.0, -1.0, 1.0])
+    # they keep their own instruction; the learner's own episodes are relabelled
+    kept = buffer._keeps()[:buffer.episodes]
+    assert kept[:2].all() and not kept[2:].any() and buffer.episodes > 2
 
 
 def test_demonstrations_kept_under_their_own_instruction_are_never_relabelled():

@@ -200,9 +200,12 @@ def _gt_hier_relabel(**overrides):
 def _gt_hier_relabel_demo(**overrides):
     # GT Hier + relabel whose high level's replay starts with 300 episodes of the oracle high level
     # on training layouts (gt_hier.add_demonstrations): its critic had undervalued the pushes it had
-    # not seen (docs/methods.md, session 30: multi-task validation 4.11 cm against 5.45 on seed 0)
+    # not seen (docs/methods.md, session 30: multi-task validation 4.11 cm against 5.45 on seed 0),
+    # sampled under their own instruction only (session 31: 3.99 +- 0.31 cm against 4.53 +- 0.67 on
+    # high-level seeds 0-2 when relabelled like the learner's own decisions)
     return _gt_hier(name="gt-hier-relabel-demo", **{"high_instruction_relabel_fraction": 0.8, "high_ent_coef": 0.01,
-                                                    "high_demonstrations": 300, **overrides})
+                                                    "high_demonstrations": 300, "high_demonstration_relabel": False,
+                                                    **overrides})
 
 
 def _gt_hier_goal(**overrides):
@@ -259,7 +262,8 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            budget_type=GTHierBudget, budget_of="gt-hier", curve=CurveSource("high_level", "decision")),
     Method("gt-hier-relabel-demo", "GT Hier + relabel + demos",
            "GT Hier + relabel whose high level's replay starts with episodes of an oracle high level "
-           "(the instructed object's true goal as its target) on training layouts (not the paper's)",
+           "(the instructed object's true goal as its target) on training layouts, kept under their own "
+           "instruction (not the paper's)",
            "darkslateblue", make_trainer=_gt_hier_relabel_demo,
            budget_type=GTHierBudget, budget_of="gt-hier", curve=CurveSource("high_level", "decision")),
     Method("oracle", "Oracle", "scripted pusher on ground truth (upper bound)", "tab:gray",
