@@ -39,6 +39,7 @@ def test_export_keeps_results_drops_checkpoints_and_is_idempotent(tmp_path, caps
     runs, dest = tmp_path / "runs", tmp_path / "compact"
     _run(runs, "single", "mujoco", "gt-flat", 0)
     _run(runs, "single", "mujoco", "gt-flat", 1)
+    atomic_write_json(runs / "single" / "mujoco" / "gt-flat" / "seed1" / "demonstrations.json", {"episodes": 3})
     _run(runs, "single", "pybullet", "gt-flat", 0, done=False)
     atomic_write_json(runs / "transfer_images" / "mujoco_to_pybullet.json", {"from": "mujoco"})
     atomic_write_json(runs / "sweeps" / "2026-01-01T00-00-00.json", {"outcomes": []})
@@ -49,6 +50,7 @@ def test_export_keeps_results_drops_checkpoints_and_is_idempotent(tmp_path, caps
     run0 = "single/mujoco/gt-flat/seed0/"
     assert {run0 + f for f in ("config.json", "status.json", "metrics.json", "timings.json", "evaluation.csv",
                                "curves/gt_flat.csv", "transfer/pybullet/metrics.json")} <= copied
+    assert "single/mujoco/gt-flat/seed1/demonstrations.json" in copied  # GT Hier + relabel + demos' record
     assert "transfer_images/mujoco_to_pybullet.json" in copied and "sweeps/2026-01-01T00-00-00.json" in copied
     assert not any("checkpoints" in p or p.endswith(".zip") for p in copied)
     assert not any(p.startswith("single/pybullet") for p in copied)  # unfinished: left out

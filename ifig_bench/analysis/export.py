@@ -16,10 +16,11 @@ from ifig_bench.experiment import run_dir as rd
 from ifig_bench.experiment.transfer import TIMING_FILE as TRANSFER_TIMING_FILE
 from ifig_bench.experiment.transfer import TRANSFER_DIR
 from ifig_bench.files import check_writable_folder
+from ifig_bench.methods.gt_hier import DEMONSTRATIONS_FILE
 
 #: Files of a run directory that are copied (relative paths or glob patterns).
 RUN_FILES = (rd.CONFIG_FILE, rd.STATUS_FILE, rd.METRICS_FILE, rd.TIMINGS_FILE, rd.EVALUATION_FILE,
-             rd.EVALUATION_TIMING_FILE, f"{rd.CURVES_DIR}/*.csv", f"{rd.FIGURES_DIR}/*.png",
+             rd.EVALUATION_TIMING_FILE, DEMONSTRATIONS_FILE, f"{rd.CURVES_DIR}/*.csv", f"{rd.FIGURES_DIR}/*.png",
              f"{TRANSFER_DIR}/*/{rd.METRICS_FILE}", f"{TRANSFER_DIR}/*/{rd.EVALUATION_FILE}",
              f"{TRANSFER_DIR}/*/{TRANSFER_TIMING_FILE}")
 #: Files at the top of a runs directory: image agreement between engines, sweep records.
