@@ -164,3 +164,24 @@ def test_the_demonstration_relabel_flag_is_checked_and_keeps_the_fingerprint():
     with pytest.raises(ValueError, match="needs high_demonstrations > 0 and high_instruction_relabel_fraction > 0, "
                                          "got 300 and 0.0"):
         GTHierConfig(**{**base, "high_instruction_relabel_fraction": 0.0}, high_demonstration_relabel=False)
+
+
+def test_a_buffer_pickled_before_the_flag_existed_keeps_no_episode():
+    """A resumed run's buffer saved by the code before ``high_demonstration_relabel``: no
+    ``_keeps_instruction``; it samples (and relabels) as before, and keeps episodes added later."""
+    import pickle
+
+    config = GTHierConfig(high_goal_form="target", high_goal_anchor="start", high_target_reach=0.3,
+                          high_instruction_relabel_fraction=1.0, high_demonstrations=2)
+    env = GTHierTrainer(config).goal_choosing_env(make_env("single", "mujoco", False), _toward)
+    model = FastSAC("MlpPolicy", env, buffer_size=64, device="cpu", **config.high_replay_buffer("single"))
+    add_demonstrations(model, env, 2, seed=7)
+    old = model.replay_buffer
+    del old._keeps_instruction, old.keep_new_instructions  # as pickled before the flag existed
+    restored = pickle.loads(pickle.dumps(old))
+    samples = restored._get_samples(np.arange(restored.size()))
+    assert samples.observations.shape[0] == restored.size() and not restored._keeps().any()
+    model.replay_buffer = restored
+    add_demonstrations(model, env, 1, seed=9, relabel=False)
+    assert restored._keeps()[:restored.episodes].tolist() == [False, False, True]
+    env.close()
