@@ -111,7 +111,7 @@ def test_gt_hier_relabel_demo_smoke_run_learns_and_keeps_its_demonstrations(tmp_
     actions = buffer.actions[:shown["decisions"], 0]
     assert np.all(np.sort(actions[:, 2:], axis=1) == [-1.0, -1.0, 1.0])
     # they keep their own instruction; the learner's own episodes are relabelled
-    kept = buffer._keeps()[:buffer.episodes]
+    kept = buffer._keeps_instruction[:buffer.episodes]
     assert kept[:2].all() and not kept[2:].any() and buffer.episodes > 2
 
 
@@ -180,8 +180,8 @@ def test_a_buffer_pickled_before_the_flag_existed_keeps_no_episode():
     del old._keeps_instruction, old.keep_new_instructions  # as pickled before the flag existed
     restored = pickle.loads(pickle.dumps(old))
     samples = restored._get_samples(np.arange(restored.size()))
-    assert samples.observations.shape[0] == restored.size() and not restored._keeps().any()
+    assert samples.observations.shape[0] == restored.size() and not restored._keeps_instruction.any()
     model.replay_buffer = restored
     add_demonstrations(model, env, 1, seed=9, relabel=False)
-    assert restored._keeps()[:restored.episodes].tolist() == [False, False, True]
+    assert restored._keeps_instruction[:restored.episodes].tolist() == [False, False, True]
     env.close()

@@ -137,9 +137,7 @@ class InstructionRelabelBuffer(ReplayBuffer):
             self._goals = np.concatenate([self._goals, np.zeros((grow, *self._goals.shape[1:]))])
             self._scored = np.concatenate([self._scored, np.zeros((grow, *self._scored.shape[1:]), bool)])
             self._feasible = np.concatenate([self._feasible, np.zeros((grow, *self._feasible.shape[1:]), bool)])
-        keeps = self._keeps()
-        if len(keeps) < len(self._goals):
-            self._keeps_instruction = np.concatenate([keeps, np.zeros(len(self._goals) - len(keeps), bool)])
+            self._keeps_instruction = np.concatenate([self._keeps_instruction, np.zeros(grow, bool)])
         goal_xy, scored, feasible = goal_table(self.task, layout)
         episode = self.episodes
         self._goals[episode], self._scored[episode], self._feasible[episode] = goal_xy, scored, feasible
@@ -159,11 +157,11 @@ class InstructionRelabelBuffer(ReplayBuffer):
         if bool(np.asarray(done).reshape(-1)[0]):
             self._episode_open = False
 
-    def _keeps(self) -> np.ndarray:
-        # a buffer pickled before the flag existed (a resumed run's) keeps none
-        if not hasattr(self, "_keeps_instruction"):
-            self._keeps_instruction, self.keep_new_instructions = np.zeros(len(self._goals), bool), False
-        return self._keeps_instruction
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        # a buffer pickled before the flag existed (a resumed run's) keeps no episode
+        state.setdefault("_keeps_instruction", np.zeros(len(state["_goals"]), bool))
+        state.setdefault("keep_new_instructions", False)
+        self.__dict__.update(state)
 
     def _get_samples(self, batch_inds: np.ndarray, env=None) -> ReplayBufferSamples:
         if env is not None:  # the reward is recomputed from the stored state, which VecNormalize would rescale
@@ -173,7 +171,7 @@ class InstructionRelabelBuffer(ReplayBuffer):
             return samples
         rows = np.flatnonzero(np.random.random(len(batch_inds)) < self.relabel_fraction)
         # after the draw, so a buffer with no kept episode draws as before the flag existed
-        rows = rows[~self._keeps()[self.episode_of[batch_inds[rows]]]]
+        rows = rows[~self._keeps_instruction[self.episode_of[batch_inds[rows]]]]
         if len(rows) == 0:
             return samples
         obs, next_obs = samples.observations.numpy(), samples.next_observations.numpy()  # views: edited in place

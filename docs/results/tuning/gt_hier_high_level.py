@@ -213,8 +213,6 @@ def main():
                    ent_coef=extra.get("ent", "auto"), target_entropy=extra.get("target_entropy", "auto"),
                    seed=seed, device="cpu", verbose=0, **cfg.high_replay_buffer(task))
         if extra.get("demos"):
-            if not (form == "target" and goal_map.anchor == "start"):
-                raise ValueError("demonstrations need the target form with the start anchor")
             out["demonstrations"] = add_demonstrations(high, env, int(extra["demos"]), seed=None,
                                                        relabel=bool(extra.get("demo_relabel", 1)))
             print(json.dumps(out["demonstrations"]), flush=True)
