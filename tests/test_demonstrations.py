@@ -94,7 +94,7 @@ def test_gt_hier_relabel_demo_smoke_run_learns_and_keeps_its_demonstrations(tmp_
 
     from ifig_bench.experiment.runner import RunConfig, run_one
     from ifig_bench.methods import get_method
-    from ifig_bench.methods.gt_hier import DEMONSTRATIONS_FILE
+    from ifig_bench.methods.demonstrations import DEMONSTRATIONS_FILE
 
     method = "gt-hier-relabel-demo"
     config_of_method = get_method(method).trainer().config
@@ -185,3 +185,80 @@ def test_a_buffer_pickled_before_the_flag_existed_keeps_no_episode():
     add_demonstrations(model, env, 1, seed=9, relabel=False)
     assert restored._keeps_instruction[:restored.episodes].tolist() == [False, False, True]
     env.close()
+
+
+# -- GT Flat's demonstrations (GTFlatConfig.demonstrations, the scripted OraclePolicy) -----------
+@pytest.mark.parametrize("task", ["single", "multi"])
+def test_the_flat_oracle_acts_as_the_oracle_on_the_raw_observation(task):
+    """FlatOracle reads the state back from GT Flat's normalised observation: the same action as
+    OraclePolicy on the env's own observation, step by step along the oracle's episode."""
+    from ifig_bench.methods.flat_sac import FlatOracle, state_instruction, state_instruction_goal
+    from ifig_bench.methods.reference import OraclePolicy
+
+    env = make_env(task, "mujoco", False)
+    for select in (state_instruction, state_instruction_goal):
+        obs, info = env.reset(seed=11)
+        oracle, flat = OraclePolicy(task), FlatOracle(task)
+        oracle.reset(obs, info)
+        flat.reset(select(obs, info), info)
+        for _ in range(40):
+            action = oracle.act(obs, info)
+            np.testing.assert_allclose(flat.act(select(obs, info), info), action, atol=1e-4)
+            obs, _, terminated, truncated, info = env.step(action)
+            if terminated or truncated:
+                break
+        assert terminated  # the oracle finishes an episode in well under 40 steps
+    env.close()
+
+
+def test_flat_demonstrations_store_the_env_s_transitions_and_leave_the_learner_s_stream_alone():
+    """store_demonstrations with FlatOracle on GT Flat's training env: every stored transition is the
+    env's (same next observation and reward when replayed), the episodes end in success, and SB3's
+    own first episode after them starts from the model's seed as it would without them."""
+    from gymnasium.wrappers import TransformReward
+
+    from ifig_bench.methods.demonstrations import store_demonstrations
+    from ifig_bench.methods.flat_sac import FlatOracle, StateInstructionObservation
+
+    def training_env():
+        return TransformReward(StateInstructionObservation(make_env("single", "mujoco", False)), lambda r: 10.0 * r)
+
+    env = training_env()
+    model = FastSAC("MlpPolicy", env, buffer_size=400, learning_starts=10, seed=3, device="cpu")
+    shown = store_demonstrations(model, env, FlatOracle("single"), 4, seed=1_000_005)
+    buffer = model.replay_buffer
+    assert shown == {"decisions": buffer.size(), "success": 100.0} and 4 < buffer.size() < 4 * 60
+    ends = np.flatnonzero(buffer.dones[:buffer.size(), 0])
+    assert len(ends) == 4 and ends[-1] == buffer.size() - 1 and not buffer.timeouts[ends, 0].any()
+    replay = training_env()
+    obs, _ = replay.reset(seed=1_000_005)
+    for t in range(ends[0] + 1):
+        np.testing.assert_array_equal(obs, buffer.observations[t, 0])
+        obs, reward, terminated, truncated, _ = replay.step(buffer.actions[t, 0])
+        np.testing.assert_array_equal(obs, buffer.next_observations[t, 0])
+        assert reward == pytest.approx(float(buffer.rewards[t, 0]), abs=1e-5)
+    assert terminated  # the first demonstrated episode ends in success, as stored
+    # the learner's first episode is the model's seed's, demonstrations or not
+    model.learn(12)
+    plain = FastSAC("MlpPolicy", training_env(), buffer_size=400, learning_starts=10, seed=3, device="cpu")
+    plain.learn(12)
+    np.testing.assert_array_equal(buffer.observations[buffer.size() - 12:buffer.size(), 0],
+                                  plain.replay_buffer.observations[:12, 0])
+    env.close()
+    replay.close()
+
+
+def test_gt_flat_config_names_bad_demonstrations_and_keeps_gt_flat_s_fingerprint():
+    from ifig_bench.experiment.fingerprint import without_added_defaults
+    from ifig_bench.methods.demonstrations import store_demonstrations
+    from ifig_bench.methods.flat_sac import GTFlatConfig
+
+    for bad in (-1, 2.5, True):
+        with pytest.raises(ValueError, match=f"demonstrations {bad!r} must be a whole number >= 0"):
+            GTFlatConfig(demonstrations=bad)
+    with pytest.raises(ValueError, match="episodes -2 must be a whole number >= 0"):
+        store_demonstrations(None, None, None, -2, seed=0)
+    for method in ("gt-flat", "gt-flat-goal", "gt-flat-relabel"):
+        stored = without_added_defaults(method, GTFlatConfig().to_dict())
+        assert "demonstrations" not in stored
+        assert without_added_defaults(method, GTFlatConfig(demonstrations=5).to_dict())["demonstrations"] == 5

@@ -16,7 +16,7 @@ from ifig_bench.experiment import run_dir as rd
 from ifig_bench.experiment.transfer import TIMING_FILE as TRANSFER_TIMING_FILE
 from ifig_bench.experiment.transfer import TRANSFER_DIR
 from ifig_bench.files import check_writable_folder
-from ifig_bench.methods.gt_hier import DEMONSTRATIONS_FILE
+from ifig_bench.methods.demonstrations import DEMONSTRATIONS_FILE
 
 #: Files of a run directory that are copied (relative paths or glob patterns).
 RUN_FILES = (rd.CONFIG_FILE, rd.STATUS_FILE, rd.METRICS_FILE, rd.TIMINGS_FILE, rd.EVALUATION_FILE,

@@ -32,12 +32,15 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
 from ifig_bench.env import STATE_BOUND
+from ifig_bench.files import atomic_write_json
 from ifig_bench.methods.budgets import SACBudget
+from ifig_bench.methods.demonstrations import DEMONSTRATION_SEED_OFFSET, DEMONSTRATIONS_FILE, store_demonstrations
 from ifig_bench.methods.fast_sac import FastSAC
 from ifig_bench.methods.instruction_relabel import InstructionRelabelBuffer, StartLayoutInfo
+from ifig_bench.methods.reference import OraclePolicy
 from ifig_bench.methods.resume import EpisodeLog
 from ifig_bench.methods.sac import act_deterministic, per_task, sac_counts, sac_policy, train_sac_phase, utd_schedule
-from ifig_bench.methods.state_coordinates import SCALE, goal_offsets, normalise
+from ifig_bench.methods.state_coordinates import SCALE, denormalise, goal_offsets, normalise
 from tasks import spec
 from tasks.instructions import encoding_dim
 
@@ -45,6 +48,8 @@ from tasks.instructions import encoding_dim
 PROBE_SEEDS = tuple(range(900, 908))
 #: The observation keys Pixel Flat sees.
 KEYS = ("image", "instruction")
+#: Entries of the task state (hand, A, B; x and y): the first entries of every ground-truth observation.
+STATE_DIM = 6
 
 
 # -- GT Flat's observation ---------------------------------------------------------------------
@@ -62,6 +67,27 @@ def state_instruction_space(task: str) -> spaces.Box:
     low = np.concatenate([np.full(6, -_NORMALISED_BOUND), np.zeros(n)]).astype(np.float32)
     high = np.concatenate([np.full(6, _NORMALISED_BOUND), np.ones(n)]).astype(np.float32)
     return spaces.Box(low, high, dtype=np.float32)
+
+
+def state_of(vector) -> np.ndarray:
+    """The task state (metres) back from a ground-truth observation (:func:`state_instruction`,
+    :func:`state_instruction_goal`): its first :data:`STATE_DIM` entries, denormalised."""
+    return denormalise(np.asarray(vector)[:STATE_DIM])
+
+
+class FlatOracle:
+    """The scripted :class:`~ifig_bench.methods.reference.OraclePolicy` acting on a ground-truth
+    flat observation (the state it reads, back from :func:`state_of`; the goals from the step's
+    info, as the oracle always reads them): a demonstrator in GT Flat's own action space."""
+
+    def __init__(self, task: str):
+        self.oracle = OraclePolicy(task)
+
+    def reset(self, observation, info) -> None:
+        self.oracle.reset({"state": state_of(observation)}, info)
+
+    def act(self, observation, info) -> np.ndarray:
+        return self.oracle.act({"state": state_of(observation)}, info)
 
 
 class StateInstructionObservation(gym.ObservationWrapper):
@@ -199,10 +225,17 @@ class GTFlatConfig:
     #: with the reward and termination it gives (instruction_relabel.py; hindsight instruction
     #: relabelling). Not in the paper: 0 is the paper's GT Flat; GT Flat + relabel sets it.
     instruction_relabel_fraction: float = 0.0
+    #: Episodes of the scripted oracle (:class:`FlatOracle`) put in the replay before learning, on
+    #: training layouts (demonstrations.py; reset seeds from the run's seed + 1,000,000), at most the
+    #: phase's own episodes (its steps / 250). Not in the paper: 0 is the paper's GT Flat; GT Flat +
+    #: demos sets it (docs/methods.md, session 32).
+    demonstrations: int = 0
 
     def __post_init__(self):
         if not 0.0 <= self.instruction_relabel_fraction <= 1.0:
             raise ValueError(f"instruction_relabel_fraction {self.instruction_relabel_fraction!r} is outside [0, 1]")
+        if isinstance(self.demonstrations, bool) or not isinstance(self.demonstrations, int) or self.demonstrations < 0:
+            raise ValueError(f"demonstrations {self.demonstrations!r} must be a whole number >= 0")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -310,13 +343,24 @@ class FlatSACTrainer:
             env = TransformReward(env, lambda r: reward_scale * r)
         probe = [env.reset(seed=s)[0] for s in PROBE_SEEDS]
         train_freq, gradient_steps = utd_schedule(b.utd)
+        # never more demonstrated episodes than the phase's own (a smoke budget's few steps)
+        demonstrations = min(getattr(c, "demonstrations", 0), b.steps // spec.MAX_EPISODE_STEPS)
+        if demonstrations and self.observation.needs_images:
+            raise ValueError(f"{self.name}: demonstrations need a ground-truth observation (the oracle reads the "
+                             f"state)")
 
         def build() -> SAC:
-            return FastSAC(self.observation.sb3_policy, env, learning_rate=c.learning_rate,
-                           buffer_size=b.replay_capacity, learning_starts=b.learning_starts,
-                           batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
-                           train_freq=train_freq, gradient_steps=gradient_steps,
-                           policy_kwargs=self.policy_kwargs(), seed=ctx.seed, device="cpu", verbose=0, **buffer)
+            # room for the demonstrations too: at most MAX_EPISODE_STEPS transitions each
+            model = FastSAC(self.observation.sb3_policy, env, learning_rate=c.learning_rate,
+                            buffer_size=b.replay_capacity + demonstrations * spec.MAX_EPISODE_STEPS,
+                            learning_starts=b.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
+                            train_freq=train_freq, gradient_steps=gradient_steps,
+                            policy_kwargs=self.policy_kwargs(), seed=ctx.seed, device="cpu", verbose=0, **buffer)
+            if demonstrations:  # once, before learning: a resumed phase has them in its saved buffer
+                shown = store_demonstrations(model, env, FlatOracle(ctx.task), demonstrations,
+                                             ctx.seed + DEMONSTRATION_SEED_OFFSET)
+                atomic_write_json(ctx.run_dir.root / DEMONSTRATIONS_FILE, {"episodes": demonstrations, **shown})
+            return model
 
         train_sac_phase(ctx, env=env, build=build, total_steps=b.steps, checkpoint_every=b.checkpoint_every,
                         model_file=self.model_file, curve=self.curve_name,

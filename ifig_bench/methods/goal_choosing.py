@@ -134,6 +134,12 @@ class GoalChoosingEnv(ResumableWrapper, gym.Wrapper):
         self._goals = 0
         self.last_info: dict = {}
 
+    @property
+    def start_code(self) -> np.ndarray | None:
+        """The episode's first encoding (a copy; None before the first reset): what start-anchored
+        goals are measured from."""
+        return None if self._start is None else self._start.copy()
+
     def _obs(self) -> np.ndarray:
         return np.concatenate([self._code, self._instruction, self._context]).astype(np.float32)
 

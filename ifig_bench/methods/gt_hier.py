@@ -35,6 +35,7 @@ from stable_baselines3 import SAC
 
 from ifig_bench.files import atomic_write_json, read_json
 from ifig_bench.methods.budgets import GTHierBudget
+from ifig_bench.methods.demonstrations import DEMONSTRATION_SEED_OFFSET, DEMONSTRATIONS_FILE, store_demonstrations
 from ifig_bench.methods.fast_sac import FastHerReplayBuffer, FastSAC
 from ifig_bench.methods.goal_choosing import (
     CONTROLLER_PATH_LENGTH,
@@ -64,12 +65,6 @@ from tasks.instructions import encoding_dim
 from tasks.layout import Layout, sample_layout
 
 PROBE_SEEDS = tuple(range(900, 908))
-#: The demonstrations' layouts (GTHierConfig.high_demonstrations) are the env's seeded stream from
-#: the run's seed plus this: training layouts, apart from the probes' and the tuning's validation
-#: seeds (500000+); the evaluation set is drawn from its own seed (tasks/evaluation_set.py).
-DEMONSTRATION_SEED_OFFSET = 1_000_000
-#: What a run with demonstrations writes beside config.json: their episodes, decisions, success (%).
-DEMONSTRATIONS_FILE = "demonstrations.json"
 STATE_DIM = 6
 #: The hand stands this far behind a puck's goal in a controller goal (m): puck radius plus the
 #: gripper's half-width, rounded, so the goal is a state a push ends in.
@@ -199,10 +194,8 @@ def add_demonstrations(model: SAC, env: GoalChoosingEnv, episodes: int, seed: in
                        relabel: bool = True) -> dict:
     """``episodes`` episodes of the oracle high level (:meth:`TargetGoals.oracle_action`) on
     ``env``'s layout stream from ``seed`` (training layouts; None: the stream where it stands) into
-    ``model``'s replay buffer, each
-    decision stored as SB3's off-policy loop stores one of a one-env VecEnv (a time limit flagged
-    as ``TimeLimit.truncated``). Written here because SB3 has no demonstration loader for its
-    off-policy buffers. With ``relabel`` False the buffer (an instruction-relabelling one) never
+    ``model``'s replay buffer, each decision stored as SB3's off-policy loop stores one
+    (demonstrations.py). With ``relabel`` False the buffer (an instruction-relabelling one) never
     relabels the demonstrated decisions: they are sampled under their own instruction only.
     Returns the decisions stored and the demonstrations' success rate (%)."""
     goals = env.goals
@@ -214,27 +207,25 @@ def add_demonstrations(model: SAC, env: GoalChoosingEnv, episodes: int, seed: in
     if not relabel:
         buffer.keep_new_instructions = True
     try:
-        return _demonstrate(model, env, goals, episodes, seed)
+        return store_demonstrations(model, env, OracleHighLevel(env, goals), episodes, seed)
     finally:
         if not relabel:
             buffer.keep_new_instructions = False
 
 
-def _demonstrate(model: SAC, env: GoalChoosingEnv, goals: TargetGoals, episodes: int, seed: int | None) -> dict:
-    decisions = successes = 0
-    for k in range(episodes):
-        obs, info = env.reset(seed=seed if k == 0 else None)
-        action = goals.oracle_action(info, env._start)
-        done = terminated = False
-        while not done:
-            next_obs, reward, terminated, truncated, info = env.step(action)
-            done = terminated or truncated
-            info = {**info, "TimeLimit.truncated": bool(truncated and not terminated)}
-            model.replay_buffer.add(obs[None], next_obs[None], action[None], np.array([reward], np.float32),
-                                    np.array([done]), [info])
-            obs, decisions = next_obs, decisions + 1
-        successes += bool(terminated)
-    return {"decisions": decisions, "success": round(100.0 * successes / max(1, episodes), 1)}
+class OracleHighLevel:
+    """The oracle high level (:meth:`TargetGoals.oracle_action`) as a demonstrator
+    (demonstrations.py): one action per episode, from the instructed object's true goal and the
+    episode's start."""
+
+    def __init__(self, env: GoalChoosingEnv, goals: TargetGoals):
+        self.env, self.goals, self.action = env, goals, None
+
+    def reset(self, observation, info) -> None:
+        self.action = self.goals.oracle_action(info, self.env.start_code)
+
+    def act(self, observation, info) -> np.ndarray:
+        return self.action
 
 
 def draw_reachable_goal(state, task: str, rng: np.random.Generator, max_distance: float) -> tuple[int, np.ndarray]:

@@ -6,7 +6,8 @@ scored on validation episodes after every quarter: what budget would it need? Mu
 
 METHOD: gt-flat (default), gt-flat-goal or gt-flat-relabel (the paper's observation with hindsight
 instruction relabelling). FIELD=VALUE overrides a GTFlatConfig field (numbers only, e.g. gamma=0.95
-instruction_relabel_fraction=0.5); episode_steps=N cuts training episodes at N steps (validation keeps 250);
+instruction_relabel_fraction=0.5; demonstrations=N puts N oracle episodes in the replay before learning, as
+GTFlatConfig.demonstrations does in a run); episode_steps=N cuts training episodes at N steps (validation keeps 250);
 checkpoint_every=N validates every N steps (default a quarter of STEPS). Writes
 docs/results/tuning/<method>_<task>_<steps>_s<seed>[_<field><value>...].json after every checkpoint
 (a killed run keeps what it had finished).
@@ -25,8 +26,10 @@ from gymnasium.wrappers import TimeLimit, TransformReward
 
 from ifig_bench.experiment.runner import make_env
 from ifig_bench.methods import get_method
+from ifig_bench.methods.demonstrations import DEMONSTRATION_SEED_OFFSET, store_demonstrations
 from ifig_bench.methods.fast_sac import FastSAC
 from ifig_bench.methods.flat_sac import (
+    FlatOracle,
     GTFlatConfig,
     StateInstructionGoalObservation,
     StateInstructionObservation,
@@ -60,7 +63,8 @@ def main():
     episode_steps = int(overrides.pop("episode_steps", spec.MAX_EPISODE_STEPS))
     checkpoint_every = int(overrides.pop("checkpoint_every", steps // 4))
     suffix = suffix.replace(f"_checkpoint_every{checkpoint_every}", "")
-    c = GTFlatConfig(**{**c.to_dict(), "net_arch": tuple(c.net_arch), **{k: float(v) for k, v in overrides.items()}})
+    numbers = {k: int(v) if k == "demonstrations" else float(v) for k, v in overrides.items()}
+    c = GTFlatConfig(**{**c.to_dict(), "net_arch": tuple(c.net_arch), **numbers})
     buffer = c.replay_buffer(task)
     env = wrap(make_env(task, "mujoco", False))
     if buffer:
@@ -69,13 +73,17 @@ def main():
     if episode_steps < spec.MAX_EPISODE_STEPS:  # shorter training episodes: more layouts per step
         env = TimeLimit(env, episode_steps)
     env.reset(seed=seed)
-    model = FastSAC("MlpPolicy", env, learning_rate=c.learning_rate, buffer_size=steps, learning_starts=LEARNING_STARTS,
+    demonstrations = min(c.demonstrations, steps // spec.MAX_EPISODE_STEPS)
+    model = FastSAC("MlpPolicy", env, learning_rate=c.learning_rate,
+                    buffer_size=steps + demonstrations * spec.MAX_EPISODE_STEPS, learning_starts=LEARNING_STARTS,
                     batch_size=c.batch_size, tau=c.tau, gamma=c.gamma, train_freq=1, gradient_steps=1,
                     policy_kwargs=c.policy_kwargs(), seed=seed, device="cpu", verbose=0, **buffer)
+    shown = (store_demonstrations(model, env, FlatOracle(task), demonstrations, seed + DEMONSTRATION_SEED_OFFSET)
+             if demonstrations else None)
     path = Path(__file__).parent / f"{method.replace('-', '_')}_{task}_{steps}_s{seed}{suffix}.json"
     out = {"method": method, "task": task, "steps": steps, "seed": seed, "config": c.to_dict(),
            "learning_starts": LEARNING_STARTS, "training_episode_steps": episode_steps,
-           "validation": f"reset seeds {VALIDATION_SEED}+, {VALIDATION_EPISODES} episodes",
+           "validation": f"reset seeds {VALIDATION_SEED}+, {VALIDATION_EPISODES} episodes", "demonstrations": shown,
            "checkpoints": []}
     start = time.time()
     while model.num_timesteps < steps:
