@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 
 from ifig_bench.experiment.runner import make_env
 from ifig_bench.methods.fast_sac import FastSAC
@@ -262,3 +263,74 @@ def test_gt_flat_config_names_bad_demonstrations_and_keeps_gt_flat_s_fingerprint
         stored = without_added_defaults(method, GTFlatConfig().to_dict())
         assert "demonstrations" not in stored
         assert without_added_defaults(method, GTFlatConfig(demonstrations=5).to_dict())["demonstrations"] == 5
+
+
+# -- the behaviour-cloning term on demonstrations (FastSAC demonstration_bc) ------------------------
+def _demonstrated_model(bc: float, seed: int = 0, rows_room: int = 3000):
+    from ifig_bench.methods.demonstrations import store_demonstrations
+    from ifig_bench.methods.flat_sac import FlatOracle, StateInstructionObservation
+
+    env = StateInstructionObservation(make_env("single", "mujoco", False))
+    model = FastSAC("MlpPolicy", env, buffer_size=rows_room, learning_starts=50, seed=seed, device="cpu",
+                    demonstration_bc=bc)
+    model.demonstration_rows = store_demonstrations(model, env, FlatOracle("single"), 10, seed=1_000_000)["decisions"]
+    return model, env
+
+
+def _distance_to_demonstrations(model) -> float:
+    rows = model.demonstration_rows
+    obs = torch.as_tensor(model.replay_buffer.observations[:rows, 0])
+    with torch.no_grad():
+        actions = model.actor(obs, deterministic=True).numpy()
+    return float(np.mean(np.sum((actions - model.replay_buffer.actions[:rows, 0]) ** 2, axis=1)))
+
+
+def test_the_cloning_term_pulls_the_actor_toward_the_demonstrated_actions():
+    """Same seed, same data, 300 updates (350 steps, 50 random): with the term the deterministic actor ends much nearer the
+    oracle's actions on the demonstrated states than SAC alone, and the logger reports the term and
+    the share the Q-filter kept."""
+    distances = {}
+    for bc in (0.0, 10.0):
+        model, env = _demonstrated_model(bc)
+        model.learn(350)
+        distances[bc] = _distance_to_demonstrations(model)
+        logged = dict(model.logger.name_to_value)
+        env.close()
+        if bc:
+            assert 0.0 < logged["train/bc_kept"] <= 1.0 and np.isfinite(logged["train/bc_loss"])
+        else:
+            assert "train/bc_loss" not in logged
+    assert distances[10.0] < 0.5 * distances[0.0], distances
+
+
+def test_the_cloning_term_is_zero_where_the_actor_already_acts_as_demonstrated():
+    model, env = _demonstrated_model(1.0)
+    rows = model.demonstration_rows
+    with torch.no_grad():
+        obs = torch.as_tensor(model.replay_buffer.observations[:rows, 0])
+        model.replay_buffer.actions[:rows, 0] = model.actor(obs, deterministic=True).numpy()
+    loss, kept = model._demonstration_bc_loss(64)
+    assert loss.item() == pytest.approx(0.0, abs=1e-10) and kept == 0.0  # equal Q: the filter keeps none
+    env.close()
+
+
+def test_the_cloning_term_keeps_its_settings_across_a_save_and_names_what_it_cannot_do(tmp_path):
+    from ifig_bench.methods.flat_sac import GTFlatConfig
+
+    model, env = _demonstrated_model(2.5)
+    model.save(tmp_path / "m.zip")
+    loaded = FastSAC.load(tmp_path / "m.zip", env=env, device="cpu")
+    assert loaded.demonstration_bc == 2.5 and loaded.demonstration_rows == model.demonstration_rows > 0
+    for bad in (-1.0, float("nan"), True, "1"):
+        with pytest.raises(ValueError, match=f"demonstration_bc {bad!r} must be a finite number >= 0"):
+            FastSAC("MlpPolicy", env, demonstration_bc=bad, device="cpu")
+        with pytest.raises(ValueError, match=f"demonstration_bc {bad!r} must be a finite number >= 0"):
+            GTFlatConfig(demonstrations=3, demonstration_bc=bad)
+    with pytest.raises(ValueError, match="demonstration_bc 1.0 needs demonstrations"):
+        GTFlatConfig(demonstration_bc=1.0)
+    # a buffer that wrapped round has lost its demonstrations: a clear error, not cloning of other rows
+    small, small_env = _demonstrated_model(1.0, rows_room=model.demonstration_rows + 20)
+    with pytest.raises(RuntimeError, match="no longer holds its .* demonstrated rows"):
+        small.learn(80)
+    env.close()
+    small_env.close()

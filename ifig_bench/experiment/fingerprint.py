@@ -34,10 +34,10 @@ ADDED_LATER: dict[str, dict[tuple[str, ...], object]] = {
     "ifig": {("vae", "object_weight"): 1.0,  # session 14 (VAEConfig.object_weight)
              ("vae", "encoder_readout"): "paper"},  # session 17 (VAEConfig.encoder_readout)
     # session 23 (GTFlatConfig.instruction_relabel_fraction), session 32 (GTFlatConfig.demonstrations)
-    "gt-flat": {("instruction_relabel_fraction",): 0.0, ("demonstrations",): 0},
-    "gt-flat-goal": {("instruction_relabel_fraction",): 0.0, ("demonstrations",): 0},
-    "gt-flat-400": {("demonstrations",): 0},
-    "gt-flat-relabel": {("demonstrations",): 0},
+    "gt-flat": {("instruction_relabel_fraction",): 0.0, ("demonstrations",): 0, ("demonstration_bc",): 0.0},
+    "gt-flat-goal": {("instruction_relabel_fraction",): 0.0, ("demonstrations",): 0, ("demonstration_bc",): 0.0},
+    "gt-flat-400": {("demonstrations",): 0, ("demonstration_bc",): 0.0},
+    "gt-flat-relabel": {("demonstrations",): 0, ("demonstration_bc",): 0.0},
 }
 
 

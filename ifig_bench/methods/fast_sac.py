@@ -45,6 +45,14 @@ AVX512-BF16 and no AMX (this project's) the products stay float32-grade and are 
 than MKL's; with AMX the inputs are rounded to bfloat16 (:func:`fast_float32_matmul` tells which).
 It pays where the products are large (IFIG's 400-300 controller at batch 256: docs/results/speed.md);
 acting stays exact. No SB3 option does it.
+
+Another changes the algorithm, and is off unless asked for: ``FastSAC(demonstration_bc=lambda)``
+adds a behaviour-cloning term on demonstrated transitions to the actor loss, with a Q-filter (Nair
+et al. 2018, "Overcoming exploration in reinforcement learning with demonstrations"; SB3 has no
+such term): each update also draws ``batch_size`` transitions among the buffer's first
+``demonstration_rows`` (where demonstrations.py put them) and adds lambda x the batch mean of
+mask x |pi(s) - a_demo|^2, pi the actor's deterministic action, mask 1 where the critics value the
+demonstrated action above pi's (min over the twin critics, no gradient).
 """
 
 from __future__ import annotations
@@ -140,10 +148,19 @@ class FastSAC(SAC):
     #: without it (SB3's, or ours before it existed) loads as "ieee"
     matmul_precision: str = "ieee"
 
-    def __init__(self, *args, matmul_precision: str = "ieee", **kwargs):
+    #: weight of the behaviour-cloning term on demonstrations (module docstring); 0: SB3's SAC
+    demonstration_bc: float = 0.0
+    #: how many of the buffer's first rows are demonstrations (set by whoever stored them)
+    demonstration_rows: int = 0
+
+    def __init__(self, *args, matmul_precision: str = "ieee", demonstration_bc: float = 0.0, **kwargs):
         if matmul_precision not in MATMUL_PRECISIONS:
             raise ValueError(f"unknown matmul_precision {matmul_precision!r}; allowed: {', '.join(MATMUL_PRECISIONS)}")
+        if not (isinstance(demonstration_bc, (int, float)) and not isinstance(demonstration_bc, bool)
+                and np.isfinite(demonstration_bc) and demonstration_bc >= 0):
+            raise ValueError(f"demonstration_bc {demonstration_bc!r} must be a finite number >= 0")
         self.matmul_precision = matmul_precision
+        self.demonstration_bc = float(demonstration_bc)
         super().__init__(*args, **kwargs)
 
     def _fast_path(self) -> bool:
@@ -203,6 +220,8 @@ class FastSAC(SAC):
         return action, buffer_action
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        if self.demonstration_bc and not self._fast_path():
+            raise ValueError("demonstration_bc needs FastSAC's own update (no gSDE, batch norm or dropout)")
         if not self._fast_path():
             with _MatmulPrecision(self.matmul_precision):
                 return super().train(gradient_steps, batch_size)
@@ -220,6 +239,7 @@ class FastSAC(SAC):
 
         ent_coef_losses, ent_coefs = [], []
         actor_losses, critic_losses = [], []
+        bc_losses, bc_kept = [], []
         actor, critic = self.actor, self.critic
         for gradient_step in range(gradient_steps):
             replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
@@ -266,6 +286,11 @@ class FastSAC(SAC):
             min_qf_pi, _ = th.min(q_values_pi, dim=1, keepdim=True)
             actor_loss = (ent_coef * log_prob - min_qf_pi).mean()
             actor_losses.append(actor_loss.item())
+            if self.demonstration_bc and self.demonstration_rows:
+                bc_loss, kept = self._demonstration_bc_loss(batch_size)
+                bc_losses.append(bc_loss.item())
+                bc_kept.append(kept)
+                actor_loss = actor_loss + self.demonstration_bc * bc_loss
             actor.optimizer.zero_grad()
             actor_loss.backward()
             actor.optimizer.step()
@@ -282,6 +307,28 @@ class FastSAC(SAC):
         self.logger.record("train/critic_loss", np.mean(critic_losses))
         if len(ent_coef_losses) > 0:
             self.logger.record("train/ent_coef_loss", np.mean(ent_coef_losses))
+        if bc_losses:
+            self.logger.record("train/bc_loss", np.mean(bc_losses))
+            self.logger.record("train/bc_kept", np.mean(bc_kept))
+
+    def _demonstration_bc_loss(self, batch_size: int) -> tuple[th.Tensor, float]:
+        """The Q-filtered behaviour-cloning loss on ``batch_size`` demonstrated transitions drawn
+        uniformly among the buffer's first ``demonstration_rows``, and the share the filter kept."""
+        buffer = self.replay_buffer
+        if isinstance(buffer.observations, dict):
+            raise ValueError("demonstration_bc needs a buffer of array observations, not a dict buffer")
+        if buffer.full or buffer.pos < self.demonstration_rows:
+            raise RuntimeError(f"the buffer no longer holds its {self.demonstration_rows} demonstrated rows "
+                               f"(position {buffer.pos}, full {buffer.full}): give it room for them")
+        rows = np.random.randint(0, self.demonstration_rows, size=batch_size)
+        observations = th.as_tensor(buffer.observations[rows, 0], device=self.device)
+        demonstrated = th.as_tensor(buffer.actions[rows, 0], device=self.device)
+        actions = self.actor(observations, deterministic=True)
+        with th.no_grad():
+            q_demonstrated = th.min(th.cat(self.critic(observations, demonstrated), dim=1), dim=1).values
+            q_policy = th.min(th.cat(self.critic(observations, actions.detach()), dim=1), dim=1).values
+            mask = (q_demonstrated > q_policy).to(actions.dtype)
+        return (mask * ((actions - demonstrated) ** 2).sum(dim=1)).mean(), float(mask.mean())
 
 
 class FastHerReplayBuffer(HerReplayBuffer):

@@ -230,12 +230,20 @@ class GTFlatConfig:
     #: phase's own episodes (its steps / 250). Not in the paper: 0 is the paper's GT Flat; GT Flat +
     #: demos sets it (docs/methods.md, session 32).
     demonstrations: int = 0
+    #: Weight of a Q-filtered behaviour-cloning term on those demonstrations in the actor's loss
+    #: (FastSAC's ``demonstration_bc``; Nair et al. 2018). Not in the paper: 0 is SB3's SAC.
+    demonstration_bc: float = 0.0
 
     def __post_init__(self):
         if not 0.0 <= self.instruction_relabel_fraction <= 1.0:
             raise ValueError(f"instruction_relabel_fraction {self.instruction_relabel_fraction!r} is outside [0, 1]")
         if isinstance(self.demonstrations, bool) or not isinstance(self.demonstrations, int) or self.demonstrations < 0:
             raise ValueError(f"demonstrations {self.demonstrations!r} must be a whole number >= 0")
+        if not (isinstance(self.demonstration_bc, (int, float)) and not isinstance(self.demonstration_bc, bool)
+                and np.isfinite(self.demonstration_bc) and self.demonstration_bc >= 0):
+            raise ValueError(f"demonstration_bc {self.demonstration_bc!r} must be a finite number >= 0")
+        if self.demonstration_bc and not self.demonstrations:
+            raise ValueError(f"demonstration_bc {self.demonstration_bc!r} needs demonstrations (got 0)")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -355,10 +363,12 @@ class FlatSACTrainer:
                             buffer_size=b.replay_capacity + demonstrations * spec.MAX_EPISODE_STEPS,
                             learning_starts=b.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
                             train_freq=train_freq, gradient_steps=gradient_steps,
-                            policy_kwargs=self.policy_kwargs(), seed=ctx.seed, device="cpu", verbose=0, **buffer)
+                            policy_kwargs=self.policy_kwargs(), seed=ctx.seed, device="cpu", verbose=0,
+                            demonstration_bc=getattr(c, "demonstration_bc", 0.0), **buffer)
             if demonstrations:  # once, before learning: a resumed phase has them in its saved buffer
                 shown = store_demonstrations(model, env, FlatOracle(ctx.task), demonstrations,
                                              ctx.seed + DEMONSTRATION_SEED_OFFSET)
+                model.demonstration_rows = shown["decisions"]  # the buffer's first rows (saved with the model)
                 atomic_write_json(ctx.run_dir.root / DEMONSTRATIONS_FILE, {"episodes": demonstrations, **shown})
             return model
 

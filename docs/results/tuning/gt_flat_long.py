@@ -7,7 +7,8 @@ scored on validation episodes after every quarter: what budget would it need? Mu
 METHOD: gt-flat (default), gt-flat-goal or gt-flat-relabel (the paper's observation with hindsight
 instruction relabelling). FIELD=VALUE overrides a GTFlatConfig field (numbers only, e.g. gamma=0.95
 instruction_relabel_fraction=0.5; demonstrations=N puts N oracle episodes in the replay before learning, as
-GTFlatConfig.demonstrations does in a run); episode_steps=N cuts training episodes at N steps (validation keeps 250);
+GTFlatConfig.demonstrations does in a run, and demonstration_bc=W weights a behaviour-cloning term on
+them); episode_steps=N cuts training episodes at N steps (validation keeps 250);
 checkpoint_every=N validates every N steps (default a quarter of STEPS). Writes
 docs/results/tuning/<method>_<task>_<steps>_s<seed>[_<field><value>...].json after every checkpoint
 (a killed run keeps what it had finished).
@@ -77,9 +78,11 @@ def main():
     model = FastSAC("MlpPolicy", env, learning_rate=c.learning_rate,
                     buffer_size=steps + demonstrations * spec.MAX_EPISODE_STEPS, learning_starts=LEARNING_STARTS,
                     batch_size=c.batch_size, tau=c.tau, gamma=c.gamma, train_freq=1, gradient_steps=1,
-                    policy_kwargs=c.policy_kwargs(), seed=seed, device="cpu", verbose=0, **buffer)
+                    policy_kwargs=c.policy_kwargs(), seed=seed, device="cpu", verbose=0,
+                    demonstration_bc=c.demonstration_bc, **buffer)
     shown = (store_demonstrations(model, env, FlatOracle(task), demonstrations, seed + DEMONSTRATION_SEED_OFFSET)
              if demonstrations else None)
+    model.demonstration_rows = shown["decisions"] if shown else 0
     path = Path(__file__).parent / f"{method.replace('-', '_')}_{task}_{steps}_s{seed}{suffix}.json"
     out = {"method": method, "task": task, "steps": steps, "seed": seed, "config": c.to_dict(),
            "learning_starts": LEARNING_STARTS, "training_episode_steps": episode_steps,
