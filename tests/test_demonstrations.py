@@ -286,9 +286,9 @@ def _distance_to_demonstrations(model) -> float:
 
 
 def test_the_cloning_term_pulls_the_actor_toward_the_demonstrated_actions():
-    """Same seed, same data, 300 updates (350 steps, 50 random): with the term the deterministic actor ends much nearer the
-    oracle's actions on the demonstrated states than SAC alone, and the logger reports the term and
-    the share the Q-filter kept."""
+    """Same seed, same data, 300 updates (350 steps, 50 random): with the term the deterministic
+    actor ends much nearer the oracle's actions on the demonstrated states than SAC alone, and the
+    logger reports the term and the share the Q-filter kept."""
     distances = {}
     for bc in (0.0, 10.0):
         model, env = _demonstrated_model(bc)
