@@ -20,6 +20,10 @@ from stable_baselines3 import SAC
 #: The demonstrations' layouts are the env's seeded stream from the run's seed plus this: never the
 #: learner's own episodes (seeded from the run's seed) nor the evaluation set (tasks/evaluation_set).
 DEMONSTRATION_SEED_OFFSET = 1_000_000
+#: A flat learner's demonstrated episodes are at most its phase's env steps / this: the oracle ends an
+#: episode in about 15 steps, so the demonstrations' env steps stay below the phase's own (and a
+#: smoke budget gets a few).
+STEPS_PER_FLAT_DEMONSTRATION = 25
 #: What a run with demonstrations writes beside config.json: their episodes, decisions, success (%).
 DEMONSTRATIONS_FILE = "demonstrations.json"
 

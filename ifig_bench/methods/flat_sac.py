@@ -34,7 +34,12 @@ from torch import nn
 from ifig_bench.env import STATE_BOUND
 from ifig_bench.files import atomic_write_json
 from ifig_bench.methods.budgets import SACBudget
-from ifig_bench.methods.demonstrations import DEMONSTRATION_SEED_OFFSET, DEMONSTRATIONS_FILE, store_demonstrations
+from ifig_bench.methods.demonstrations import (
+    DEMONSTRATION_SEED_OFFSET,
+    DEMONSTRATIONS_FILE,
+    STEPS_PER_FLAT_DEMONSTRATION,
+    store_demonstrations,
+)
 from ifig_bench.methods.fast_sac import FastSAC
 from ifig_bench.methods.instruction_relabel import InstructionRelabelBuffer, StartLayoutInfo
 from ifig_bench.methods.reference import OraclePolicy
@@ -227,7 +232,7 @@ class GTFlatConfig:
     instruction_relabel_fraction: float = 0.0
     #: Episodes of the scripted oracle (:class:`FlatOracle`) put in the replay before learning, on
     #: training layouts (demonstrations.py; reset seeds from the run's seed + 1,000,000), at most the
-    #: phase's own episodes (its steps / 250). Not in the paper: 0 is the paper's GT Flat; GT Flat +
+    #: phase's steps / 25 (STEPS_PER_FLAT_DEMONSTRATION). Not in the paper: 0 is the paper's GT Flat; GT Flat +
     #: demos sets it (docs/methods.md, session 32).
     demonstrations: int = 0
     #: Weight of a Q-filtered behaviour-cloning term on those demonstrations in the actor's loss
@@ -351,8 +356,7 @@ class FlatSACTrainer:
             env = TransformReward(env, lambda r: reward_scale * r)
         probe = [env.reset(seed=s)[0] for s in PROBE_SEEDS]
         train_freq, gradient_steps = utd_schedule(b.utd)
-        # never more demonstrated episodes than the phase's own (a smoke budget's few steps)
-        demonstrations = min(getattr(c, "demonstrations", 0), b.steps // spec.MAX_EPISODE_STEPS)
+        demonstrations = min(getattr(c, "demonstrations", 0), b.steps // STEPS_PER_FLAT_DEMONSTRATION)
         if demonstrations and self.observation.needs_images:
             raise ValueError(f"{self.name}: demonstrations need a ground-truth observation (the oracle reads the "
                              f"state)")

@@ -27,7 +27,11 @@ from gymnasium.wrappers import TimeLimit, TransformReward
 
 from ifig_bench.experiment.runner import make_env
 from ifig_bench.methods import get_method
-from ifig_bench.methods.demonstrations import DEMONSTRATION_SEED_OFFSET, store_demonstrations
+from ifig_bench.methods.demonstrations import (
+    DEMONSTRATION_SEED_OFFSET,
+    STEPS_PER_FLAT_DEMONSTRATION,
+    store_demonstrations,
+)
 from ifig_bench.methods.fast_sac import FastSAC
 from ifig_bench.methods.flat_sac import (
     FlatOracle,
@@ -74,13 +78,14 @@ def main():
     if episode_steps < spec.MAX_EPISODE_STEPS:  # shorter training episodes: more layouts per step
         env = TimeLimit(env, episode_steps)
     env.reset(seed=seed)
-    demonstrations = min(c.demonstrations, steps // spec.MAX_EPISODE_STEPS)
+    demonstrations = min(c.demonstrations, steps // STEPS_PER_FLAT_DEMONSTRATION)
     model = FastSAC("MlpPolicy", env, learning_rate=c.learning_rate,
                     buffer_size=steps + demonstrations * spec.MAX_EPISODE_STEPS, learning_starts=LEARNING_STARTS,
                     batch_size=c.batch_size, tau=c.tau, gamma=c.gamma, train_freq=1, gradient_steps=1,
                     policy_kwargs=c.policy_kwargs(), seed=seed, device="cpu", verbose=0,
                     demonstration_bc=c.demonstration_bc, **buffer)
-    shown = (store_demonstrations(model, env, FlatOracle(task), demonstrations, seed + DEMONSTRATION_SEED_OFFSET)
+    shown = ({"episodes": demonstrations,
+              **store_demonstrations(model, env, FlatOracle(task), demonstrations, seed + DEMONSTRATION_SEED_OFFSET)}
              if demonstrations else None)
     model.demonstration_rows = shown["decisions"] if shown else 0
     path = Path(__file__).parent / f"{method.replace('-', '_')}_{task}_{steps}_s{seed}{suffix}.json"
