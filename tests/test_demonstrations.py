@@ -334,3 +334,36 @@ def test_the_cloning_term_keeps_its_settings_across_a_save_and_names_what_it_can
         small.learn(80)
     env.close()
     small_env.close()
+
+
+def test_gt_flat_demo_bc_smoke_run_learns_clones_and_keeps_its_demonstrations(tmp_path):
+    """The registered method through the runner: GT Flat's test budget (600 steps, so 24
+    demonstrated episodes, the cap), the demonstrations first in the buffer and counted in the saved
+    model, the cloning term in the loss curve, every check of a baseline run."""
+    import csv
+    import json
+
+    from test_baselines import MODELS, TEST_PRESET, check_baseline_run, last_replay_buffer
+
+    from ifig_bench.experiment.runner import RunConfig, run_one
+    from ifig_bench.methods import get_method
+    from ifig_bench.methods.demonstrations import DEMONSTRATIONS_FILE
+
+    method = "gt-flat-demo-bc"
+    config_of_method = get_method(method).trainer().config
+    assert config_of_method.demonstrations == 1500 and config_of_method.demonstration_bc == 100.0
+    MODELS.setdefault(method, [("train", "gt_flat_demo_bc.zip", "gt_flat_demo_bc")])
+    config = RunConfig("single", "mujoco", method, 0, TEST_PRESET, tmp_path)
+    metrics = run_one(config, progress=False, echo=lambda *a: None)
+    root = config.run_dir.root
+    check_baseline_run(root, method, TEST_PRESET, metrics)
+    shown = json.loads((root / DEMONSTRATIONS_FILE).read_text())
+    assert shown["episodes"] == 600 // 25 and shown["success"] == 100.0 and 24 < shown["decisions"] < 24 * 60
+    buffer = last_replay_buffer(root, "train")
+    assert buffer.size() == shown["decisions"] + TEST_PRESET.budgets["gt-flat"].steps
+    saved = FastSAC.load(next((root / "checkpoints").glob("train-*/gt_flat_demo_bc.zip")), device="cpu",
+                         custom_objects={"buffer_size": 1})
+    assert saved.demonstration_bc == 100.0 and saved.demonstration_rows == shown["decisions"]
+    with (root / "curves" / "gt_flat_demo_bc_losses.csv").open(newline="") as handle:
+        losses = list(csv.DictReader(handle))
+    assert losses and all(np.isfinite(float(r["bc_loss"])) and 0 <= float(r["bc_kept"]) <= 1 for r in losses)

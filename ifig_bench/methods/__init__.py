@@ -178,6 +178,16 @@ def _gt_flat_relabel(name: str = "gt-flat-relabel", **overrides):
     return FlatSACTrainer(name, STATE_INSTRUCTION, GTFlatConfig(**{"instruction_relabel_fraction": 0.8, **overrides}))
 
 
+def _gt_flat_demo_bc(name: str = "gt-flat-demo-bc", **overrides):
+    from ifig_bench.methods.flat_sac import STATE_INSTRUCTION, FlatSACTrainer, GTFlatConfig
+
+    # the paper's observation; its replay starts with 1,500 episodes of the scripted oracle on
+    # training layouts, and its actor loss adds a Q-filtered behaviour-cloning term on them, weight
+    # 100 (FastSAC demonstration_bc; docs/methods.md, session 32)
+    return FlatSACTrainer(name, STATE_INSTRUCTION,
+                          GTFlatConfig(**{"demonstrations": 1500, "demonstration_bc": 100.0, **overrides}))
+
+
 def _gt_hier(name: str = "gt-hier", **overrides):
     from ifig_bench.methods.gt_hier import GTHierConfig, GTHierTrainer
 
@@ -250,6 +260,11 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            "feasible for their layout (hindsight instruction relabelling; not the paper's)", "tab:red",
            make_trainer=_gt_flat_relabel, budget_type=SACBudget, budget_of="gt-flat",
            curve=_flat_curve("gt-flat-relabel")),
+    Method("gt-flat-demo-bc", "GT Flat + demos + BC",
+           "GT Flat (the paper's observation) whose replay starts with episodes of the scripted oracle on "
+           "training layouts, its actor also cloning them where its critic rates them higher (not the paper's)",
+           "sienna", make_trainer=_gt_flat_demo_bc, budget_type=SACBudget, budget_of="gt-flat",
+           curve=_flat_curve("gt-flat-demo-bc")),
     Method("gt-hier-goal", "GT Hier + goal",
            "GT Hier whose high level also sees GT Flat + goal's goal offsets and picks one object's "
            "next target (not the paper's; the hierarchical twin of GT Flat + goal)", "tab:pink",

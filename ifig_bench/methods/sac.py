@@ -127,7 +127,8 @@ class NonFiniteGuard(BaseCallback):
 
 def sac_losses(model) -> dict:
     v = model.logger.name_to_value
-    return {k.split("/")[1]: float(v[k]) for k in ("train/critic_loss", "train/actor_loss", "train/ent_coef") if k in v}
+    keys = ("train/critic_loss", "train/actor_loss", "train/ent_coef", "train/bc_loss", "train/bc_kept")
+    return {k.split("/")[1]: float(v[k]) for k in keys if k in v}
 
 
 def load_goal_controller(path) -> SAC:
