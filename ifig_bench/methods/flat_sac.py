@@ -45,7 +45,7 @@ from ifig_bench.methods.instruction_relabel import InstructionRelabelBuffer, Sta
 from ifig_bench.methods.reference import OraclePolicy
 from ifig_bench.methods.resume import EpisodeLog
 from ifig_bench.methods.sac import act_deterministic, per_task, sac_counts, sac_policy, train_sac_phase, utd_schedule
-from ifig_bench.methods.state_coordinates import SCALE, denormalise, goal_offsets, normalise
+from ifig_bench.methods.state_coordinates import SCALE, STATE_DIM, denormalise, goal_offsets, normalise
 from tasks import spec
 from tasks.instructions import encoding_dim
 
@@ -53,8 +53,6 @@ from tasks.instructions import encoding_dim
 PROBE_SEEDS = tuple(range(900, 908))
 #: The observation keys Pixel Flat sees.
 KEYS = ("image", "instruction")
-#: Entries of the task state (hand, A, B; x and y): the first entries of every ground-truth observation.
-STATE_DIM = 6
 
 
 # -- GT Flat's observation ---------------------------------------------------------------------

@@ -52,6 +52,7 @@ from ifig_bench.methods.sac import load_goal_controller, per_task, sac_counts, s
 from ifig_bench.methods.state_coordinates import (
     GOAL_OBJECTS,
     SCALE,
+    STATE_DIM,
     denormalise,
     goal_offsets,
     movable_box,
@@ -65,7 +66,6 @@ from tasks.instructions import encoding_dim
 from tasks.layout import Layout, sample_layout
 
 PROBE_SEEDS = tuple(range(900, 908))
-STATE_DIM = 6
 #: The hand stands this far behind a puck's goal in a controller goal (m): puck radius plus the
 #: gripper's half-width, rounded, so the goal is a state a push ends in.
 HAND_BEHIND_PUCK = 0.06

@@ -21,6 +21,8 @@ _W = spec.HAND_WORKSPACE
 CENTRE = np.array([(_W.x_min + _W.x_max) / 2, (_W.y_min + _W.y_max) / 2], np.float64)
 #: One normalised unit in metres: the workspace's half-extent, rounded (0.24 m in x, 0.19 m in y).
 SCALE = 0.2
+#: Entries of the task state (hand, A, B; x and y each), the same on both tasks.
+STATE_DIM = 2 * (1 + len(spec.get_task("single").objects))
 
 
 def normalise(xy) -> np.ndarray:
