@@ -138,7 +138,7 @@ def check_baseline_run(root: Path, method: str, preset, metrics: dict) -> None:
     for phase in trainer.phases:
         assert timings[phase]["env_steps"] >= planned[phase], (phase, timings[phase], planned)
     rendered = {phase: t["render_s"] > 0 for phase, t in timings.items()}
-    assert all(rendered.values()) if method == "pixel-flat" else not any(rendered.values()), rendered
+    assert all(rendered.values()) if trainer.needs_images else not any(rendered.values()), rendered
     assert not list(root.rglob(".*")), "temporary files left behind"
 
 

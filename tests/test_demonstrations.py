@@ -336,10 +336,13 @@ def test_the_cloning_term_keeps_its_settings_across_a_save_and_names_what_it_can
     small_env.close()
 
 
-def test_gt_flat_demo_bc_smoke_run_learns_clones_and_keeps_its_demonstrations(tmp_path):
-    """The registered method through the runner: GT Flat's test budget (600 steps, so 24
-    demonstrated episodes, the cap), the demonstrations first in the buffer and counted in the saved
-    model, the cloning term in the loss curve, every check of a baseline run."""
+@pytest.mark.parametrize("method, budget_of, model", [("gt-flat-demo-bc", "gt-flat", "gt_flat_demo_bc"),
+                                                    ("pixel-flat-demo-bc", "pixel-flat", "pixel_flat_demo_bc")])
+def test_demo_bc_smoke_run_learns_clones_and_keeps_its_demonstrations(tmp_path, method, budget_of, model):
+    """The registered method through the runner on its baseline's test budget (GT Flat 600 steps, so
+    24 demonstrated episodes, the cap; Pixel Flat 300 steps, rendered, 12): the demonstrations first
+    in the buffer, which has room for exactly them besides its own capacity, and counted in the saved
+    model; the cloning term in the loss curve; every check of a baseline run."""
     import csv
     import json
 
@@ -349,21 +352,118 @@ def test_gt_flat_demo_bc_smoke_run_learns_clones_and_keeps_its_demonstrations(tm
     from ifig_bench.methods import get_method
     from ifig_bench.methods.demonstrations import DEMONSTRATIONS_FILE
 
-    method = "gt-flat-demo-bc"
     config_of_method = get_method(method).trainer().config
     assert config_of_method.demonstrations == 1500 and config_of_method.demonstration_bc == 100.0
-    MODELS.setdefault(method, [("train", "gt_flat_demo_bc.zip", "gt_flat_demo_bc")])
+    MODELS.setdefault(method, [("train", f"{model}.zip", model)])
     config = RunConfig("single", "mujoco", method, 0, TEST_PRESET, tmp_path)
     metrics = run_one(config, progress=False, echo=lambda *a: None)
     root = config.run_dir.root
     check_baseline_run(root, method, TEST_PRESET, metrics)
+    budget = TEST_PRESET.budgets[budget_of]
+    episodes = budget.steps // 25
     shown = json.loads((root / DEMONSTRATIONS_FILE).read_text())
-    assert shown["episodes"] == 600 // 25 and shown["success"] == 100.0 and 24 < shown["decisions"] < 24 * 60
+    assert shown["episodes"] == episodes and shown["success"] == 100.0 and episodes < shown["decisions"] < episodes * 60
     buffer = last_replay_buffer(root, "train")
-    assert buffer.size() == shown["decisions"] + TEST_PRESET.budgets["gt-flat"].steps
-    saved = FastSAC.load(next((root / "checkpoints").glob("train-*/gt_flat_demo_bc.zip")), device="cpu",
+    assert buffer.size() == shown["decisions"] + budget.steps
+    assert buffer.buffer_size == budget.replay_capacity + shown["decisions"]
+    saved = FastSAC.load(next((root / "checkpoints").glob(f"train-*/{model}.zip")), device="cpu",
                          custom_objects={"buffer_size": 1})
     assert saved.demonstration_bc == 100.0 and saved.demonstration_rows == shown["decisions"]
-    with (root / "curves" / "gt_flat_demo_bc_losses.csv").open(newline="") as handle:
+    with (root / "curves" / f"{model}_losses.csv").open(newline="") as handle:
         losses = list(csv.DictReader(handle))
     assert losses and all(np.isfinite(float(r["bc_loss"])) and 0 <= float(r["bc_kept"]) <= 1 for r in losses)
+
+# -- Pixel Flat's demonstrations (PixelFlatConfig.demonstrations: the oracle reads the state from info) --
+def _pixel_training_env(task: str = "single"):
+    from ifig_bench.methods.flat_sac import IMAGE_INSTRUCTION
+
+    return IMAGE_INSTRUCTION.training_env(make_env(task, "mujoco", True), demonstrations=True)
+
+
+def test_the_pixel_flat_oracle_reads_the_state_the_image_hides_and_acts_as_the_oracle():
+    """Under Pixel Flat's observation (image and instruction only) the demonstrator reads the state
+    from the step's info (StateInInfo): the oracle's own actions, step by step, to its success; the
+    learner's observation still holds no state."""
+    from ifig_bench.methods.flat_sac import IMAGE_INSTRUCTION, FlatOracle
+    from ifig_bench.methods.reference import OraclePolicy
+
+    env, raw = _pixel_training_env(), make_env("single", "mujoco", True)
+    obs, info = env.reset(seed=13)
+    raw_obs, raw_info = raw.reset(seed=13)
+    assert set(obs) == {"image", "instruction"} and set(env.observation_space.spaces) == {"image", "instruction"}
+    np.testing.assert_array_equal(info["state"], raw_obs["state"])
+    flat, oracle = FlatOracle("single", IMAGE_INSTRUCTION.state_from), OraclePolicy("single")
+    flat.reset(obs, info)
+    oracle.reset(raw_obs, raw_info)
+    for _ in range(40):
+        action = oracle.act(raw_obs, raw_info)
+        np.testing.assert_array_equal(flat.act(obs, info), action)
+        obs, _, terminated, truncated, info = env.step(action)
+        raw_obs, _, _, _, raw_info = raw.step(action)
+        np.testing.assert_array_equal(info["state"], raw_obs["state"])
+        if terminated or truncated:
+            break
+    assert terminated
+    # without demonstrations Pixel Flat's training env is the paper's, with no state in its info
+    plain = IMAGE_INSTRUCTION.training_env(make_env("single", "mujoco", True), demonstrations=False)
+    assert "state" not in plain.reset(seed=13)[1]
+    for e in (env, raw, plain):
+        e.close()
+
+
+def test_pixel_demonstrations_go_in_the_dict_buffer_channel_first_as_sb3_stores_images():
+    """Demonstrations collected on Pixel Flat's env and added to a MultiInputPolicy SAC: the buffer
+    holds each image as SB3's VecTransposeImage gives it (channel-first), the instruction and the
+    action as shown; the cloning term reads that dict buffer, is 0 where the actor already acts as
+    shown and otherwise sends a gradient into the CNN."""
+    from ifig_bench.methods.demonstrations import add_demonstrations, collect_demonstrations
+    from ifig_bench.methods.flat_sac import IMAGE_INSTRUCTION, FlatOracle, PixelFlatConfig
+
+    env = _pixel_training_env()
+    shown = collect_demonstrations(env, FlatOracle("single", IMAGE_INSTRUCTION.state_from), 2, seed=1_000_002)
+    assert shown.success == 100.0 and 2 < shown.decisions < 2 * 60
+    model = FastSAC("MultiInputPolicy", env, buffer_size=shown.decisions + 10, learning_starts=10, batch_size=16,
+                    policy_kwargs=PixelFlatConfig().policy_kwargs(), seed=0, device="cpu", demonstration_bc=1.0)
+    add_demonstrations(model, shown)
+    model.demonstration_rows = shown.decisions
+    buffer = model.replay_buffer
+    assert buffer.size() == shown.decisions and buffer.observations["image"].shape[2:] == (3, 48, 48)
+    for t in (0, shown.decisions - 1):
+        obs, next_obs, action, reward, done, _ = shown.transitions[t]
+        np.testing.assert_array_equal(buffer.observations["image"][t, 0], obs["image"].transpose(2, 0, 1))
+        np.testing.assert_array_equal(buffer.next_observations["image"][t, 0], next_obs["image"].transpose(2, 0, 1))
+        np.testing.assert_array_equal(buffer.observations["instruction"][t, 0], obs["instruction"])
+        np.testing.assert_array_equal(buffer.actions[t, 0], action)
+        assert bool(buffer.dones[t, 0]) == done
+    assert bool(buffer.dones[shown.decisions - 1, 0])
+    loss, kept = model._demonstration_bc_loss(16)
+    assert np.isfinite(loss.item()) and 0.0 <= kept <= 1.0
+    model.actor.zero_grad()
+    (loss + 0.0 * sum(p.sum() for p in model.actor.parameters())).backward()
+    if kept:
+        cnn = model.actor.features_extractor.cnn
+        assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in cnn.parameters())
+    rows = shown.decisions
+    with torch.no_grad():
+        images = torch.as_tensor(buffer.observations["image"][:rows, 0])
+        instructions = torch.as_tensor(buffer.observations["instruction"][:rows, 0])
+        buffer.actions[:rows, 0] = model.actor({"image": images, "instruction": instructions},
+                                               deterministic=True).numpy()
+    loss, kept = model._demonstration_bc_loss(16)
+    assert loss.item() == pytest.approx(0.0, abs=1e-10) and kept == 0.0
+    env.close()
+
+
+def test_pixel_flat_config_names_bad_demonstrations_and_keeps_pixel_flat_s_fingerprint():
+    from ifig_bench.experiment.fingerprint import without_added_defaults
+    from ifig_bench.methods.flat_sac import PixelFlatConfig
+
+    assert "demonstrations" not in without_added_defaults("pixel-flat", PixelFlatConfig().to_dict())
+
+    for bad in (-1, 2.5, True):
+        with pytest.raises(ValueError, match=f"demonstrations {bad!r} must be a whole number >= 0"):
+            PixelFlatConfig(demonstrations=bad)
+    with pytest.raises(ValueError, match="demonstration_bc 1.0 needs demonstrations"):
+        PixelFlatConfig(demonstration_bc=1.0)
+    with pytest.raises(ValueError, match="demonstration_bc -1.0 must be a finite number >= 0"):
+        PixelFlatConfig(demonstrations=3, demonstration_bc=-1.0)

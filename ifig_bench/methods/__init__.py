@@ -188,6 +188,16 @@ def _gt_flat_demo_bc(name: str = "gt-flat-demo-bc", **overrides):
                           GTFlatConfig(**{"demonstrations": 1500, "demonstration_bc": 100.0, **overrides}))
 
 
+def _pixel_flat_demo_bc(name: str = "pixel-flat-demo-bc", **overrides):
+    from ifig_bench.methods.flat_sac import IMAGE_INSTRUCTION, FlatSACTrainer, PixelFlatConfig
+
+    # the paper's Pixel Flat (image and instruction) with GT Flat + demos + BC's setting unchanged:
+    # 1,500 oracle episodes first in its replay, a Q-filtered cloning term of weight 100
+    # (docs/methods.md, "Pixel Flat + demos + BC")
+    return FlatSACTrainer(name, IMAGE_INSTRUCTION,
+                          PixelFlatConfig(**{"demonstrations": 1500, "demonstration_bc": 100.0, **overrides}))
+
+
 def _gt_hier(name: str = "gt-hier", **overrides):
     from ifig_bench.methods.gt_hier import GTHierConfig, GTHierTrainer
 
@@ -265,6 +275,11 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            "training layouts, its actor also cloning them where its critic rates them higher (not the paper's)",
            "sienna", make_trainer=_gt_flat_demo_bc, budget_type=SACBudget, budget_of="gt-flat",
            curve=_flat_curve("gt-flat-demo-bc")),
+    Method("pixel-flat-demo-bc", "Pixel Flat + demos + BC",
+           "Pixel Flat (the paper's image and instruction) whose replay starts with episodes of the scripted "
+           "oracle on training layouts, its actor also cloning them where its critic rates them higher (not "
+           "the paper's)", "peru", make_trainer=_pixel_flat_demo_bc, budget_type=SACBudget,
+           budget_of="pixel-flat", curve=_flat_curve("pixel-flat-demo-bc")),
     Method("gt-hier-goal", "GT Hier + goal",
            "GT Hier whose high level also sees GT Flat + goal's goal offsets and picks one object's "
            "next target (not the paper's; the hierarchical twin of GT Flat + goal)", "tab:pink",

@@ -315,13 +315,16 @@ class FastSAC(SAC):
         """The Q-filtered behaviour-cloning loss on ``batch_size`` demonstrated transitions drawn
         uniformly among the buffer's first ``demonstration_rows``, and the share the filter kept."""
         buffer = self.replay_buffer
-        if isinstance(buffer.observations, dict):
-            raise ValueError("demonstration_bc needs a buffer of array observations, not a dict buffer")
-        if buffer.full or buffer.pos < self.demonstration_rows:
+        # intact until the learner's rows wrap round onto them (full with pos 0: just filled, none lost)
+        if (buffer.pos > 0 if buffer.full else buffer.pos < self.demonstration_rows):
             raise RuntimeError(f"the buffer no longer holds its {self.demonstration_rows} demonstrated rows "
                                f"(position {buffer.pos}, full {buffer.full}): give it room for them")
         rows = np.random.randint(0, self.demonstration_rows, size=batch_size)
-        observations = th.as_tensor(buffer.observations[rows, 0], device=self.device)
+        if isinstance(buffer.observations, dict):  # SB3's DictReplayBuffer (Pixel Flat: image, instruction)
+            observations = {key: th.as_tensor(value[rows, 0], device=self.device)
+                            for key, value in buffer.observations.items()}
+        else:
+            observations = th.as_tensor(buffer.observations[rows, 0], device=self.device)
         demonstrated = th.as_tensor(buffer.actions[rows, 0], device=self.device)
         actions = self.actor(observations, deterministic=True)
         with th.no_grad():

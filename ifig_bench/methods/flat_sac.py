@@ -38,7 +38,8 @@ from ifig_bench.methods.demonstrations import (
     DEMONSTRATION_SEED_OFFSET,
     DEMONSTRATIONS_FILE,
     STEPS_PER_FLAT_DEMONSTRATION,
-    store_demonstrations,
+    add_demonstrations,
+    collect_demonstrations,
 )
 from ifig_bench.methods.fast_sac import FastSAC
 from ifig_bench.methods.instruction_relabel import InstructionRelabelBuffer, StartLayoutInfo
@@ -79,18 +80,40 @@ def state_of(vector) -> np.ndarray:
 
 
 class FlatOracle:
-    """The scripted :class:`~ifig_bench.methods.reference.OraclePolicy` acting on a ground-truth
-    flat observation (the state it reads, back from :func:`state_of`; the goals from the step's
-    info, as the oracle always reads them): a demonstrator in GT Flat's own action space."""
+    """The scripted :class:`~ifig_bench.methods.reference.OraclePolicy` acting on a flat learner's
+    observation: a demonstrator in the learner's own action space. ``state_from(observation,
+    info)`` gives it the task state (GT Flat's: back from the observation, :func:`state_of`;
+    Pixel Flat's: from the step's info, :class:`StateInInfo`); the goals come from the step's info,
+    as the oracle always reads them."""
 
-    def __init__(self, task: str):
+    def __init__(self, task: str, state_from: Callable[[object, dict], np.ndarray] | None = None):
         self.oracle = OraclePolicy(task)
+        self.state_from = state_from or (lambda observation, info: state_of(observation))
 
     def reset(self, observation, info) -> None:
-        self.oracle.reset({"state": state_of(observation)}, info)
+        self.oracle.reset({"state": self.state_from(observation, info)}, info)
 
     def act(self, observation, info) -> np.ndarray:
-        return self.oracle.act({"state": state_of(observation)}, info)
+        return self.oracle.act({"state": self.state_from(observation, info)}, info)
+
+
+class StateInInfo(gym.Wrapper):
+    """Copies the raw observation's ground-truth ``state`` into the step's info (``info["state"]``),
+    for a demonstrator under an observation that hides it (Pixel Flat's); the learner's policy never
+    reads info."""
+
+    def reset(self, **kwargs):
+        observation, info = self.env.reset(**kwargs)
+        return observation, {**info, "state": np.array(observation["state"])}
+
+    def step(self, action):
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        return observation, reward, terminated, truncated, {**info, "state": np.array(observation["state"])}
+
+
+def state_in_info(observation, info) -> np.ndarray:
+    """The task state a :class:`StateInInfo` wrapper put in the step's info."""
+    return info["state"]
 
 
 class StateInstructionObservation(gym.ObservationWrapper):
@@ -187,6 +210,14 @@ class ObservationMap:
     describe: str
     #: The runner's update-rate class of one gradient update (estimates, ifig_bench/experiment/runner.py).
     update_kind: str
+    #: Where a demonstrator (:class:`FlatOracle`) reads the task state: (observation, info) -> state.
+    state_from: Callable[[object, dict], np.ndarray] = lambda observation, info: state_of(observation)
+    #: The training env for a run with demonstrations (None: ``wrap``), so that ``state_from`` can read it.
+    wrap_demonstrable: Callable[[gym.Env], gym.Env] | None = None
+
+    def training_env(self, env: gym.Env, demonstrations: bool) -> gym.Env:
+        """The raw env wrapped for training; with demonstrations, so that the state is readable."""
+        return (self.wrap_demonstrable or self.wrap)(env) if demonstrations else self.wrap(env)
 
 
 STATE_INSTRUCTION = ObservationMap(
@@ -200,10 +231,22 @@ STATE_INSTRUCTION_GOAL = ObservationMap(
 IMAGE_INSTRUCTION = ObservationMap(
     needs_images=True, wrap=lambda env: FilterObservation(env, list(KEYS)), select=image_and_instruction,
     policy_space=policy_observation_space, sb3_policy="MultiInputPolicy", describe="SAC from pixels",
-    update_kind="sac_cnn")
+    update_kind="sac_cnn", state_from=state_in_info,
+    wrap_demonstrable=lambda env: FilterObservation(StateInInfo(env), list(KEYS)))
 
 
 # -- hyperparameters ---------------------------------------------------------------------------
+def check_demonstrations(demonstrations, demonstration_bc) -> None:
+    """A flat config's demonstration settings, or a ValueError naming the bad value."""
+    if isinstance(demonstrations, bool) or not isinstance(demonstrations, int) or demonstrations < 0:
+        raise ValueError(f"demonstrations {demonstrations!r} must be a whole number >= 0")
+    if not (isinstance(demonstration_bc, (int, float)) and not isinstance(demonstration_bc, bool)
+            and np.isfinite(demonstration_bc) and demonstration_bc >= 0):
+        raise ValueError(f"demonstration_bc {demonstration_bc!r} must be a finite number >= 0")
+    if demonstration_bc and not demonstrations:
+        raise ValueError(f"demonstration_bc {demonstration_bc!r} needs demonstrations (got 0)")
+
+
 @dataclass(frozen=True)
 class GTFlatConfig:
     """GT Flat's hyperparameters: TASK_SPEC "Agents" (the paper's values) unless noted; every
@@ -240,13 +283,7 @@ class GTFlatConfig:
     def __post_init__(self):
         if not 0.0 <= self.instruction_relabel_fraction <= 1.0:
             raise ValueError(f"instruction_relabel_fraction {self.instruction_relabel_fraction!r} is outside [0, 1]")
-        if isinstance(self.demonstrations, bool) or not isinstance(self.demonstrations, int) or self.demonstrations < 0:
-            raise ValueError(f"demonstrations {self.demonstrations!r} must be a whole number >= 0")
-        if not (isinstance(self.demonstration_bc, (int, float)) and not isinstance(self.demonstration_bc, bool)
-                and np.isfinite(self.demonstration_bc) and self.demonstration_bc >= 0):
-            raise ValueError(f"demonstration_bc {self.demonstration_bc!r} must be a finite number >= 0")
-        if self.demonstration_bc and not self.demonstrations:
-            raise ValueError(f"demonstration_bc {self.demonstration_bc!r} needs demonstrations (got 0)")
+        check_demonstrations(self.demonstrations, self.demonstration_bc)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -289,6 +326,16 @@ class PixelFlatConfig:
     #: critics' TD error never reaches it), a weaker pixel learner; the paper says nothing about
     #: sharing, so we keep each network's own CNN and buy speed with the update-to-data ratio.
     share_features_extractor: bool = False
+    #: Episodes of the scripted oracle (:class:`FlatOracle`, reading the state from the step's info,
+    #: :class:`StateInInfo`) put in the replay before learning, as GT Flat's: at most the phase's steps
+    #: / 25. Not in the paper: 0 is the paper's Pixel Flat; Pixel Flat + demos + BC sets it.
+    demonstrations: int = 0
+    #: Weight of the Q-filtered behaviour-cloning term on them (FastSAC's ``demonstration_bc``), as
+    #: GT Flat's. Not in the paper: 0 is SB3's SAC.
+    demonstration_bc: float = 0.0
+
+    def __post_init__(self):
+        check_demonstrations(self.demonstrations, self.demonstration_bc)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -345,7 +392,9 @@ class FlatSACTrainer:
     def run_phase(self, phase: str, ctx) -> None:
         c, b = self.config, ctx.budget
         torch.manual_seed(ctx.seed)
-        env = self.observation.wrap(EpisodeLog(ctx.make_env(include_image=self.observation.needs_images)))
+        demonstrations = min(getattr(c, "demonstrations", 0), b.steps // STEPS_PER_FLAT_DEMONSTRATION)
+        env = self.observation.training_env(EpisodeLog(ctx.make_env(include_image=self.observation.needs_images)),
+                                            demonstrations=bool(demonstrations))
         buffer = c.replay_buffer(ctx.task) if hasattr(c, "replay_buffer") else {}
         if buffer:
             env = StartLayoutInfo(env)
@@ -354,24 +403,23 @@ class FlatSACTrainer:
             env = TransformReward(env, lambda r: reward_scale * r)
         probe = [env.reset(seed=s)[0] for s in PROBE_SEEDS]
         train_freq, gradient_steps = utd_schedule(b.utd)
-        demonstrations = min(getattr(c, "demonstrations", 0), b.steps // STEPS_PER_FLAT_DEMONSTRATION)
-        if demonstrations and self.observation.needs_images:
-            raise ValueError(f"{self.name}: demonstrations need a ground-truth observation (the oracle reads the "
-                             f"state)")
 
         def build() -> SAC:
-            # room for the demonstrations too: at most MAX_EPISODE_STEPS transitions each
+            # once, before learning (a resumed phase has them in its saved buffer), and before the
+            # buffer exists, so that it has room for exactly what was shown
+            shown = collect_demonstrations(env, FlatOracle(ctx.task, self.observation.state_from), demonstrations,
+                                           ctx.seed + DEMONSTRATION_SEED_OFFSET) if demonstrations else None
             model = FastSAC(self.observation.sb3_policy, env, learning_rate=c.learning_rate,
-                            buffer_size=b.replay_capacity + demonstrations * spec.MAX_EPISODE_STEPS,
+                            buffer_size=b.replay_capacity + (shown.decisions if shown else 0),
                             learning_starts=b.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
                             train_freq=train_freq, gradient_steps=gradient_steps,
                             policy_kwargs=self.policy_kwargs(), seed=ctx.seed, device="cpu", verbose=0,
                             demonstration_bc=getattr(c, "demonstration_bc", 0.0), **buffer)
-            if demonstrations:  # once, before learning: a resumed phase has them in its saved buffer
-                shown = store_demonstrations(model, env, FlatOracle(ctx.task), demonstrations,
-                                             ctx.seed + DEMONSTRATION_SEED_OFFSET)
-                model.demonstration_rows = shown["decisions"]  # the buffer's first rows (saved with the model)
-                atomic_write_json(ctx.run_dir.root / DEMONSTRATIONS_FILE, {"episodes": demonstrations, **shown})
+            if shown:
+                add_demonstrations(model, shown)
+                model.demonstration_rows = shown.decisions  # the buffer's first rows (saved with the model)
+                atomic_write_json(ctx.run_dir.root / DEMONSTRATIONS_FILE,
+                                  {"episodes": demonstrations, **shown.summary()})
             return model
 
         train_sac_phase(ctx, env=env, build=build, total_steps=b.steps, checkpoint_every=b.checkpoint_every,
