@@ -88,7 +88,7 @@ class FlatOracle:
 
     def __init__(self, task: str, state_from: Callable[[object, dict], np.ndarray] | None = None):
         self.oracle = OraclePolicy(task)
-        self.state_from = state_from or (lambda observation, info: state_of(observation))
+        self.state_from = state_from or state_from_observation
 
     def reset(self, observation, info) -> None:
         self.oracle.reset({"state": self.state_from(observation, info)}, info)
@@ -109,6 +109,11 @@ class StateInInfo(gym.Wrapper):
     def step(self, action):
         observation, reward, terminated, truncated, info = self.env.step(action)
         return observation, reward, terminated, truncated, {**info, "state": np.array(observation["state"])}
+
+
+def state_from_observation(observation, info=None) -> np.ndarray:
+    """The task state back from a ground-truth flat observation (:func:`state_of`)."""
+    return state_of(observation)
 
 
 def state_in_info(observation, info) -> np.ndarray:
@@ -211,7 +216,7 @@ class ObservationMap:
     #: The runner's update-rate class of one gradient update (estimates, ifig_bench/experiment/runner.py).
     update_kind: str
     #: Where a demonstrator (:class:`FlatOracle`) reads the task state: (observation, info) -> state.
-    state_from: Callable[[object, dict], np.ndarray] = lambda observation, info: state_of(observation)
+    state_from: Callable[[object, dict], np.ndarray] = state_from_observation
     #: The training env for a run with demonstrations (None: ``wrap``), so that ``state_from`` can read it.
     wrap_demonstrable: Callable[[gym.Env], gym.Env] | None = None
 
