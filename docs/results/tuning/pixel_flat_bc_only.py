@@ -1,0 +1,68 @@
+"""Diagnostic (session 34): can the paper's Pixel Flat observation (48x48 image; instruction) imitate
+the scripted oracle? Pixel Flat's actor (its CNN 32/64/64 and FC 64-64) trained by behaviour cloning
+alone (squared error of its deterministic action against the oracle's) on EPISODES oracle episodes on
+training layouts (reset seeds from 1,000,000, as a run's seed 0 draws them), scored on the validation
+episodes (reset seeds 500000+, never the evaluation set) after half and all of UPDATES updates. No
+RL, no critic: the pixel twin of gt_flat_bc_only.py (same batch, learning rate 1e-3 unless given).
+
+    python docs/results/tuning/pixel_flat_bc_only.py TASK EPISODES UPDATES [LEARNING_RATE]
+
+The oracle's episodes come from pixel_flat_long.py's cache ($DEMO_CACHE), rendered once per seed.
+Writes docs/results/tuning/pixel_flat_bc_only_<task>_<episodes>_<updates>[_lr<lr>].json.
+"""
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import torch
+from pixel_flat_long import demonstrations, validate  # this folder: the same episodes and cache
+
+from ifig_bench.experiment.runner import make_env
+from ifig_bench.methods import get_method
+from ifig_bench.methods.demonstrations import add_demonstrations
+from ifig_bench.methods.fast_sac import FastSAC
+from ifig_bench.methods.flat_sac import IMAGE_INSTRUCTION
+
+BATCH = 64
+
+
+def main():
+    task, episodes, updates = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+    learning_rate = float(sys.argv[4]) if len(sys.argv) > 4 else 1e-3
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    c = get_method("pixel-flat").trainer().config
+    env = IMAGE_INSTRUCTION.training_env(make_env(task, "mujoco", True), demonstrations=True)
+    shown = demonstrations(env, task, 0, episodes)
+    model = FastSAC(IMAGE_INSTRUCTION.sb3_policy, env, buffer_size=shown.decisions + 1, learning_rate=learning_rate,
+                    policy_kwargs=c.policy_kwargs(), seed=0, device="cpu")
+    add_demonstrations(model, shown)  # images channel-first, as the learner's buffer holds them
+    n = shown.decisions
+    observations = {key: torch.as_tensor(value[:n, 0]) for key, value in model.replay_buffer.observations.items()}
+    actions = torch.as_tensor(model.replay_buffer.actions[:n, 0])
+    suffix = "" if len(sys.argv) <= 4 else f"_lr{sys.argv[4]}"
+    path = Path(__file__).parent / f"pixel_flat_bc_only_{task}_{episodes}_{updates}{suffix}.json"
+    out = {"task": task, "episodes": episodes, "demonstrations": shown.summary(), "batch": BATCH,
+           "learning_rate": learning_rate, "checkpoints": []}
+    trained_s, start = 0.0, time.time()  # trained_s: cloning only, not validation
+    for k in range(updates):
+        rows = torch.randint(0, n, (BATCH,))
+        batch = {key: value[rows] for key, value in observations.items()}
+        loss = ((model.actor(batch, deterministic=True) - actions[rows]) ** 2).sum(dim=1).mean()
+        model.actor.optimizer.zero_grad()
+        loss.backward()
+        model.actor.optimizer.step()
+        if (k + 1) % (updates // 2) == 0:
+            trained_s += time.time() - start
+            row = {"updates": k + 1, "bc_loss": round(loss.item(), 4), "wall_s": round(trained_s),
+                   **validate(task, model)}
+            start = time.time()
+            out["checkpoints"].append(row)
+            path.write_text(json.dumps(out, indent=1))
+            print(json.dumps(row), flush=True)
+
+
+if __name__ == "__main__":
+    main()
