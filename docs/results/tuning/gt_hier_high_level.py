@@ -142,10 +142,11 @@ def oracle_policy(task, controller, cfg):
     return act
 
 
-def validate(task, act, n=VALIDATION_EPISODES, include_image=False):
+def validate(task, act, n=VALIDATION_EPISODES, include_image=False, first_seed=VALIDATION_SEED):
+    """``act``'s score on n episodes from reset seed ``first_seed`` (the validation episodes unless told)."""
     env, episodes = make_env(task, "mujoco", include_image), []
     for k in range(n):
-        obs, info = env.reset(seed=VALIDATION_SEED + k)
+        obs, info = env.reset(seed=first_seed + k)
         act(obs, info, reset=True)
         for _ in range(spec.MAX_EPISODE_STEPS):
             obs, _, terminated, truncated, info = env.step(act(obs, info))

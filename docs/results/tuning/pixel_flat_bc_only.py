@@ -4,11 +4,15 @@ alone (squared error of its deterministic action against the oracle's) on EPISOD
 training layouts (reset seeds from 1,000,000, as a run's seed 0 draws them), scored on the validation
 episodes (reset seeds 500000+, never the evaluation set) after half and all of UPDATES updates. No
 RL, no critic: the pixel twin of gt_flat_bc_only.py (same batch, learning rate 1e-3 unless given).
+At the end it is also scored on the demonstrations' own layouts (reset seeds from 1,000,000, the
+first 60): the gap to validation is what the actor memorised.
 
-    python docs/results/tuning/pixel_flat_bc_only.py TASK EPISODES UPDATES [LEARNING_RATE]
+    python docs/results/tuning/pixel_flat_bc_only.py TASK EPISODES UPDATES [FIELD=VALUE ...]
 
+FIELD=VALUE: lr=L (learning rate), shift=P (each sampled image shifted by up to P pixels, DrQ's
+random shift: padded by P with its edge pixels, then a random 48x48 crop; 0, the default, is none).
 The oracle's episodes come from pixel_flat_long.py's cache ($DEMO_CACHE), rendered once per seed.
-Writes docs/results/tuning/pixel_flat_bc_only_<task>_<episodes>_<updates>[_lr<lr>].json.
+Writes docs/results/tuning/pixel_flat_bc_only_<task>_<episodes>_<updates>[_<field><value>...].json.
 """
 
 import json
@@ -17,20 +21,34 @@ import time
 from pathlib import Path
 
 import torch
+import torch.nn.functional as F
 from pixel_flat_long import demonstrations, validate  # this folder: the same episodes and cache
 
 from ifig_bench.experiment.runner import make_env
 from ifig_bench.methods import get_method
-from ifig_bench.methods.demonstrations import add_demonstrations
+from ifig_bench.methods.demonstrations import DEMONSTRATION_SEED_OFFSET, add_demonstrations
 from ifig_bench.methods.fast_sac import FastSAC
 from ifig_bench.methods.flat_sac import IMAGE_INSTRUCTION
 
 BATCH = 64
 
 
+def random_shift(images: torch.Tensor, pad: int) -> torch.Tensor:
+    """Each image (N, C, H, W) moved by up to ``pad`` pixels each way: padded with its edge pixels,
+    then cropped back at a random offset (Kostrikov et al. 2020, DrQ). Written here: torchvision's
+    RandomCrop draws one offset per call, not one per image."""
+    n, _, h, w = images.shape
+    padded = F.pad(images.float(), (pad,) * 4, mode="replicate")
+    dy, dx = torch.randint(0, 2 * pad + 1, (2, n))
+    rows = (dy[:, None] + torch.arange(h))[:, None, :, None]
+    cols = (dx[:, None] + torch.arange(w))[:, None, None, :]
+    return padded[torch.arange(n)[:, None, None, None], torch.arange(images.shape[1])[None, :, None, None], rows, cols]
+
+
 def main():
     task, episodes, updates = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
-    learning_rate = float(sys.argv[4]) if len(sys.argv) > 4 else 1e-3
+    options = dict(arg.split("=", 1) for arg in sys.argv[4:])
+    learning_rate, shift = float(options.get("lr", 1e-3)), int(options.get("shift", 0))
     torch.set_num_threads(1)
     torch.manual_seed(0)
     c = get_method("pixel-flat").trainer().config
@@ -42,14 +60,17 @@ def main():
     n = shown.decisions
     observations = {key: torch.as_tensor(value[:n, 0]) for key, value in model.replay_buffer.observations.items()}
     actions = torch.as_tensor(model.replay_buffer.actions[:n, 0])
-    suffix = "" if len(sys.argv) <= 4 else f"_lr{sys.argv[4]}"
+    suffix = "".join(f"_{k}{v}" for k, v in options.items())
     path = Path(__file__).parent / f"pixel_flat_bc_only_{task}_{episodes}_{updates}{suffix}.json"
     out = {"task": task, "episodes": episodes, "demonstrations": shown.summary(), "batch": BATCH,
-           "learning_rate": learning_rate, "checkpoints": []}
+           "learning_rate": learning_rate, "shift": shift,
+           "checkpoints": []}
     trained_s, start = 0.0, time.time()  # trained_s: cloning only, not validation
     for k in range(updates):
         rows = torch.randint(0, n, (BATCH,))
         batch = {key: value[rows] for key, value in observations.items()}
+        if shift:
+            batch["image"] = random_shift(batch["image"], shift)
         loss = ((model.actor(batch, deterministic=True) - actions[rows]) ** 2).sum(dim=1).mean()
         model.actor.optimizer.zero_grad()
         loss.backward()
@@ -58,10 +79,13 @@ def main():
             trained_s += time.time() - start
             row = {"updates": k + 1, "bc_loss": round(loss.item(), 4), "wall_s": round(trained_s),
                    **validate(task, model)}
-            start = time.time()
             out["checkpoints"].append(row)
             path.write_text(json.dumps(out, indent=1))
             print(json.dumps(row), flush=True)
+            start = time.time()
+    out["demonstration_layouts"] = validate(task, model, first_seed=DEMONSTRATION_SEED_OFFSET)
+    path.write_text(json.dumps(out, indent=1))
+    print(json.dumps({"demonstration_layouts": out["demonstration_layouts"]}), flush=True)
 
 
 if __name__ == "__main__":

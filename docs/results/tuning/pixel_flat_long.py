@@ -46,11 +46,13 @@ LEARNING_STARTS = 1_000  # quick's Pixel Flat
 UTD = 0.25  # quick's Pixel Flat
 
 
-def validate(task, model):
-    """The validation score of a Pixel Flat policy (gt_hier_high_level.validate: the same episodes)."""
+def validate(task, model, first_seed=VALIDATION_SEED):
+    """The validation score of a Pixel Flat policy (gt_hier_high_level.validate: the same episodes),
+    or its score on the episodes from another reset seed."""
     observe = IMAGE_INSTRUCTION.select
     return validate_policy(task, lambda obs, info, reset=False: None if reset
-                           else act_deterministic(model, observe(obs, info)), include_image=True)
+                           else act_deterministic(model, observe(obs, info)), include_image=True,
+                           first_seed=first_seed)
 
 
 def demonstrations(env, task, seed, episodes):
