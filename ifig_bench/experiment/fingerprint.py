@@ -38,8 +38,9 @@ ADDED_LATER: dict[str, dict[tuple[str, ...], object]] = {
     "gt-flat-goal": {("instruction_relabel_fraction",): 0.0, ("demonstrations",): 0, ("demonstration_bc",): 0.0},
     "gt-flat-400": {("demonstrations",): 0, ("demonstration_bc",): 0.0},
     "gt-flat-relabel": {("demonstrations",): 0, ("demonstration_bc",): 0.0},
-    # session 33 (PixelFlatConfig.demonstrations, demonstration_bc)
-    "pixel-flat": {("demonstrations",): 0, ("demonstration_bc",): 0.0},
+    # session 33 (PixelFlatConfig.demonstrations, demonstration_bc), session 34 (PixelFlatConfig.image_shift)
+    "pixel-flat": {("demonstrations",): 0, ("demonstration_bc",): 0.0, ("image_shift",): 0},
+    "pixel-flat-demo-bc": {("image_shift",): 0},
 }
 
 

@@ -53,6 +53,11 @@ such term): each update also draws ``batch_size`` transitions among the buffer's
 ``demonstration_rows`` (where demonstrations.py put them) and adds lambda x the batch mean of
 mask x |pi(s) - a_demo|^2, pi the actor's deterministic action, mask 1 where the critics value the
 demonstrated action above pi's (min over the twin critics, no gradient).
+
+A third also changes the algorithm, off unless asked for: ``FastSAC(image_shift=p)`` shifts every
+sampled image by up to p pixels before the update sees it (DrQ's random shift, image_augmentation.py;
+the observation and the next observation each by an offset of its own, and the cloning term's
+observations too), for a dict observation with images (Pixel Flat's). SB3 has no augmentation hook.
 """
 
 from __future__ import annotations
@@ -69,6 +74,8 @@ from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from torch import nn
 from torch.distributions import Distribution
+
+from ifig_bench.methods.image_augmentation import check_shift, shift_images
 
 #: Modules whose output depends on ``train()``/``eval()``; a policy with none of them may skip the toggles.
 _MODE_SENSITIVE = (nn.modules.batchnorm._BatchNorm, nn.modules.dropout._DropoutNd,
@@ -153,7 +160,11 @@ class FastSAC(SAC):
     #: how many of the buffer's first rows are demonstrations (set by whoever stored them)
     demonstration_rows: int = 0
 
-    def __init__(self, *args, matmul_precision: str = "ieee", demonstration_bc: float = 0.0, **kwargs):
+    #: pixels by which every sampled image is shifted at most (module docstring); 0: none
+    image_shift: int = 0
+
+    def __init__(self, *args, matmul_precision: str = "ieee", demonstration_bc: float = 0.0, image_shift: int = 0,
+                 **kwargs):
         if matmul_precision not in MATMUL_PRECISIONS:
             raise ValueError(f"unknown matmul_precision {matmul_precision!r}; allowed: {', '.join(MATMUL_PRECISIONS)}")
         if not (isinstance(demonstration_bc, (int, float)) and not isinstance(demonstration_bc, bool)
@@ -161,7 +172,18 @@ class FastSAC(SAC):
             raise ValueError(f"demonstration_bc {demonstration_bc!r} must be a finite number >= 0")
         self.matmul_precision = matmul_precision
         self.demonstration_bc = float(demonstration_bc)
+        self.image_shift = check_shift(image_shift)
         super().__init__(*args, **kwargs)
+        if self.image_shift and not self._image_keys():
+            raise ValueError(f"image_shift {image_shift!r} needs a dict observation with images; this one is "
+                             f"{self.observation_space}")
+
+    def _image_keys(self) -> tuple[str, ...]:
+        """The keys of the observation's images (SB3's is_image_space), none if it is not a dict."""
+        space = self.observation_space
+        if not isinstance(space, spaces.Dict):
+            return ()
+        return tuple(key for key, sub in space.spaces.items() if is_image_space(sub))
 
     def _fast_path(self) -> bool:
         """Whether this model's configuration is the one :meth:`train` reproduces exactly."""
@@ -220,8 +242,9 @@ class FastSAC(SAC):
         return action, buffer_action
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
-        if self.demonstration_bc and not self._fast_path():
-            raise ValueError("demonstration_bc needs FastSAC's own update (no gSDE, batch norm or dropout)")
+        if (self.demonstration_bc or self.image_shift) and not self._fast_path():
+            raise ValueError("demonstration_bc and image_shift need FastSAC's own update (no gSDE, batch norm or "
+                             "dropout)")
         if not self._fast_path():
             with _MatmulPrecision(self.matmul_precision):
                 return super().train(gradient_steps, batch_size)
@@ -241,8 +264,13 @@ class FastSAC(SAC):
         actor_losses, critic_losses = [], []
         bc_losses, bc_kept = [], []
         actor, critic = self.actor, self.critic
+        image_keys = self._image_keys() if self.image_shift else ()
         for gradient_step in range(gradient_steps):
             replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            if image_keys:  # DrQ's random shift, an offset per image (module docstring)
+                replay_data = replay_data._replace(
+                    observations=shift_images(replay_data.observations, image_keys, self.image_shift),
+                    next_observations=shift_images(replay_data.next_observations, image_keys, self.image_shift))
             discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
 
             actions_pi, log_prob = actor.action_log_prob(replay_data.observations)
@@ -323,6 +351,8 @@ class FastSAC(SAC):
         if isinstance(buffer.observations, dict):  # SB3's DictReplayBuffer (Pixel Flat: image, instruction)
             observations = {key: th.as_tensor(value[rows, 0], device=self.device)
                             for key, value in buffer.observations.items()}
+            if self.image_shift:
+                observations = shift_images(observations, self._image_keys(), self.image_shift)
         else:
             observations = th.as_tensor(buffer.observations[rows, 0], device=self.device)
         demonstrated = th.as_tensor(buffer.actions[rows, 0], device=self.device)

@@ -42,6 +42,7 @@ from ifig_bench.methods.demonstrations import (
     collect_demonstrations,
 )
 from ifig_bench.methods.fast_sac import FastSAC
+from ifig_bench.methods.image_augmentation import check_shift
 from ifig_bench.methods.instruction_relabel import InstructionRelabelBuffer, StartLayoutInfo
 from ifig_bench.methods.reference import OraclePolicy
 from ifig_bench.methods.resume import EpisodeLog
@@ -338,9 +339,13 @@ class PixelFlatConfig:
     #: Weight of the Q-filtered behaviour-cloning term on them (FastSAC's ``demonstration_bc``), as
     #: GT Flat's. Not in the paper: 0 is SB3's SAC.
     demonstration_bc: float = 0.0
+    #: Every sampled image shifted by up to this many pixels before an update (DrQ's random shift,
+    #: FastSAC's ``image_shift``). Not in the paper: 0 is none (docs/methods.md, session 34).
+    image_shift: int = 0
 
     def __post_init__(self):
         check_demonstrations(self.demonstrations, self.demonstration_bc)
+        check_shift(self.image_shift)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -419,7 +424,8 @@ class FlatSACTrainer:
                             learning_starts=b.learning_starts, batch_size=c.batch_size, tau=c.tau, gamma=c.gamma,
                             train_freq=train_freq, gradient_steps=gradient_steps,
                             policy_kwargs=self.policy_kwargs(), seed=ctx.seed, device="cpu", verbose=0,
-                            demonstration_bc=getattr(c, "demonstration_bc", 0.0), **buffer)
+                            demonstration_bc=getattr(c, "demonstration_bc", 0.0),
+                            image_shift=getattr(c, "image_shift", 0), **buffer)
             if shown:
                 add_demonstrations(model, shown)
                 model.demonstration_rows = shown.decisions  # the buffer's first rows (saved with the model)

@@ -21,7 +21,6 @@ import time
 from pathlib import Path
 
 import torch
-import torch.nn.functional as F
 from pixel_flat_long import demonstrations, validate  # this folder: the same episodes and cache
 
 from ifig_bench.experiment.runner import make_env
@@ -29,20 +28,9 @@ from ifig_bench.methods import get_method
 from ifig_bench.methods.demonstrations import DEMONSTRATION_SEED_OFFSET, add_demonstrations
 from ifig_bench.methods.fast_sac import FastSAC
 from ifig_bench.methods.flat_sac import IMAGE_INSTRUCTION
+from ifig_bench.methods.image_augmentation import random_shift
 
 BATCH = 64
-
-
-def random_shift(images: torch.Tensor, pad: int) -> torch.Tensor:
-    """Each image (N, C, H, W) moved by up to ``pad`` pixels each way: padded with its edge pixels,
-    then cropped back at a random offset (Kostrikov et al. 2020, DrQ). Written here: torchvision's
-    RandomCrop draws one offset per call, not one per image."""
-    n, _, h, w = images.shape
-    padded = F.pad(images.float(), (pad,) * 4, mode="replicate")
-    dy, dx = torch.randint(0, 2 * pad + 1, (2, n))
-    rows = (dy[:, None] + torch.arange(h))[:, None, :, None]
-    cols = (dx[:, None] + torch.arange(w))[:, None, None, :]
-    return padded[torch.arange(n)[:, None, None, None], torch.arange(images.shape[1])[None, :, None, None], rows, cols]
 
 
 def main():

@@ -8,7 +8,7 @@ reset seeds 500000+ (never the fixed evaluation set), TASK_SPEC-protocol tuning 
 
 The first form trains as `run --method pixel-flat-demo-bc` does at `quick` (the same config, env
 wrappers, demonstrations and FastSAC), with overrides: FIELD=VALUE sets a PixelFlatConfig field
-(numbers only, e.g. learning_rate=1e-3), utd=U the updates per env step (quick: 0.25),
+(numbers only, e.g. learning_rate=1e-3, image_shift=4), utd=U the updates per env step (quick: 0.25),
 reward_scale=R multiplies the reward SAC learns from (the paper's Pixel Flat: 1), learning_starts=N
 (quick: 1,000), checkpoint_every=N (default a quarter of STEPS). The oracle's episodes are rendered
 once per (task, seed, episodes) and cached in $DEMO_CACHE (default /tmp): every variant of one seed
@@ -89,7 +89,7 @@ def main():
     learning_starts = int(overrides.pop("learning_starts", LEARNING_STARTS))
     checkpoint_every = int(overrides.pop("checkpoint_every", steps // 4))
     suffix = suffix.replace(f"_checkpoint_every{checkpoint_every}", "")
-    numbers = {k: int(v) if k == "demonstrations" else float(v) for k, v in overrides.items()}
+    numbers = {k: int(v) if k in ("demonstrations", "image_shift") else float(v) for k, v in overrides.items()}
     c = PixelFlatConfig(**{**c.to_dict(), **numbers})
     env = IMAGE_INSTRUCTION.training_env(make_env(task, "mujoco", True), demonstrations=True)
     episodes = min(c.demonstrations, steps // STEPS_PER_FLAT_DEMONSTRATION)
@@ -104,7 +104,7 @@ def main():
                     buffer_size=steps + shown.decisions, learning_starts=learning_starts,
                     batch_size=c.batch_size, tau=c.tau, gamma=c.gamma, train_freq=train_freq,
                     gradient_steps=gradient_steps, policy_kwargs=c.policy_kwargs(), seed=seed, device="cpu",
-                    verbose=0, demonstration_bc=c.demonstration_bc)
+                    verbose=0, demonstration_bc=c.demonstration_bc, image_shift=c.image_shift)
     add_demonstrations(model, shown)
     model.demonstration_rows = shown.decisions
     path = Path(__file__).parent / f"pixel_flat_{task}_{steps}_s{seed}{suffix}.json"
