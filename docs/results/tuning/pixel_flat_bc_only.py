@@ -4,8 +4,9 @@ alone (squared error of its deterministic action against the oracle's) on EPISOD
 training layouts (reset seeds from 1,000,000, as a run's seed 0 draws them), scored on the validation
 episodes (reset seeds 500000+, never the evaluation set) after half and all of UPDATES updates. No
 RL, no critic: the pixel twin of gt_flat_bc_only.py (same batch, learning rate 1e-3 unless given).
-At the end it is also scored on the demonstrations' own layouts (reset seeds from 1,000,000, the
-first 60): the gap to validation is what the actor memorised.
+At the end it is also scored on 60 episodes from reset seeds 1,000,000+k: more training-distribution
+layouts, not the demonstrated ones (the demonstrations follow the env's seeded stream from
+1,000,000, so only the first episode is shared), a second sample beside validation's.
 
     python docs/results/tuning/pixel_flat_bc_only.py TASK EPISODES UPDATES [FIELD=VALUE ...]
 
@@ -71,9 +72,9 @@ def main():
             path.write_text(json.dumps(out, indent=1))
             print(json.dumps(row), flush=True)
             start = time.time()
-    out["demonstration_layouts"] = validate(task, model, first_seed=DEMONSTRATION_SEED_OFFSET)
+    out["reset_seeds_1000000"] = validate(task, model, first_seed=DEMONSTRATION_SEED_OFFSET)
     path.write_text(json.dumps(out, indent=1))
-    print(json.dumps({"demonstration_layouts": out["demonstration_layouts"]}), flush=True)
+    print(json.dumps({"reset_seeds_1000000": out["reset_seeds_1000000"]}), flush=True)
 
 
 if __name__ == "__main__":
