@@ -54,6 +54,16 @@ def validate(task, model, select):
                            else act_deterministic(model, select(obs, info)))
 
 
+def record_checkpoint(out: dict, path: Path, row: dict, model) -> None:
+    """``row`` appended to ``out``'s checkpoints, ``out`` written to ``path`` (a killed run keeps what it
+    had finished) and printed; with $MODEL_DIR the model saved there too (outside the repository)."""
+    out["checkpoints"].append(row)
+    path.write_text(json.dumps(out, indent=1))
+    print(json.dumps(row), flush=True)
+    if os.environ.get("MODEL_DIR"):
+        model.save(Path(os.environ["MODEL_DIR"]) / f"{path.stem}_{model.num_timesteps}.zip")
+
+
 def main():
     task, steps, seed = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
     method = sys.argv[4] if len(sys.argv) > 4 else "gt-flat"
@@ -97,11 +107,7 @@ def main():
     while model.num_timesteps < steps:
         model.learn(checkpoint_every, reset_num_timesteps=False)
         row = {"env_steps": model.num_timesteps, "wall_s": round(time.time() - start), **validate(task, model, select)}
-        out["checkpoints"].append(row)
-        path.write_text(json.dumps(out, indent=1))
-        print(json.dumps(row), flush=True)
-        if os.environ.get("MODEL_DIR"):  # for diagnosis, outside the repository
-            model.save(Path(os.environ["MODEL_DIR"]) / f"{path.stem}_{model.num_timesteps}.zip")
+        record_checkpoint(out, path, row, model)
 
 
 if __name__ == "__main__":

@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 
 import torch
+from gt_flat_long import record_checkpoint  # this folder
 from gt_hier_high_level import VALIDATION_EPISODES, VALIDATION_SEED  # this folder: the same episodes
 from gt_hier_high_level import validate as validate_policy
 from gymnasium.wrappers import TransformReward
@@ -120,11 +121,7 @@ def main():
         trained_s += time.time() - start
         row = {"env_steps": model.num_timesteps, "updates": int(model._n_updates), "wall_s": round(trained_s),
                **validate(task, model)}
-        out["checkpoints"].append(row)
-        path.write_text(json.dumps(out, indent=1))
-        print(json.dumps(row), flush=True)
-        if os.environ.get("MODEL_DIR"):  # for diagnosis, outside the repository
-            model.save(Path(os.environ["MODEL_DIR"]) / f"{path.stem}_{model.num_timesteps}.zip")
+        record_checkpoint(out, path, row, model)
 
 
 if __name__ == "__main__":
