@@ -22,16 +22,14 @@ import time
 from pathlib import Path
 
 import torch
-from pixel_flat_long import demonstrations, validate  # this folder: the same episodes and cache
+from pixel_flat_long import CLONING_BATCH as BATCH  # this folder: the same episodes, cache and cloning
+from pixel_flat_long import clone_actor, demonstrations, validate
 
 from ifig_bench.experiment.runner import make_env
 from ifig_bench.methods import get_method
 from ifig_bench.methods.demonstrations import DEMONSTRATION_SEED_OFFSET, add_demonstrations
 from ifig_bench.methods.fast_sac import FastSAC
 from ifig_bench.methods.flat_sac import IMAGE_INSTRUCTION
-from ifig_bench.methods.image_augmentation import random_shift
-
-BATCH = 64
 
 
 def main():
@@ -46,32 +44,23 @@ def main():
     model = FastSAC(IMAGE_INSTRUCTION.sb3_policy, env, buffer_size=shown.decisions + 1, learning_rate=learning_rate,
                     policy_kwargs=c.policy_kwargs(), seed=0, device="cpu")
     add_demonstrations(model, shown)  # images channel-first, as the learner's buffer holds them
-    n = shown.decisions
-    observations = {key: torch.as_tensor(value[:n, 0]) for key, value in model.replay_buffer.observations.items()}
-    actions = torch.as_tensor(model.replay_buffer.actions[:n, 0])
     suffix = "".join(f"_{k}{v}" for k, v in options.items())
     path = Path(__file__).parent / f"pixel_flat_bc_only_{task}_{episodes}_{updates}{suffix}.json"
     out = {"task": task, "episodes": episodes, "demonstrations": shown.summary(), "batch": BATCH,
            "learning_rate": learning_rate, "shift": shift,
            "checkpoints": []}
-    trained_s, start = 0.0, time.time()  # trained_s: cloning only, not validation
-    for k in range(updates):
-        rows = torch.randint(0, n, (BATCH,))
-        batch = {key: value[rows] for key, value in observations.items()}
-        if shift:
-            batch["image"] = random_shift(batch["image"], shift)
-        loss = ((model.actor(batch, deterministic=True) - actions[rows]) ** 2).sum(dim=1).mean()
-        model.actor.optimizer.zero_grad()
-        loss.backward()
-        model.actor.optimizer.step()
-        if (k + 1) % (updates // 2) == 0:
-            trained_s += time.time() - start
-            row = {"updates": k + 1, "bc_loss": round(loss.item(), 4), "wall_s": round(trained_s),
-                   **validate(task, model)}
-            out["checkpoints"].append(row)
-            path.write_text(json.dumps(out, indent=1))
-            print(json.dumps(row), flush=True)
-            start = time.time()
+    clock = {"trained_s": 0.0, "start": time.time()}  # trained_s: cloning only, not validation
+
+    def checkpoint(k, loss):
+        clock["trained_s"] += time.time() - clock["start"]
+        row = {"updates": k, "bc_loss": round(loss, 4), "wall_s": round(clock["trained_s"]),
+               **validate(task, model)}
+        out["checkpoints"].append(row)
+        path.write_text(json.dumps(out, indent=1))
+        print(json.dumps(row), flush=True)
+        clock["start"] = time.time()
+
+    clone_actor(model, shown.decisions, updates, learning_rate, shift, every=updates // 2, on_every=checkpoint)
     out["reset_seeds_1000000"] = validate(task, model, first_seed=DEMONSTRATION_SEED_OFFSET)
     path.write_text(json.dumps(out, indent=1))
     print(json.dumps({"reset_seeds_1000000": out["reset_seeds_1000000"]}), flush=True)

@@ -10,7 +10,10 @@ The first form trains as `run --method pixel-flat-demo-bc` does at `quick` (the 
 wrappers, demonstrations and FastSAC), with overrides: FIELD=VALUE sets a PixelFlatConfig field
 (numbers only, e.g. learning_rate=1e-3, image_shift=4), utd=U the updates per env step (quick: 0.25),
 reward_scale=R multiplies the reward SAC learns from (the paper's Pixel Flat: 1), learning_starts=N
-(quick: 1,000), checkpoint_every=N (default a quarter of STEPS). The oracle's episodes are rendered
+(quick: 1,000), checkpoint_every=N (default a quarter of STEPS), pretrain_bc=N: before SAC, the
+actor (its CNN and FC) trained by cloning alone for N updates on the demonstrations (clone_actor:
+pixel_flat_bc_only.py's loop, learning rate pretrain_lr=L, default 1e-3, images shifted as the config's
+image_shift says), then scored as a checkpoint at 0 env steps. The oracle's episodes are rendered
 once per (task, seed, episodes) and cached in $DEMO_CACHE (default /tmp): every variant of one seed
 learns from the same ones. Writes docs/results/tuning/pixel_flat_<task>_<steps>_s<seed>[_<field><value>...].json
 after every checkpoint (a killed run keeps what it had finished). The second form scores a saved
@@ -40,11 +43,38 @@ from ifig_bench.methods.demonstrations import (
 )
 from ifig_bench.methods.fast_sac import FastSAC
 from ifig_bench.methods.flat_sac import IMAGE_INSTRUCTION, FlatOracle, PixelFlatConfig
+from ifig_bench.methods.image_augmentation import random_shift
 from ifig_bench.methods.sac import act_deterministic, utd_schedule
 
 METHOD = "pixel-flat-demo-bc"
 LEARNING_STARTS = 1_000  # quick's Pixel Flat
 UTD = 0.25  # quick's Pixel Flat
+CLONING_BATCH = 64
+
+
+def clone_actor(model, rows, updates, learning_rate, shift, every=0, on_every=None):
+    """Behaviour cloning alone: ``updates`` Adam steps (a fresh optimiser at ``learning_rate``) of the
+    squared error between the actor's deterministic action and the demonstrated one, on batches of
+    64 drawn from the buffer's first ``rows`` (where add_demonstrations put them), every image shifted
+    by up to ``shift`` pixels. Calls ``on_every(k, loss)`` after every ``every`` updates; returns the
+    last batch's loss. No critic, no entropy: what SAC would start from."""
+    buffer = model.replay_buffer
+    observations = {key: torch.as_tensor(value[:rows, 0]) for key, value in buffer.observations.items()}
+    actions = torch.as_tensor(buffer.actions[:rows, 0])
+    optimizer = torch.optim.Adam(model.actor.parameters(), lr=learning_rate)
+    loss = torch.tensor(float("nan"))
+    for k in range(updates):
+        batch_rows = torch.randint(0, rows, (CLONING_BATCH,))
+        batch = {key: value[batch_rows] for key, value in observations.items()}
+        if shift:
+            batch["image"] = random_shift(batch["image"], shift)
+        loss = ((model.actor(batch, deterministic=True) - actions[batch_rows]) ** 2).sum(dim=1).mean()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        if every and (k + 1) % every == 0:
+            on_every(k + 1, loss.item())
+    return loss.item()
 
 
 def validate(task, model, first_seed=VALIDATION_SEED):
@@ -89,6 +119,8 @@ def main():
     reward_scale = float(overrides.pop("reward_scale", 1.0))
     learning_starts = int(overrides.pop("learning_starts", LEARNING_STARTS))
     checkpoint_every = int(overrides.pop("checkpoint_every", steps // 4))
+    pretrain_bc = int(overrides.pop("pretrain_bc", 0))
+    pretrain_lr = float(overrides.pop("pretrain_lr", 1e-3))
     suffix = suffix.replace(f"_checkpoint_every{checkpoint_every}", "")
     numbers = {k: int(v) if k in ("demonstrations", "image_shift") else float(v) for k, v in overrides.items()}
     c = PixelFlatConfig(**{**c.to_dict(), **numbers})
@@ -111,10 +143,18 @@ def main():
     path = Path(__file__).parent / f"pixel_flat_{task}_{steps}_s{seed}{suffix}.json"
     out = {"method": METHOD, "task": task, "steps": steps, "seed": seed, "config": c.to_dict(), "utd": utd,
            "reward_scale": reward_scale, "learning_starts": learning_starts,
+           "pretrain_bc": pretrain_bc, "pretrain_lr": pretrain_lr,
            "validation": f"reset seeds {VALIDATION_SEED}+, {VALIDATION_EPISODES} episodes",
            "demonstrations": {"episodes": episodes, **shown.summary(), "wall_s": round(time.time() - start)},
            "checkpoints": []}
-    trained_s = 0.0  # training only, not validation
+    trained_s = 0.0  # training only (cloning included), not validation
+    if pretrain_bc:
+        start = time.time()
+        loss = clone_actor(model, shown.decisions, pretrain_bc, pretrain_lr, c.image_shift)
+        trained_s += time.time() - start
+        row = {"env_steps": 0, "updates": 0, "cloning_updates": pretrain_bc, "bc_loss": round(loss, 4),
+               "wall_s": round(trained_s), **validate(task, model)}
+        record_checkpoint(out, path, row, model)
     while model.num_timesteps < steps:
         start = time.time()
         model.learn(checkpoint_every, reset_num_timesteps=False)
