@@ -19,12 +19,12 @@ from gt_flat_long import validate  # this folder: the same validation episodes
 
 from ifig_bench.experiment.runner import make_env
 from ifig_bench.methods import get_method
+from ifig_bench.methods.behaviour_cloning import CLONING_BATCH as BATCH
+from ifig_bench.methods.behaviour_cloning import clone_actor
 from ifig_bench.methods.demonstrations import DEMONSTRATION_SEED_OFFSET, store_demonstrations
 from ifig_bench.methods.fast_sac import FastSAC
 from ifig_bench.methods.flat_sac import FlatOracle, StateInstructionObservation, state_instruction
 from tasks import spec
-
-BATCH = 64
 
 
 def main():
@@ -36,25 +36,21 @@ def main():
     model = FastSAC("MlpPolicy", env, buffer_size=episodes * spec.MAX_EPISODE_STEPS, learning_rate=c.learning_rate,
                     policy_kwargs=c.policy_kwargs(), seed=0, device="cpu")
     shown = store_demonstrations(model, env, FlatOracle(task), episodes, DEMONSTRATION_SEED_OFFSET)
-    n = shown["decisions"]
-    observations = torch.as_tensor(model.replay_buffer.observations[:n, 0])
-    actions = torch.as_tensor(model.replay_buffer.actions[:n, 0])
     path = Path(__file__).parent / f"gt_flat_bc_only_{task}_{episodes}_{updates}.json"
     out = {"task": task, "episodes": episodes, "demonstrations": shown, "batch": BATCH,
            "learning_rate": c.learning_rate, "checkpoints": []}
     start = time.time()
-    for k in range(updates):
-        rows = torch.randint(0, n, (BATCH,))
-        loss = ((model.actor(observations[rows], deterministic=True) - actions[rows]) ** 2).sum(dim=1).mean()
-        model.actor.optimizer.zero_grad()
-        loss.backward()
-        model.actor.optimizer.step()
-        if (k + 1) % (updates // 2) == 0:
-            row = {"updates": k + 1, "bc_loss": round(loss.item(), 4), "wall_s": round(time.time() - start),
-                   **validate(task, model, state_instruction)}
-            out["checkpoints"].append(row)
-            path.write_text(json.dumps(out, indent=1))
-            print(json.dumps(row), flush=True)
+
+    def checkpoint(k, loss):  # the clock runs on through validation, as it always did here
+        row = {"updates": k, "bc_loss": round(loss, 4), "wall_s": round(time.time() - start),
+               **validate(task, model, state_instruction)}
+        out["checkpoints"].append(row)
+        path.write_text(json.dumps(out, indent=1))
+        print(json.dumps(row), flush=True)
+
+    # behaviour_cloning's own Adam at the model's learning rate: the same steps as the actor's (FastSAC's
+    # foreach Adam is bit-identical to the per-tensor one: tests/test_fast_sac.py)
+    clone_actor(model, shown["decisions"], updates, c.learning_rate, every=updates // 2, on_every=checkpoint)
 
 
 if __name__ == "__main__":

@@ -22,11 +22,12 @@ import time
 from pathlib import Path
 
 import torch
-from pixel_flat_long import CLONING_BATCH as BATCH  # this folder: the same episodes, cache and cloning
-from pixel_flat_long import clone_actor, demonstrations, validate
+from pixel_flat_long import demonstrations, validate  # this folder: the same episodes and cache
 
 from ifig_bench.experiment.runner import make_env
 from ifig_bench.methods import get_method
+from ifig_bench.methods.behaviour_cloning import CLONING_BATCH as BATCH
+from ifig_bench.methods.behaviour_cloning import clone_actor
 from ifig_bench.methods.demonstrations import DEMONSTRATION_SEED_OFFSET, add_demonstrations
 from ifig_bench.methods.fast_sac import FastSAC
 from ifig_bench.methods.flat_sac import IMAGE_INSTRUCTION

@@ -11,13 +11,14 @@ wrappers, demonstrations and FastSAC), with overrides: FIELD=VALUE sets a PixelF
 (numbers only, e.g. learning_rate=1e-3, image_shift=4), utd=U the updates per env step (quick: 0.25),
 reward_scale=R multiplies the reward SAC learns from (the paper's Pixel Flat: 1), learning_starts=N
 (quick: 1,000), checkpoint_every=N (default a quarter of STEPS), pretrain_bc=N: before SAC, the
-actor (its CNN and FC) trained by cloning alone for N updates on the demonstrations (clone_actor:
-pixel_flat_bc_only.py's loop, learning rate pretrain_lr=L, default 1e-3, images shifted as the config's
-image_shift says), then scored as a checkpoint at 0 env steps. The oracle's episodes are rendered
-once per (task, seed, episodes) and cached in $DEMO_CACHE (default /tmp): every variant of one seed
-learns from the same ones. Writes docs/results/tuning/pixel_flat_<task>_<steps>_s<seed>[_<field><value>...].json
-after every checkpoint (a killed run keeps what it had finished). The second form scores a saved
-model (e.g. a run's checkpoint) on the same validation episodes and prints the row.
+actor (its CNN and FC) trained by cloning alone for N updates on the demonstrations
+(behaviour_cloning.clone_actor, as pixel_flat_bc_only.py; learning rate pretrain_lr=L, default 1e-3,
+images shifted as the config's image_shift says), then scored as a checkpoint at 0 env steps. The
+oracle's episodes are rendered once per (task, seed, episodes) and cached in $DEMO_CACHE (default
+/tmp): every variant of one seed learns from the same ones. Writes
+docs/results/tuning/pixel_flat_<task>_<steps>_s<seed>[_<field><value>...].json after every
+checkpoint (a killed run keeps what it had finished). The second form scores a saved model (e.g. a
+run's checkpoint) on the same validation episodes and prints the row.
 """
 
 import json
@@ -35,6 +36,7 @@ from gymnasium.wrappers import TransformReward
 
 from ifig_bench.experiment.runner import make_env
 from ifig_bench.methods import get_method
+from ifig_bench.methods.behaviour_cloning import clone_actor
 from ifig_bench.methods.demonstrations import (
     DEMONSTRATION_SEED_OFFSET,
     STEPS_PER_FLAT_DEMONSTRATION,
@@ -43,38 +45,11 @@ from ifig_bench.methods.demonstrations import (
 )
 from ifig_bench.methods.fast_sac import FastSAC
 from ifig_bench.methods.flat_sac import IMAGE_INSTRUCTION, FlatOracle, PixelFlatConfig
-from ifig_bench.methods.image_augmentation import random_shift
 from ifig_bench.methods.sac import act_deterministic, utd_schedule
 
 METHOD = "pixel-flat-demo-bc"
 LEARNING_STARTS = 1_000  # quick's Pixel Flat
 UTD = 0.25  # quick's Pixel Flat
-CLONING_BATCH = 64
-
-
-def clone_actor(model, rows, updates, learning_rate, shift, every=0, on_every=None):
-    """Behaviour cloning alone: ``updates`` Adam steps (a fresh optimiser at ``learning_rate``) of the
-    squared error between the actor's deterministic action and the demonstrated one, on batches of
-    64 drawn from the buffer's first ``rows`` (where add_demonstrations put them), every image shifted
-    by up to ``shift`` pixels. Calls ``on_every(k, loss)`` after every ``every`` updates; returns the
-    last batch's loss. No critic, no entropy: what SAC would start from."""
-    buffer = model.replay_buffer
-    observations = {key: torch.as_tensor(value[:rows, 0]) for key, value in buffer.observations.items()}
-    actions = torch.as_tensor(buffer.actions[:rows, 0])
-    optimizer = torch.optim.Adam(model.actor.parameters(), lr=learning_rate)
-    loss = torch.tensor(float("nan"))
-    for k in range(updates):
-        batch_rows = torch.randint(0, rows, (CLONING_BATCH,))
-        batch = {key: value[batch_rows] for key, value in observations.items()}
-        if shift:
-            batch["image"] = random_shift(batch["image"], shift)
-        loss = ((model.actor(batch, deterministic=True) - actions[batch_rows]) ** 2).sum(dim=1).mean()
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-        if every and (k + 1) % every == 0:
-            on_every(k + 1, loss.item())
-    return loss.item()
 
 
 def validate(task, model, first_seed=VALIDATION_SEED):
