@@ -20,7 +20,7 @@ from ifig_bench.experiment.presets import PRESETS, get_preset, preset_from_dict,
 from ifig_bench.experiment.runner import RunConfig, check_compatible, estimate_seconds
 from ifig_bench.experiment.sweep import Grid
 from ifig_bench.methods import METHODS, Method, get_method
-from ifig_bench.methods.budgets import SACBudget
+from ifig_bench.methods.budgets import CloningBudget, SACBudget
 from ifig_bench.methods.reference import RandomPolicy
 from tasks.evaluation_set import evaluation_set
 
@@ -47,7 +47,10 @@ def test_every_record_has_what_its_readers_need(name, tmp_path):
         else:
             assert budget is None and trainer.phases == () and trainer.plan(budget) == []
     if method.trains:  # the plots' learning curve and the parameter count of config.json
-        assert method.curve is not None and method.curve.name and method.curve.x_column
+        if method.budget_type is CloningBudget:  # no training episodes: no Figure 5 line
+            assert method.curve is None
+        else:
+            assert method.curve is not None and method.curve.name and method.curve.x_column
         assert method.parameter_counts("multi")["trained_total"] > 0
     else:  # evaluate, and the runner, make its policy from the record
         policy = method.make_policy("multi", 0)
@@ -67,8 +70,11 @@ def test_every_record_has_what_its_readers_need(name, tmp_path):
 def test_a_record_must_be_trained_or_a_reference_with_what_that_needs():
     with pytest.raises(ValueError, match="one of them"):
         Method("x", "X", "x", "tab:red")
-    with pytest.raises(ValueError, match="budget_type and a curve"):
+    with pytest.raises(ValueError, match="needs a budget_type"):
         Method("x", "X", "x", "tab:red", make_trainer=lambda: None)
+    with pytest.raises(ValueError, match="needs a curve"):
+        Method("x", "X", "x", "tab:red", make_trainer=lambda: None, budget_type=SACBudget)
+    Method("x", "X", "x", "tab:red", make_trainer=lambda: None, budget_type=CloningBudget)  # a cloning method
 
 
 def test_random_is_uniform_seeded_per_episode_and_resumable():
@@ -150,8 +156,10 @@ def test_an_old_flat_config_json_loads_as_todays_preset(tmp_path):
     stored = json.loads(OLD_CONFIG.read_text())
     assert "gt_flat_steps" in stored["preset"] and "budgets" not in stored["preset"]
     today, loaded = get_preset("smoke"), preset_from_dict(stored["preset"])
-    # GT Hier + goal has no budget of its own (in the old format or today's): it spends GT Hier's
-    assert loaded == replace(today, budgets={k: v for k, v in today.budgets.items() if k != "gt-hier-goal"})
+    # GT Hier + goal has no budget of its own (in the old format or today's): it spends GT Hier's;
+    # Pixel BC (session 35) came after the old format, which has no budget for it
+    assert loaded == replace(today, budgets={k: v for k, v in today.budgets.items()
+                                             if k not in ("gt-hier-goal", "pixel-flat-bc")})
     assert loaded.budget("gt-hier-goal") == today.budget("gt-hier-goal")
     upgraded = upgrade_preset_dict(stored["preset"])
     assert upgraded["budgets"]["gt-hier"]["high"] == {"steps": 20, "learning_starts": 10, "utd": 2, "buffer_size": None,

@@ -8,7 +8,9 @@ its first Skew-Fit round, then after its first meta-controller checkpoint; GT Hi
 controller phase, then in its high level), resumed after each kill. Pixel Flat's first
 checkpoint falls mid-episode (SB3 collects 4 steps per update there), so it also proves the
 mid-episode replay (ifig_bench/methods/resume.py). The other phases (IFIG's exploration and VAE)
-checkpoint only at their end: a kill in them redoes them from their start.
+checkpoint only at their end: a kill in them redoes them from their start. Pixel BC's cloning is
+killed after its first checkpoint: resumed, it collects the same demonstrations again and goes on
+from the checkpoint's actor, optimiser and generator.
 
 Byte-identity to a clean run implies what the earlier kill tests checked (no path or episode
 lost or logged twice, curves in order); this one also checks that no temporary file is left.
@@ -31,7 +33,7 @@ from ifig_bench.experiment.run_dir import RunDir
 REPO = Path(__file__).resolve().parents[1]
 #: Phases killed in, in order, per method.
 KILLS = {"gt-flat": ("train",), "pixel-flat": ("train",), "gt-hier": ("controller", "high"),
-         "ifig": ("skewfit", "meta")}
+         "ifig": ("skewfit", "meta"), "pixel-flat-bc": ("clone",)}
 #: Besides evaluation.csv and every curve: files that must be identical too (timings, status,
 #: metrics and config hold wall-clock and command lines; probes/*.npz hold zip timestamps).
 EXTRA = {"gt-hier": ("controller_evaluation.json",)}

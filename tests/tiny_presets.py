@@ -19,7 +19,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from ifig_bench.experiment.presets import get_preset
-from ifig_bench.methods.budgets import GTHierBudget, IFIGBudget, SACBudget
+from ifig_bench.methods.budgets import CloningBudget, GTHierBudget, IFIGBudget, SACBudget
 
 #: Kill-and-resume tests: every trained method, the fewest steps that keep the checkpoints above; no
 #: evaluation pictures (IFIG's rerun two episodes, and the tests compare no picture).
@@ -34,6 +34,7 @@ RESUME_PRESET = replace(get_preset("smoke"), name="resume-test", figure_episodes
         controller=SACBudget(steps=400, learning_starts=100, utd=1),
         skewfit_rounds=2, vae_finetune_updates=10,
         meta=SACBudget(steps=20, learning_starts=10, utd=2, checkpoint_every=10)),
+    "pixel-flat-bc": CloningBudget(demonstrations=2, updates=60, checkpoint_every=20),
 })
 
 PRESETS = {p.name: p for p in (RESUME_PRESET,)}

@@ -22,7 +22,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, replace
 
 from ifig_bench.methods import budget_owner, get_method, task_budget_key
-from ifig_bench.methods.budgets import GTHierBudget, IFIGBudget, SACBudget, budget_from_dict
+from ifig_bench.methods.budgets import CloningBudget, GTHierBudget, IFIGBudget, SACBudget, budget_from_dict
 from tasks import spec
 
 
@@ -93,6 +93,7 @@ PRESETS: dict[str, Preset] = {
             controller=SACBudget(steps=500, learning_starts=100, utd=1),
             skewfit_rounds=2, vae_finetune_updates=20,
             meta=SACBudget(steps=20, learning_starts=10, utd=2, checkpoint_every=10)),
+        "pixel-flat-bc": CloningBudget(demonstrations=4, updates=40, checkpoint_every=20),
     }),
     # About 15 minutes per task for IFIG on 2 cores: the controller gets 20k steps (Skew-Fit's
     # pusher needs ~450k for 4 cm puck accuracy, so expect hand reaching, little pushing), the
@@ -128,6 +129,10 @@ PRESETS: dict[str, Preset] = {
             controller=SACBudget(steps=20_000, learning_starts=1_000, utd=1),
             skewfit_rounds=3, vae_finetune_updates=500,
             meta=SACBudget(steps=1_000, learning_starts=100, utd=4, checkpoint_every=200)),
+        # Pixel BC: the 1,500 oracle episodes Pixel Flat + demos + BC learns from (about 24k rendered
+        # env steps) and 10k cloning updates, session 34's diagnostic (8.19 cm on validation at 10k,
+        # 13.01 at 5k): about 20 min of updates on 2 cores.
+        "pixel-flat-bc": CloningBudget(demonstrations=1_500, updates=10_000, checkpoint_every=2_500),
     }),
     # The paper's scale (Skew-Fit's pusher: ~450k env steps for the controller); for a cluster.
     "paper": Preset(name="paper", seeds=3, eval_episodes=spec.EVAL_SET_SIZE, figure_episodes=3, budgets={
@@ -147,6 +152,8 @@ PRESETS: dict[str, Preset] = {
             controller=SACBudget(steps=450_000, learning_starts=10_000, utd=1),
             skewfit_rounds=15, vae_finetune_updates=1_000,
             meta=SACBudget(steps=20_000, learning_starts=1_000, utd=1, checkpoint_every=1_000)),
+        # Pixel BC is not in the paper: ten times quick's data and updates.
+        "pixel-flat-bc": CloningBudget(demonstrations=15_000, updates=100_000, checkpoint_every=10_000),
     }),
 }
 

@@ -31,7 +31,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable
 
-from ifig_bench.methods.budgets import GTHierBudget, IFIGBudget, SACBudget
+from ifig_bench.methods.budgets import CloningBudget, GTHierBudget, IFIGBudget, SACBudget
 from ifig_bench.methods.reference import OraclePolicy, RandomPolicy, StillPolicy
 
 #: The paper's Figure 5 divides the flat methods' env steps by this.
@@ -86,7 +86,8 @@ class Method:
     #: The method whose budget it spends in a preset that gives it none of its own (a variant's
     #: base method); None: it needs its own.
     budget_of: str | None = None
-    #: A trained method: where its top-level learning curve is (Figure 5).
+    #: A trained method: where its top-level learning curve is (Figure 5); None for a method with no
+    #: training episodes of its own (a cloning method: its loss curve is not Figure 5's).
     curve: CurveSource | None = None
     #: Its result does not depend on the seed (no training, no randomness): ``sweep`` runs its first
     #: seed only, and the cross-engine verdict needs one seed per engine.
@@ -103,8 +104,10 @@ class Method:
         if (self.make_trainer is None) == (self.make_policy is None):
             raise ValueError(f"method {self.name!r}: give make_trainer (trained) or make_policy (reference), "
                              f"one of them")
-        if self.trains and (self.budget_type is None or self.curve is None):
-            raise ValueError(f"trained method {self.name!r} needs a budget_type and a curve")
+        if self.trains and self.budget_type is None:
+            raise ValueError(f"trained method {self.name!r} needs a budget_type")
+        if self.trains and self.curve is None and self.budget_type is not CloningBudget:
+            raise ValueError(f"trained method {self.name!r} needs a curve (only a cloning method has none)")
 
     @property
     def trains(self) -> bool:
@@ -243,6 +246,15 @@ def _ifig(**overrides):
     return IFIGTrainer(IFIGConfig(**overrides))
 
 
+def _pixel_flat_bc(name: str = "pixel-flat-bc", **overrides):
+    from ifig_bench.methods.cloned_flat import CloningConfig, CloningTrainer
+    from ifig_bench.methods.flat_sac import IMAGE_INSTRUCTION
+
+    # Pixel Flat's actor cloned alone from the oracle's episodes, images shifted by up to 4 pixels;
+    # no RL (docs/methods.md, "Pixel Flat + demos + BC: tuning on validation episodes")
+    return CloningTrainer(name, IMAGE_INSTRUCTION, CloningConfig(**overrides))
+
+
 def _flat_curve(name: str) -> CurveSource:
     """A flat SAC's curve: ``curves/<name with _>.csv`` per episode, env steps / 10 on Figure 5."""
     return CurveSource(name.replace("-", "_"), "env_step", FLAT_STEP_DIVISOR)
@@ -280,6 +292,10 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            "oracle on training layouts, its actor also cloning them where its critic rates them higher (not "
            "the paper's)", "peru", make_trainer=_pixel_flat_demo_bc, budget_type=SACBudget,
            budget_of="pixel-flat", curve=_flat_curve("pixel-flat-demo-bc")),
+    Method("pixel-flat-bc", "Pixel BC",
+           "Pixel Flat's actor (the paper's image and instruction) trained by behaviour cloning alone on "
+           "episodes of the scripted oracle on training layouts, every image randomly shifted; no RL (not "
+           "the paper's)", "goldenrod", make_trainer=_pixel_flat_bc, budget_type=CloningBudget),
     Method("gt-hier-goal", "GT Hier + goal",
            "GT Hier whose high level also sees GT Flat + goal's goal offsets and picks one object's "
            "next target (not the paper's; the hierarchical twin of GT Flat + goal)", "tab:pink",

@@ -40,25 +40,32 @@ def demonstrated_rows(model, rows: int) -> tuple[dict | torch.Tensor, torch.Tens
     return observations, torch.as_tensor(buffer.actions[:rows, 0])
 
 
-def clone_actor(model, rows: int, updates: int, learning_rate: float, image_shift: int = 0,
-                batch_size: int = CLONING_BATCH, every: int = 0,
-                on_every: Callable[[int, float], None] | None = None) -> float:
-    """``updates`` cloning steps of ``model.actor`` on the buffer's first ``rows`` transitions, with an
-    Adam optimiser of its own at ``learning_rate`` (SAC's optimisers are left as they were), images
-    shifted by up to ``image_shift`` pixels; batches and shifts come from torch's global generator, so
-    a seeded run repeats. Calls ``on_every(k, loss)`` after every ``every`` updates. Returns the last
-    batch's loss."""
-    if not isinstance(updates, int) or isinstance(updates, bool) or updates < 1:
-        raise ValueError(f"updates {updates!r} must be a whole number >= 1")
+def cloning_optimizer(model, learning_rate: float) -> torch.optim.Adam:
+    """An Adam optimiser of the actor's parameters, apart from SAC's (whose state it leaves alone)."""
     if not (isinstance(learning_rate, (int, float)) and np.isfinite(learning_rate) and learning_rate > 0):
         raise ValueError(f"learning_rate {learning_rate!r} must be a finite number > 0")
+    return torch.optim.Adam(model.actor.parameters(), lr=learning_rate)
+
+
+def clone_actor(model, rows: int, updates: int, learning_rate: float, image_shift: int = 0,
+                batch_size: int = CLONING_BATCH, every: int = 0,
+                on_every: Callable[[int, float], None] | None = None,
+                optimizer: torch.optim.Optimizer | None = None) -> float:
+    """``updates`` cloning steps of ``model.actor`` (a FastSAC's) on the buffer's first ``rows``
+    transitions, with an Adam optimiser of its own at ``learning_rate`` (SAC's optimisers are left as
+    they were; pass ``optimizer``, from :func:`cloning_optimizer`, to go on with one across calls),
+    images shifted by up to ``image_shift`` pixels; batches and shifts come from torch's global
+    generator, so a seeded run repeats. Calls ``on_every(k, loss)`` after every ``every`` updates.
+    Returns the last batch's loss."""
+    if not isinstance(updates, int) or isinstance(updates, bool) or updates < 1:
+        raise ValueError(f"updates {updates!r} must be a whole number >= 1")
+    optimizer = optimizer or cloning_optimizer(model, learning_rate)
     check_shift(image_shift)
     observations, actions = demonstrated_rows(model, rows)
     image_keys = model._image_keys()
     if image_shift and not image_keys:
         raise ValueError(f"image_shift {image_shift!r} needs a dict observation with images; this one is "
                          f"{model.observation_space}")
-    optimizer = torch.optim.Adam(model.actor.parameters(), lr=learning_rate)
     loss = torch.tensor(float("nan"))
     for k in range(updates):
         batch_rows = torch.randint(0, rows, (batch_size,))

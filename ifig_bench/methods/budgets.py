@@ -83,6 +83,25 @@ class IFIGBudget:
         return self.explore_steps + self.controller.steps + self.meta.steps * goal_steps
 
 
+@dataclass(frozen=True)
+class CloningBudget:
+    """A behaviour-cloning method (not in the paper): the scripted oracle's episodes, then updates
+    of the actor alone on them, no env steps of its own."""
+
+    #: Oracle episodes on training layouts (reset seeds from the run's seed + 1,000,000).
+    demonstrations: int
+    #: Cloning updates of the actor (batch 64).
+    updates: int
+    #: Updates between checkpoints.
+    checkpoint_every: int
+
+    def __post_init__(self):
+        for name in ("demonstrations", "updates", "checkpoint_every"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"CloningBudget.{name} {value!r} must be a whole number >= 1")
+
+
 def budget_from_dict(budget_type, values: dict):
     """A budget of ``budget_type`` from its ``asdict`` form (as config.json stores it): every
     nested dict is a :class:`SACBudget`."""
