@@ -48,7 +48,9 @@ from tasks import spec
 RATES_FILE = Path(__file__).with_name("measured_rates.json")
 #: Gradient updates per second of one update in isolation (docs/results/speed.md, "Learner side"),
 #: by the plan's update kind: only for a phase no finished run has measured.
-UPDATE_RATES = {"sac_400_300": 67.6, "sac_128_128": 209.0, "sac_cnn": 6.5, "vae": 60.0}
+#: "bc_cnn" (Pixel BC's cloning update: the actor's CNN alone, forward and backward): 10k in 1,246 s
+#: beside two other training processes (session 34's diagnostic), so about 8 per second.
+UPDATE_RATES = {"sac_400_300": 67.6, "sac_128_128": 209.0, "sac_cnn": 6.5, "bc_cnn": 8.0, "vae": 60.0}
 
 
 @dataclass
