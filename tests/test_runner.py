@@ -155,8 +155,8 @@ def _error(capsys, argv) -> str:
 def test_unknown_method_and_preset_are_named_with_the_allowed_ones(capsys, tmp_path):
     err = _error(capsys, ["run", "--method", "ifig,nope", "--runs-dir", str(tmp_path)])
     assert "unknown method 'nope'" in err
-    assert ("gt-flat-goal, gt-flat-relabel, gt-flat-demo-bc, pixel-flat-demo-bc, gt-hier-goal, gt-hier-relabel, "
-            "gt-hier-relabel-demo, oracle, still, random") in err
+    assert ("gt-flat-goal, gt-flat-relabel, gt-flat-demo-bc, pixel-flat-demo-bc, pixel-flat-bc, gt-hier-goal, "
+            "gt-hier-relabel, gt-hier-relabel-demo, oracle, still, random") in err
     err = _error(capsys, ["run", "--preset", "huge", "--runs-dir", str(tmp_path)])
     assert "unknown preset 'huge'" in err and "smoke, quick, paper" in err
     err = _error(capsys, ["run", "--task", "triple", "--runs-dir", str(tmp_path)])
